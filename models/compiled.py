@@ -1,0 +1,555 @@
+"""Compiled-function runtime: CasADi ``Function`` -> generated C -> cached shared library.
+
+:func:`compile_function` generates C code for a :class:`casadi.Function` with
+:class:`casadi.CodeGenerator`, appends a tiny wrapper that owns static work buffers, builds
+it with a C compiler into a shared library cached by a content hash, and loads it with
+:mod:`ctypes`.  The resulting :class:`CompiledFunction` is called with one zero-argument
+ctypes call per evaluation, so the per-call overhead is a few microseconds instead of the
+tens of microseconds of a plain CasADi call from Python.
+
+If no compiler is available or the build fails, a :class:`RuntimeWarning` is emitted and a
+:class:`VirtualMachineFunction` with the identical interface (backed by CasADi's own
+evaluator) is returned instead.
+
+Notes
+-----
+The flat input (output) buffer holds the nonzeros of all inputs (outputs) concatenated, in
+CasADi's column-major nonzero order.  The buffers live in the shared library itself, so all
+objects backed by the same library file share them: results of :meth:`call_flat` are
+overwritten by the next call of any of them, and the objects are not thread-safe.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import platform
+import shlex
+import shutil
+import subprocess
+import tempfile
+import warnings
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import casadi
+import numpy as np
+
+__all__ = [
+    "CompiledFunction",
+    "VirtualMachineFunction",
+    "compile_function",
+    "default_cache_dir",
+    "to_numpy_output",
+]
+
+_BASENAME = "rotorftc_gen"  # prefix of CasADi's internal symbols in the generated source
+_LIB_SUFFIX = ".dll" if os.name == "nt" else ".so"
+
+_WRAPPER = """
+/* ---- rotorftc wrapper: static buffers + zero-argument entry point ---- */
+#if defined(_WIN32) || defined(__CYGWIN__)
+  #define ROTORFTC_EXPORT __declspec(dllexport)
+#else
+  #define ROTORFTC_EXPORT __attribute__((visibility("default")))
+#endif
+static casadi_real rotorftc_in[{n_in_buf}];
+static casadi_real rotorftc_out[{n_out_buf}];
+static const casadi_real* rotorftc_arg[{sz_arg}];
+static casadi_real* rotorftc_res[{sz_res}];
+static casadi_int rotorftc_iw[{sz_iw}];
+static casadi_real rotorftc_w[{sz_w}];
+static int rotorftc_mem = 0;
+static int rotorftc_ready = 0;
+
+ROTORFTC_EXPORT int rotorftc_init(void) {{
+  if (!rotorftc_ready) {{
+{init}
+    rotorftc_ready = 1;
+  }}
+  return 0;
+}}
+ROTORFTC_EXPORT casadi_real* rotorftc_in_ptr(void) {{ return rotorftc_in; }}
+ROTORFTC_EXPORT casadi_real* rotorftc_out_ptr(void) {{ return rotorftc_out; }}
+ROTORFTC_EXPORT long long rotorftc_nnz_in(void) {{ return {nnz_in}; }}
+ROTORFTC_EXPORT long long rotorftc_nnz_out(void) {{ return {nnz_out}; }}
+ROTORFTC_EXPORT int rotorftc_call(void) {{
+{bind}
+  return {name}(rotorftc_arg, rotorftc_res, rotorftc_iw, rotorftc_w, rotorftc_mem);
+}}
+"""
+
+
+def default_cache_dir() -> Path:
+    """Return the default library cache directory.
+
+    Returns
+    -------
+    pathlib.Path
+        ``$ROTORFTC_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/rotorftc``, else
+        ``~/.cache/rotorftc``.
+    """
+    env = os.environ.get("ROTORFTC_CACHE_DIR")
+    if env:
+        return Path(env).expanduser()
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    base = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
+    return base / "rotorftc"
+
+
+def _output_shape(sp: casadi.Sparsity) -> tuple[int, ...]:
+    """Shape rule shared by all outputs: ``n x 1`` -> ``(n,)``, else ``(rows, cols)``."""
+    return (sp.size1(),) if sp.size2() == 1 else (sp.size1(), sp.size2())
+
+
+def to_numpy_output(value: casadi.DM | np.ndarray, sparsity: casadi.Sparsity) -> np.ndarray:
+    """Convert an output value to a new dense numpy array using the output shape rule.
+
+    Parameters
+    ----------
+    value : casadi.DM or array_like
+        Either a DM with pattern ``sparsity`` or the 1-D vector of its nonzeros
+        (column-major nonzero order).
+    sparsity : casadi.Sparsity
+        Sparsity pattern of the output.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(n,)`` for an ``n x 1`` column (so ``(1,)`` for a scalar), otherwise the dense
+        ``(rows, cols)`` matrix.  Structural zeros are filled with ``0.0``.
+    """
+    if isinstance(value, casadi.DM):
+        value = casadi.project(value, sparsity).nonzeros()
+    return _OutputSpec(sparsity, 0).extract(np.asarray(value, dtype=float).reshape(-1))
+
+
+class _InputSpec:
+    """Where one input lives in the flat input buffer and which values it accepts."""
+
+    __slots__ = ("idx", "name", "numel", "nz", "shape", "views")
+
+    def __init__(self, name: str, sp: casadi.Sparsity, start: int, buf: np.ndarray) -> None:
+        self.name = name
+        rows, cols = self.shape = (sp.size1(), sp.size2())
+        self.numel = sp.numel()
+        self.nz = buf[start : start + sp.nnz()]
+        shapes = {self.shape}
+        if rows == 1 or cols == 1 or self.numel == 0:  # vectors: also flat or transposed
+            shapes |= {(self.numel,), (cols, rows)} | ({()} if self.numel == 1 else set())
+        # Accepted value shape -> column-major view of the buffer with that shape: one dict
+        # lookup validates the value and picks a view it can be copied into directly.
+        # Sparse inputs have no views and always take the general path in `write`.
+        dense = sp.is_dense()
+        self.views = {s: self.nz.reshape(s, order="F") for s in shapes} if dense else {}
+        self.idx = None if dense else np.asarray(sp.find(), dtype=np.intp)
+
+    def write(self, index: int, value: object) -> None:
+        """Validate ``value`` and store its nonzeros (general, slower path)."""
+        arr = np.asarray(value, dtype=float)
+        view = self.views.get(arr.shape)
+        if view is not None:
+            view[...] = arr
+        elif self.idx is not None and (
+            arr.shape == self.shape
+            or (min(self.shape) <= 1 and arr.ndim <= 2 and arr.size == self.numel)
+        ):
+            self.nz[:] = arr.reshape(-1, order="F")[self.idx]
+        else:
+            raise ValueError(
+                f"input '{self.name}' (#{index}) expects shape {self.shape} "
+                f"({self.numel} elements), got shape {arr.shape}"
+            )
+
+
+class _OutputSpec:
+    """Where one output lives in the flat output buffer and how it is returned."""
+
+    __slots__ = ("idx", "numel", "shape", "start", "stop", "view")
+
+    def __init__(self, sp: casadi.Sparsity, start: int, buf: np.ndarray | None = None) -> None:
+        self.shape = _output_shape(sp)
+        self.numel = sp.numel()
+        self.start, self.stop = start, start + sp.nnz()
+        dense = sp.is_dense()
+        self.idx = None if dense else np.asarray(sp.find(), dtype=np.intp)
+        # Dense outputs: a view of the buffer already in the returned shape.
+        self.view = (
+            buf[self.start : self.stop].reshape(self.shape, order="F")
+            if dense and buf is not None
+            else None
+        )
+
+    def extract(self, flat: np.ndarray) -> np.ndarray:
+        """New array holding this output, read from the flat nonzero vector ``flat``."""
+        nz = flat[self.start : self.stop]
+        if self.idx is not None:
+            full = np.zeros(self.numel)
+            full[self.idx] = nz
+            nz = full
+        return nz.reshape(self.shape, order="F").copy()
+
+
+class _FunctionBase:
+    """Argument packing / output unpacking shared by compiled and VM-backed functions.
+
+    Subclasses set ``self._eval``: a zero-argument callable that evaluates ``self._in`` into
+    ``self._out`` and returns a nonzero status on failure.
+    """
+
+    _eval: Callable[[], int]
+
+    def __init__(self, fn: casadi.Function, flat_in: np.ndarray, flat_out: np.ndarray) -> None:
+        self.function = fn
+        self.name: str = fn.name()
+        self.n_in: int = fn.n_in()
+        self.n_out: int = fn.n_out()
+        self.name_in: tuple[str, ...] = tuple(fn.name_in())
+        self.name_out: tuple[str, ...] = tuple(fn.name_out())
+        self.nnz_in: int = flat_in.size
+        self.nnz_out: int = flat_out.size
+        self._in, self._out = flat_in, flat_out
+        self._in_specs: list[_InputSpec] = []
+        for i in range(self.n_in):
+            start = sum(fn.nnz_in(k) for k in range(i))
+            self._in_specs.append(_InputSpec(self.name_in[i], fn.sparsity_in(i), start, flat_in))
+        self._out_specs = [
+            _OutputSpec(fn.sparsity_out(j), sum(fn.nnz_out(k) for k in range(j)), flat_out)
+            for j in range(self.n_out)
+        ]
+        self._in_views = [spec.views for spec in self._in_specs]
+        self._out_views = [spec.view for spec in self._out_specs]
+        self._all_dense_out = all(v is not None for v in self._out_views)
+
+    def _merge_kwargs(self, args: tuple, kwargs: dict) -> tuple:
+        if len(args) > self.n_in:
+            raise ValueError(
+                f"{self.name} expects {self.n_in} inputs {self.name_in}, got {len(args)}"
+            )
+        merged = dict(zip(self.name_in, args, strict=False))
+        for key, value in kwargs.items():
+            if key not in self.name_in:
+                raise ValueError(f"{self.name} has no input named {key!r} (inputs: {self.name_in})")
+            if key in merged:
+                raise ValueError(f"input {key!r} of {self.name} given more than once")
+            merged[key] = value
+        missing = [n for n in self.name_in if n not in merged]
+        if missing:
+            raise ValueError(
+                f"{self.name} expects {self.n_in} inputs {self.name_in}; missing {missing}"
+            )
+        return tuple(merged[n] for n in self.name_in)
+
+    def __call__(self, *args: object, **kwargs: object) -> np.ndarray | tuple[np.ndarray, ...]:
+        """Evaluate the function.
+
+        Parameters
+        ----------
+        *args, **kwargs
+            One value per input (numpy array, list or float), by position or by the names
+            in :attr:`name_in`.  Matrices are given with their ``(rows, cols)`` shape;
+            vectors may also be flat or transposed.  Entries outside a sparse input's
+            pattern are ignored.
+
+        Returns
+        -------
+        numpy.ndarray or tuple of numpy.ndarray
+            New arrays: ``(n,)`` for ``n x 1`` outputs, ``(rows, cols)`` otherwise.  A
+            single array if the function has one output, else a tuple.
+
+        Raises
+        ------
+        ValueError
+            Wrong number of inputs, unknown keyword or wrongly shaped input.
+        RuntimeError
+            The evaluation reported an error.
+        """
+        if kwargs or len(args) != self.n_in:
+            args = self._merge_kwargs(args, kwargs)
+        # Fast path (inlined, this is the hot loop): the value's shape selects a matching
+        # view of the input buffer.  Anything else (sparse inputs, conversions, errors) goes
+        # through the general per-input path.
+        for value, views in zip(args, self._in_views, strict=False):
+            kind = type(value)
+            if kind is np.ndarray:
+                view = views.get(value.shape)
+            elif kind is float or kind is int:  # np.shape(float) costs ~1 us
+                view = views.get(())
+            else:
+                view = views.get(np.shape(value))
+            if view is None:
+                for i, (val, spec) in enumerate(zip(args, self._in_specs, strict=True)):
+                    spec.write(i, val)
+                break
+            view[...] = value
+        if self._eval():
+            raise RuntimeError(f"evaluation of {self.name} failed")
+        if self._all_dense_out:
+            if self.n_out == 1:
+                return self._out_views[0].copy()
+            return tuple([view.copy() for view in self._out_views])
+        outs = tuple(spec.extract(self._out) for spec in self._out_specs)
+        return outs[0] if self.n_out == 1 else outs
+
+    def call_flat(self, flat_in: np.ndarray) -> np.ndarray:
+        """Evaluate on the concatenated input nonzeros (low-level hot-loop entry point).
+
+        Parameters
+        ----------
+        flat_in : numpy.ndarray
+            1-D array of length :attr:`nnz_in`: nonzeros of all inputs, concatenated
+            (column-major within each input).
+
+        Returns
+        -------
+        numpy.ndarray
+            View of the internal flat output buffer (length :attr:`nnz_out`).  It is
+            **overwritten by the next call**; copy it if you need to keep it.
+        """
+        shape = flat_in.shape if type(flat_in) is np.ndarray else np.shape(flat_in)
+        if shape != (self.nnz_in,):
+            raise ValueError(f"{self.name}.call_flat expects shape ({self.nnz_in},), got {shape}")
+        self._in[...] = flat_in
+        if self._eval():
+            raise RuntimeError(f"evaluation of {self.name} failed")
+        return self._out
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.name!r}, n_in={self.n_in}, n_out={self.n_out})"
+
+
+class VirtualMachineFunction(_FunctionBase):
+    """Fallback with the :class:`CompiledFunction` interface, evaluated by CasADi itself.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        Function to wrap.
+
+    Attributes
+    ----------
+    library_path : None
+        Always ``None`` (nothing was compiled).
+    """
+
+    library_path: Path | None = None
+
+    def __init__(self, fn: casadi.Function) -> None:
+        super().__init__(fn, np.zeros(fn.nnz_in()), np.zeros(fn.nnz_out()))
+        self._sp_in = [fn.sparsity_in(i) for i in range(self.n_in)]
+        self._sp_out = [fn.sparsity_out(j) for j in range(self.n_out)]
+        self._eval = self._evaluate
+
+    def _evaluate(self) -> int:
+        args = [casadi.DM(sp, s.nz) for sp, s in zip(self._sp_in, self._in_specs, strict=True)]
+        res = self.function.call(args)
+        for dm, sp, s in zip(res, self._sp_out, self._out_specs, strict=True):
+            self._out[s.start : s.stop] = casadi.project(dm, sp).nonzeros()
+        return 0
+
+
+class CompiledFunction(_FunctionBase):
+    """A CasADi function compiled to a shared library and called through ctypes.
+
+    Create instances with :func:`compile_function`.
+
+    Attributes
+    ----------
+    name : str
+        Function name.
+    n_in, n_out : int
+        Number of inputs and outputs.
+    name_in, name_out : tuple of str
+        Input and output names.
+    nnz_in, nnz_out : int
+        Lengths of the flat input and output buffers (see :meth:`call_flat`).
+    library_path : pathlib.Path
+        The cached shared library backing this object.
+    function : casadi.Function
+        The original function.
+    """
+
+    def __init__(self, fn: casadi.Function, library_path: Path) -> None:
+        # PyDLL keeps the GIL during the (microsecond) call: slightly cheaper than CDLL, and
+        # the buffers cannot change under a running evaluation.
+        lib = ctypes.PyDLL(os.fspath(library_path))
+        for sym, restype in [
+            ("rotorftc_init", ctypes.c_int),
+            ("rotorftc_call", ctypes.c_int),
+            ("rotorftc_nnz_in", ctypes.c_longlong),
+            ("rotorftc_nnz_out", ctypes.c_longlong),
+            ("rotorftc_in_ptr", ctypes.POINTER(ctypes.c_double)),
+            ("rotorftc_out_ptr", ctypes.POINTER(ctypes.c_double)),
+        ]:
+            getattr(lib, sym).argtypes = []
+            getattr(lib, sym).restype = restype
+        nnz_in, nnz_out = lib.rotorftc_nnz_in(), lib.rotorftc_nnz_out()
+        if (nnz_in, nnz_out) != (fn.nnz_in(), fn.nnz_out()):
+            raise RuntimeError(f"library {library_path} does not match function {fn.name()}")
+        if lib.rotorftc_init() != 0:
+            raise RuntimeError(f"initialisation of {library_path} failed")
+        # The buffers are static arrays of the library, which ctypes never unloads, so these
+        # views stay valid for the life of the process (also during interpreter shutdown).
+        flat_in = np.ctypeslib.as_array(lib.rotorftc_in_ptr(), shape=(max(nnz_in, 1),))
+        flat_out = np.ctypeslib.as_array(lib.rotorftc_out_ptr(), shape=(max(nnz_out, 1),))
+        super().__init__(fn, flat_in[:nnz_in], flat_out[:nnz_out])
+        self.library_path = Path(library_path)
+        self._lib = lib
+        self._eval = lib.rotorftc_call
+
+
+def _generate_source(fn: casadi.Function) -> str:
+    """C source of ``fn`` plus the rotorftc wrapper."""
+    cg = casadi.CodeGenerator(
+        _BASENAME, {"with_header": False, "casadi_real": "double", "verbose": False}
+    )
+    cg.add(fn)
+    src = cg.dump()
+    name = fn.name()
+    init = []
+    if f"{name}_incref(void)" in src:
+        init.append(f"    {name}_incref();")
+    if f"{name}_checkout(void)" in src:
+        init.append(f"    rotorftc_mem = {name}_checkout();")
+        init.append("    if (rotorftc_mem < 0) return 1;")
+    bind, offset = [], 0
+    for i in range(fn.n_in()):
+        bind.append(f"  rotorftc_arg[{i}] = rotorftc_in + {offset};")
+        offset += fn.nnz_in(i)
+    offset = 0
+    for j in range(fn.n_out()):
+        bind.append(f"  rotorftc_res[{j}] = rotorftc_out + {offset};")
+        offset += fn.nnz_out(j)
+    return src + _WRAPPER.format(
+        name=name,
+        n_in_buf=max(fn.nnz_in(), 1),
+        n_out_buf=max(fn.nnz_out(), 1),
+        nnz_in=fn.nnz_in(),
+        nnz_out=fn.nnz_out(),
+        sz_arg=max(fn.sz_arg(), 1),
+        sz_res=max(fn.sz_res(), 1),
+        sz_iw=max(fn.sz_iw(), 1),
+        sz_w=max(fn.sz_w(), 1),
+        init="\n".join(init),
+        bind="\n".join(bind),
+    )
+
+
+def _find_compiler(compiler: str | None) -> list[str] | None:
+    """Resolve the compiler command (``compiler``, ``$CC``, ``gcc``, ``cc``) or ``None``."""
+    candidates = [compiler] if compiler else [os.environ.get("CC") or "gcc", "cc"]
+    for cand in candidates:
+        parts = shlex.split(cand)
+        exe = shutil.which(parts[0]) if parts else None
+        if exe:
+            return [exe, *parts[1:]]
+    return None
+
+
+def _build(src: str, cmd: list[str], cflags: Sequence[str], target: Path) -> None:
+    """Compile ``src`` into ``target`` atomically (temp file + ``os.replace``)."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    stem = target.name.removesuffix(_LIB_SUFFIX)
+    fd, c_tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=".c", dir=target.parent)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(src)
+    fd, so_tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=_LIB_SUFFIX, dir=target.parent)
+    os.close(fd)
+    try:
+        proc = subprocess.run(
+            [
+                *cmd,
+                "-shared",
+                "-fPIC",
+                "-std=c99",
+                *cflags,
+                "-fvisibility=hidden",
+                "-o",
+                so_tmp,
+                c_tmp,
+                "-lm",
+            ],
+            capture_output=True,
+            text=True,
+            check=False,
+        )
+        if proc.returncode != 0:
+            msg = (proc.stderr or proc.stdout).strip()
+            raise RuntimeError(f"{cmd[0]} exited with {proc.returncode}: {msg[-2000:]}")
+        os.replace(c_tmp, target.with_suffix(".c"))  # keep the source for inspection
+        os.replace(so_tmp, target)
+    finally:
+        for tmp in (c_tmp, so_tmp):
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+
+
+def compile_function(
+    fn: casadi.Function,
+    *,
+    cache_dir: str | os.PathLike | None = None,
+    cflags: Sequence[str] = ("-O2",),
+    compiler: str | None = None,
+) -> CompiledFunction | VirtualMachineFunction:
+    """Compile a CasADi function to a cached shared library and load it.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        Any code-generatable CasADi function (SX or MX).
+    cache_dir : str or os.PathLike, optional
+        Library cache directory; defaults to :func:`default_cache_dir`.
+    cflags : sequence of str, default ``("-O2",)``
+        Extra compiler flags (``-shared -fPIC -std=c99 -fvisibility=hidden`` are always
+        passed).  A single string is split like a shell command line.
+    compiler : str, optional
+        Compiler command; defaults to ``$CC``, then ``gcc``, then ``cc``.
+
+    Returns
+    -------
+    CompiledFunction or VirtualMachineFunction
+        The compiled function, or, if code generation, compiler lookup, build or loading
+        failed, a :class:`VirtualMachineFunction` (after a :class:`RuntimeWarning`).
+
+    Notes
+    -----
+    The cache key is the SHA-256 of the generated source, compiler command, flags, CasADi
+    version and machine type, so identical functions are only built once, even across
+    processes.
+    """
+    cflags = shlex.split(cflags) if isinstance(cflags, str) else [str(f) for f in cflags]
+    cmd = _find_compiler(compiler)
+    if cmd is None:
+        reason = f"C compiler {compiler or os.environ.get('CC') or 'gcc/cc'!r} not found"
+        return _fallback(fn, reason)
+    try:
+        src = _generate_source(fn)
+    except RuntimeError as exc:
+        return _fallback(fn, f"code generation failed: {exc}")
+    key = hashlib.sha256(
+        "\0".join(
+            [src, shlex.join(cmd), shlex.join(cflags), casadi.__version__, platform.machine()]
+        ).encode()
+    ).hexdigest()
+    cache = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
+    target = cache / f"{fn.name()}_{key[:24]}{_LIB_SUFFIX}"
+    if target.exists():
+        try:
+            return CompiledFunction(fn, target)
+        except (OSError, RuntimeError):
+            pass  # unusable cache entry: rebuild it below
+    try:
+        _build(src, cmd, cflags, target)
+        return CompiledFunction(fn, target)
+    except (OSError, RuntimeError) as exc:
+        return _fallback(fn, f"build failed: {exc}")
+
+
+def _fallback(fn: casadi.Function, reason: str) -> VirtualMachineFunction:
+    warnings.warn(
+        f"compile_function({fn.name()!r}): {reason}; using CasADi's virtual machine instead",
+        RuntimeWarning,
+        stacklevel=3,
+    )
+    return VirtualMachineFunction(fn)

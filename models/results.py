@@ -1,0 +1,174 @@
+"""The record of one closed-loop run, and its atomic storage as ``.npz`` plus JSON."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .dynamics import RIGID_STATE_NAMES
+from .references import CHANNELS
+
+__all__ = ["SimulationResult", "atomic_write_bytes", "atomic_write_text", "package_versions"]
+
+_ARRAYS = ("t", "state", "command", "applied", "health", "reported_health", "reference",
+           "disturbance", "uncertain", "invalid_command")
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of Python and of the packages a result depends on."""
+    versions = {"python": platform.python_version()}
+    for name in ("rotorftc", "casadi", "numpy", "scipy", "osqp", "qpsolvers", "cvxpy"):
+        try:
+            versions[name] = importlib_metadata.version(name)
+        except importlib_metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Text version of :func:`atomic_write_bytes` (UTF-8)."""
+    return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"cannot store {type(value).__name__} in run metadata")
+
+
+@dataclass
+class SimulationResult:
+    """Time series of a closed-loop run, sampled at the controller rate.
+
+    Row ``k`` holds the state at ``t[k]`` and what the loop did over ``[t[k], t[k] + dt)``.
+
+    Attributes
+    ----------
+    t
+        (N,) sample times, s.
+    state
+        (N, 12 + m) plant state (see ``models.dynamics``).
+    command
+        (N, m) motor commands from the controller or allocator.
+    applied
+        (N, m) commands the motors received (stuck-at faults override ``command``).
+    health
+        (N, m) true actuator health l_c.
+    reported_health
+        (N, m) health the allocator and controller were told.
+    reference
+        (N, 6, 3) reference value, rate and acceleration for ``CHANNELS``.
+    disturbance
+        (N, 6) force (navigation frame) and torque (body frame).
+    uncertain
+        (N, 4) true [m, I_xx, I_yy, I_zz].
+    invalid_command
+        (N,) True where the controller or allocator produced a non-finite command and the
+        previous one was held instead.
+    signals
+        Whatever the controller and allocator expose (sliding variables, adaptive parameters,
+        demanded and achieved virtual commands, solver status codes), each (N, ...).
+    metadata
+        Configuration, seeds and package versions (JSON-able).
+    """
+
+    t: np.ndarray
+    state: np.ndarray
+    command: np.ndarray
+    applied: np.ndarray
+    health: np.ndarray
+    reported_health: np.ndarray
+    reference: np.ndarray
+    disturbance: np.ndarray
+    uncertain: np.ndarray
+    invalid_command: np.ndarray
+    signals: dict[str, np.ndarray] = field(default_factory=dict)
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_motors(self) -> int:
+        """Number of motors m."""
+        return int(self.command.shape[1])
+
+    def rigid(self, name: str) -> np.ndarray:
+        """A rigid-body state by name (``"z"``, ``"theta"``, ``"p"`` ...)."""
+        try:
+            return self.state[:, RIGID_STATE_NAMES.index(name)]
+        except ValueError:
+            raise ValueError(
+                f"unknown state {name!r}; choose one of {', '.join(RIGID_STATE_NAMES)}"
+            ) from None
+
+    def reference_of(self, channel: str, derivative: int = 0) -> np.ndarray:
+        """Reference of a channel (``"x"`` .. ``"psi"``) or one of its first two derivatives."""
+        if channel not in CHANNELS:
+            raise ValueError(f"unknown channel {channel!r}; choose one of {', '.join(CHANNELS)}")
+        if derivative not in (0, 1, 2):
+            raise ValueError(f"derivative must be 0, 1 or 2, got {derivative}")
+        return self.reference[:, CHANNELS.index(channel), derivative]
+
+    def tracking_error(self, channel: str) -> np.ndarray:
+        """State minus reference for a channel."""
+        return self.rigid(channel) - self.reference_of(channel)
+
+    def save(self, directory: str | os.PathLike) -> tuple[Path, Path]:
+        """Write ``timeseries.npz`` and ``run.json`` into ``directory``, each atomically.
+
+        Returns
+        -------
+        tuple of pathlib.Path
+            Paths of the two files.
+        """
+        directory = Path(directory)
+        arrays = {name: getattr(self, name) for name in _ARRAYS}
+        arrays.update({f"signal:{key}": value for key, value in self.signals.items()})
+        with tempfile.SpooledTemporaryFile() as buffer:
+            np.savez_compressed(buffer, **arrays)
+            buffer.seek(0)
+            npz = atomic_write_bytes(directory / "timeseries.npz", buffer.read())
+        text = json.dumps(self.metadata, indent=2, sort_keys=True, default=_json_default)
+        meta = atomic_write_text(directory / "run.json", text + "\n")
+        return npz, meta
+
+    @classmethod
+    def load(cls, directory: str | os.PathLike) -> SimulationResult:
+        """Read a result written by :meth:`save`."""
+        directory = Path(directory)
+        with np.load(directory / "timeseries.npz") as data:
+            arrays = {name: data[name] for name in _ARRAYS}
+            signals = {key.split(":", 1)[1]: data[key] for key in data.files
+                       if key.startswith("signal:")}
+        meta_path = directory / "run.json"
+        metadata: Mapping[str, Any] = json.loads(meta_path.read_text()) if meta_path.exists() \
+            else {}
+        return cls(**arrays, signals=signals, metadata=dict(metadata))

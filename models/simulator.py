@@ -1,0 +1,345 @@
+"""Closed-loop simulation: a discrete controller with zero-order hold on the nonlinear plant.
+
+Everything that depends on time only (reference, faults, the health the control system is told,
+disturbances, payload and parameter changes, sensor noise) is tabulated on the controller's time
+grid before the loop starts, so the loop itself does only the controller call, the optional
+allocation, and one call of the plant's compiled RK4 step.
+
+Plug-in points are protocols, so that ``models`` does not depend on the layers above it:
+a :class:`Controller` (from ``controllers``) and an optional :class:`Allocator` (from
+``allocation``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from typing import Any, Literal, Protocol
+
+import numpy as np
+from tqdm import tqdm
+
+from .compiled import compile_function
+from .disturbances import DisturbanceSet, ParameterSchedule
+from .fault_information import HealthInformation, PerfectInformation
+from .faults import FaultSchedule
+from .references import CHANNELS, Reference
+from .results import SimulationResult, package_versions
+from .sensors import MeasurementNoise
+from .trim import hover_trim
+from .vehicle import Vehicle
+
+__all__ = [
+    "ALLOCATION_STATUSES",
+    "Allocator",
+    "Controller",
+    "OpenLoop",
+    "SimulationConfig",
+    "simulate",
+]
+
+#: Status strings an allocator may report, stored as their index in ``signals["alloc_status"]``.
+ALLOCATION_STATUSES: tuple[str, ...] = (
+    "optimal", "saturated", "infeasible_demand", "solver_failed", "invalid_input",
+)
+
+#: Tilt beyond which the vehicle counts as lost (the Euler kinematics (2-3) are singular at 90
+#: degrees of pitch); the run stops there and says so in its metadata.
+LOSS_OF_CONTROL_TILT = math.radians(89.0)
+
+
+class Controller(Protocol):
+    """A discrete controller.
+
+    ``output`` is ``"motor"`` if ``step`` returns motor commands, ``"virtual"`` if it returns
+    the virtual control (U_z, U_phi, U_theta, U_psi) for an allocator.
+    """
+
+    output: Literal["motor", "virtual"]
+
+    def reset(self, t0: float, measurement: np.ndarray) -> None:
+        """Start a run."""
+        ...
+
+    def step(
+        self, t: float, measurement: np.ndarray, reference: np.ndarray
+    ) -> tuple[np.ndarray, Mapping[str, Any]]:
+        """One control period: measurement (12,), reference (6, 3) -> command, diagnostics."""
+        ...
+
+
+class Allocator(Protocol):
+    """Maps a demanded virtual control to motor commands (see ``allocation``)."""
+
+    def allocate(self, v_d: np.ndarray, u_prev: np.ndarray | None = None) -> Any:
+        """Return an object with ``u``, ``v`` and ``status``."""
+        ...
+
+    def set_health(self, l_c: np.ndarray) -> None:
+        """Use fault-updated weights for health ``l_c``."""
+        ...
+
+
+@dataclass
+class OpenLoop:
+    """A controller that holds fixed motor commands (no feedback, no compensation)."""
+
+    command: np.ndarray
+    output: Literal["motor", "virtual"] = "motor"
+
+    def reset(self, t0: float, measurement: np.ndarray) -> None:
+        """Nothing to reset."""
+
+    def step(
+        self, t: float, measurement: np.ndarray, reference: np.ndarray
+    ) -> tuple[np.ndarray, Mapping[str, Any]]:
+        """The fixed command."""
+        return np.asarray(self.command, dtype=float), {}
+
+    def describe(self) -> dict:
+        """JSON-able description."""
+        return {"type": "open_loop", "command": np.asarray(self.command).tolist()}
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """Time base of a run.
+
+    Parameters
+    ----------
+    duration
+        Simulated time, s.
+    control_rate
+        Controller rate, Hz (1 kHz by default). The plant integrates with RK4 over each
+        control period, in ``substeps`` sub-steps, with the command held.
+    substeps
+        RK4 sub-steps per control period.
+    compiled
+        Run the plant step as compiled generated C (the default); False uses CasADi's virtual
+        machine, for checking.
+    progress
+        Show a progress bar.
+    """
+
+    duration: float
+    control_rate: float = 1000.0
+    substeps: int = 1
+    compiled: bool = True
+    progress: bool = False
+
+    def __post_init__(self) -> None:
+        if not math.isfinite(self.duration) or self.duration <= 0:
+            raise ValueError(f"duration must be positive and finite, got {self.duration}")
+        if not math.isfinite(self.control_rate) or self.control_rate <= 0:
+            raise ValueError(f"control_rate must be positive, got {self.control_rate}")
+        if self.substeps < 1:
+            raise ValueError(f"substeps must be >= 1, got {self.substeps}")
+
+    @property
+    def dt(self) -> float:
+        """Control period, s."""
+        return 1.0 / self.control_rate
+
+    @property
+    def n_steps(self) -> int:
+        """Number of control periods."""
+        return round(self.duration * self.control_rate)
+
+    def time_grid(self) -> np.ndarray:
+        """Sample times t_k = k dt."""
+        return np.arange(self.n_steps) * self.dt
+
+
+def _plant_step(vehicle: Vehicle, config: SimulationConfig):
+    key = ("plant_step", config.substeps, config.compiled)
+    cache = vehicle._cache
+    if key not in cache:
+        fn = vehicle.step(config.substeps)
+        cache[key] = compile_function(fn) if config.compiled else fn
+    return cache[key]
+
+
+def _describe(obj: Any) -> Any:
+    if obj is None:
+        return None
+    for method in ("describe", "to_dict"):
+        if hasattr(obj, method):
+            return getattr(obj, method)()
+    return type(obj).__name__
+
+
+def simulate(
+    vehicle: Vehicle,
+    controller: Controller,
+    config: SimulationConfig,
+    *,
+    reference: Reference | None = None,
+    allocator: Allocator | None = None,
+    faults: FaultSchedule | None = None,
+    information: HealthInformation | None = None,
+    disturbances: DisturbanceSet | None = None,
+    parameters: ParameterSchedule | None = None,
+    noise: MeasurementNoise | None = None,
+    initial_state: np.ndarray | None = None,
+    metadata: Mapping[str, Any] | None = None,
+) -> SimulationResult:
+    """Run one closed loop and record every signal a study needs.
+
+    Parameters
+    ----------
+    vehicle
+        The plant.
+    controller
+        Discrete controller; its ``output`` decides whether an allocator is needed.
+    config
+        Duration, rate and integration settings.
+    reference
+        Reference generator (all channels zero if None).
+    allocator
+        Required when ``controller.output == "virtual"``.
+    faults
+        Actuator fault schedule (healthy if None).
+    information
+        What the allocator and controller (if it has ``set_health``) are told about health;
+        :class:`~models.fault_information.PerfectInformation` by default.
+    disturbances
+        External forces and torques.
+    parameters
+        True mass and inertia over time (payload events, uncertainty); nominal if None.
+    noise
+        Measurement noise on the 12 rigid-body states.
+    initial_state
+        Full initial state; hover trim at the reference's initial position if None.
+    metadata
+        Extra JSON-able entries for the result's metadata (scenario names, seeds).
+
+    Returns
+    -------
+    SimulationResult
+        Truncated at loss of control (tilt beyond 89 degrees or a non-finite state), with
+        ``metadata["completed"]`` False and ``metadata["lost_control_at"]`` set.
+    """
+    m = vehicle.n_motors
+    if controller.output == "virtual" and allocator is None:
+        raise ValueError("the controller outputs a virtual control: give an allocator")
+    if controller.output not in ("motor", "virtual"):
+        raise ValueError(f"controller.output must be 'motor' or 'virtual', got "
+                         f"{controller.output!r}")
+    faults = faults if faults is not None else FaultSchedule([], m)
+    if faults.n_motors != m:
+        raise ValueError(f"fault schedule is for {faults.n_motors} motors, vehicle has {m}")
+    information = information if information is not None else PerfectInformation()
+    reference = reference if reference is not None else Reference()
+    t = config.time_grid()
+    n = t.size
+    dt = config.dt
+
+    # Everything that depends on time only, tabulated once.
+    ref = reference.sample(t)
+    health = faults.health(t)
+    stuck_mask, stuck_value = faults.stuck(t)
+    any_stuck = stuck_mask.any(axis=1)
+    reported = information.report(t, health)
+    report_changes = np.concatenate([[True], np.any(np.diff(reported, axis=0) != 0, axis=1)])
+    theta = (parameters.sample(t) if parameters is not None
+             else np.broadcast_to(vehicle.nominal_uncertain, (n, 4)).copy())
+    dist = (disturbances.sample(t, theta[0, 1:4]) if disturbances is not None
+            else np.zeros((n, 6)))
+    meas_noise = noise.sample(n) if noise is not None else np.zeros((n, 12))
+
+    if initial_state is None:
+        start = tuple(ref[0, CHANNELS.index(c), 0] for c in ("x", "y", "z"))
+        x = hover_trim(vehicle, position=start, yaw=ref[0, CHANNELS.index("psi"), 0],
+                       uncertain=theta[0]).state
+    else:
+        x = np.asarray(initial_state, dtype=float).copy()
+        if x.shape != (vehicle.n_states,):
+            raise ValueError(f"initial_state needs {vehicle.n_states} values, got {x.size}")
+    u_prev = x[12:].copy()
+
+    states = np.empty((n, vehicle.n_states))
+    commands = np.empty((n, m))
+    applied = np.empty((n, m))
+    invalid = np.zeros(n, dtype=bool)
+    signals: dict[str, np.ndarray] = {}
+    if allocator is not None:
+        signals["v_demand"] = np.zeros((n, 4))
+        signals["v_allocated"] = np.zeros((n, 4))
+        signals["alloc_status"] = np.zeros(n, dtype=np.int8)
+
+    step = _plant_step(vehicle, config)
+    tells_controller = hasattr(controller, "set_health")
+    controller.reset(float(t[0]), x[:12] + meas_noise[0])
+    completed, lost_at = True, None
+    bar = tqdm(total=n, disable=not config.progress, desc="simulate", unit="step",
+               mininterval=0.5)
+    k = 0
+    for k in range(n):
+        states[k] = x
+        if report_changes[k]:
+            if allocator is not None:
+                allocator.set_health(reported[k])
+            if tells_controller:
+                controller.set_health(reported[k])
+        command, diagnostics = controller.step(float(t[k]), x[:12] + meas_noise[k], ref[k])
+        if allocator is not None:
+            signals["v_demand"][k] = command
+            res = allocator.allocate(command, u_prev)
+            command = res.u
+            signals["v_allocated"][k] = res.v
+            signals["alloc_status"][k] = ALLOCATION_STATUSES.index(res.status)
+        command = np.asarray(command, dtype=float)
+        if command.shape != (m,) or not np.all(np.isfinite(command)):
+            # Inside the loop a bad command is flagged and the previous one held.
+            invalid[k] = True
+            command = u_prev
+        commands[k] = command
+        u_apply = np.where(stuck_mask[k], stuck_value[k], command) if any_stuck[k] else command
+        applied[k] = u_apply
+        for key, value in diagnostics.items():
+            if key not in signals:
+                value = np.asarray(value, dtype=float)
+                signals[key] = np.full((n, *value.shape), np.nan)
+            signals[key][k] = value
+        x = np.asarray(step(x, u_apply, health[k], dist[k], theta[k], dt)).reshape(-1)
+        u_prev = command
+        if not (np.all(np.isfinite(x)) and abs(x[6]) < LOSS_OF_CONTROL_TILT
+                and abs(x[7]) < LOSS_OF_CONTROL_TILT):
+            completed, lost_at = False, float(t[k] + dt)
+            break
+        if k % 1000 == 999:
+            bar.update(1000)
+    bar.update(n - bar.n)
+    bar.close()
+    end = n if completed else k + 1
+
+    # Virtual control the motors really produced: true effectiveness and health, lagged state.
+    b = vehicle.effectiveness
+    signals["nu_achieved"] = np.einsum("ij,nj->ni", b, health[:end] * states[:end, 12:])
+    for key in list(signals):
+        signals[key] = signals[key][:end]
+
+    meta: dict[str, Any] = {
+        "vehicle": vehicle.describe(),
+        "config": asdict(config),
+        "controller": _describe(controller),
+        "allocator": _describe(allocator),
+        "faults": faults.to_dict(),
+        "information": information.to_dict(),
+        "disturbances": _describe(disturbances),
+        "parameters": _describe(parameters),
+        "noise": _describe(noise),
+        "reference": _describe(reference),
+        "allocation_statuses": list(ALLOCATION_STATUSES),
+        "completed": completed,
+        "lost_control_at": lost_at,
+        "versions": package_versions(),
+    }
+    meta.update(metadata or {})
+    return SimulationResult(
+        t=t[:end], state=states[:end], command=commands[:end], applied=applied[:end],
+        health=health[:end], reported_health=reported[:end], reference=ref[:end],
+        disturbance=dist[:end], uncertain=theta[:end], invalid_command=invalid[:end],
+        signals=signals, metadata=meta,
+    )
