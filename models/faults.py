@@ -22,13 +22,14 @@ health of that motor still scales the frozen command.
 
 from __future__ import annotations
 
-import math
 import operator
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import MISSING, asdict, dataclass, fields
 from typing import Any, ClassVar, Literal, TypeAlias
 
 import numpy as np
+
+from .validation import finite, fraction, motor_number, positive, time_grid, time_window
 
 __all__ = [
     "Failure",
@@ -48,53 +49,8 @@ _PROFILES: tuple[str, ...] = ("abrupt", "incipient", "ramp")
 
 
 # --------------------------------------------------------------------------------------------
-# validation helpers
+# helpers
 # --------------------------------------------------------------------------------------------
-
-
-def _finite(name: str, value: Any) -> float:
-    """Return ``value`` as a float, raising ``ValueError`` if it is not a finite real."""
-    if isinstance(value, bool):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {value!r}") from None
-    if not math.isfinite(number):
-        raise ValueError(f"{name} is not finite ({number})")
-    return number
-
-
-def _motor_number(value: Any) -> int:
-    """Return a 1-based motor number, raising ``ValueError`` if it is not an integer >= 1."""
-    if isinstance(value, bool):
-        raise ValueError(f"motor must be an integer, got {value!r}")
-    try:
-        motor = operator.index(value)
-    except TypeError:
-        raise ValueError(f"motor must be an integer, got {value!r}") from None
-    if motor < 1:
-        raise ValueError(f"motor {motor} out of range: motors are numbered from 1")
-    return motor
-
-
-def _fraction(name: str, value: Any) -> float:
-    number = _finite(name, value)
-    if not 0.0 <= number <= 1.0:
-        raise ValueError(f"{name} {number:g} outside [0, 1]")
-    return number
-
-
-def _window(start: Any, end: Any) -> tuple[float, float | None]:
-    start_f = _finite("start", start)
-    if start_f < 0.0:
-        raise ValueError(f"start {start_f:g} is negative")
-    if end is None:
-        return start_f, None
-    end_f = _finite("end", end)
-    if end_f <= start_f:
-        raise ValueError(f"end {end_f:g} before start {start_f:g}")
-    return start_f, end_f
 
 
 def _active(t: np.ndarray, start: float, end: float | None) -> np.ndarray:
@@ -109,17 +65,8 @@ def _as_time(t: Any) -> np.ndarray:
     return np.asarray(t, dtype=float)
 
 
-def _as_time_grid(t: Any) -> np.ndarray:
-    grid = np.asarray(t, dtype=float)
-    if grid.ndim != 1:
-        raise ValueError(f"t must be a 1-D time grid, got shape {grid.shape}")
-    if not np.all(np.isfinite(grid)):
-        raise ValueError("t contains non-finite times")
-    return grid
-
-
-def _percent(fraction: float) -> str:
-    return f"{100.0 * fraction:g} %"
+def _percent(share: float) -> str:
+    return f"{100.0 * share:g} %"
 
 
 # --------------------------------------------------------------------------------------------
@@ -127,8 +74,27 @@ def _percent(fraction: float) -> str:
 # --------------------------------------------------------------------------------------------
 
 
+class _FaultSpec:
+    """Behaviour shared by the fault dataclasses (all of them have motor, start and end)."""
+
+    kind: ClassVar[str]
+    motor: int
+    start: float
+    end: float | None
+
+    def _set_window(self) -> None:
+        """Validate ``[start, end)`` (``start >= 0``) and store it as floats."""
+        start, end = time_window(self.start, self.end, allow_negative_start=False)
+        object.__setattr__(self, "start", start)
+        object.__setattr__(self, "end", end)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able dictionary with a ``"type"`` key; inverse of :func:`fault_from_dict`."""
+        return {"type": self.kind, **asdict(self)}
+
+
 @dataclass(frozen=True)
-class LossOfEffectiveness:
+class LossOfEffectiveness(_FaultSpec):
     """Partial loss of control effectiveness of one motor, (2-23) and (5-26).
 
     Parameters
@@ -168,29 +134,21 @@ class LossOfEffectiveness:
     kind: ClassVar[str] = "loe"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "motor", _motor_number(self.motor))
-        object.__setattr__(self, "loss", _fraction("loss", self.loss))
-        start, end = _window(self.start, self.end)
-        object.__setattr__(self, "start", start)
-        object.__setattr__(self, "end", end)
+        object.__setattr__(self, "motor", motor_number(self.motor))
+        object.__setattr__(self, "loss", fraction("loss", self.loss))
+        self._set_window()
         if self.profile not in _PROFILES:
             raise ValueError(f"profile {self.profile!r} unknown (valid: {', '.join(_PROFILES)})")
         if self.profile == "incipient":
             if self.rate is None:
                 raise ValueError("incipient profile needs a positive rate (alpha of (5-26))")
-            rate = _finite("rate", self.rate)
-            if rate <= 0.0:
-                raise ValueError(f"rate {rate:g} must be positive")
-            object.__setattr__(self, "rate", rate)
+            object.__setattr__(self, "rate", positive("rate", self.rate))
         elif self.rate is not None:
             raise ValueError(f"rate is only used by the incipient profile, not {self.profile!r}")
         if self.profile == "ramp":
             if self.ramp_time is None:
                 raise ValueError("ramp profile needs a positive ramp_time")
-            ramp_time = _finite("ramp_time", self.ramp_time)
-            if ramp_time <= 0.0:
-                raise ValueError(f"ramp_time {ramp_time:g} must be positive")
-            object.__setattr__(self, "ramp_time", ramp_time)
+            object.__setattr__(self, "ramp_time", positive("ramp_time", self.ramp_time))
         elif self.ramp_time is not None:
             raise ValueError(f"ramp_time is only used by the ramp profile, not {self.profile!r}")
 
@@ -222,13 +180,9 @@ class LossOfEffectiveness:
             )
         return f"motor {self.motor}: {_percent(self.loss)} loss"
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-able dictionary with a ``"type"`` key; inverse of :func:`fault_from_dict`."""
-        return {"type": self.kind, **asdict(self)}
-
 
 @dataclass(frozen=True)
-class Failure:
+class Failure(_FaultSpec):
     """Complete failure of one motor (loss 1, abrupt): ``l_c = 0`` in ``[start, end)``.
 
     Parameters
@@ -248,10 +202,8 @@ class Failure:
     kind: ClassVar[str] = "fail"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "motor", _motor_number(self.motor))
-        start, end = _window(self.start, self.end)
-        object.__setattr__(self, "start", start)
-        object.__setattr__(self, "end", end)
+        object.__setattr__(self, "motor", motor_number(self.motor))
+        self._set_window()
 
     @property
     def loss(self) -> float:
@@ -267,13 +219,9 @@ class Failure:
         """One-line human-readable description of the onset."""
         return f"motor {self.motor}: complete failure"
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-able dictionary with a ``"type"`` key; inverse of :func:`fault_from_dict`."""
-        return {"type": self.kind, **asdict(self)}
-
 
 @dataclass(frozen=True)
-class Intermittent:
+class Intermittent(_FaultSpec):
     """A loss of effectiveness that comes and goes periodically.
 
     Between ``start`` and ``end`` the loss ``loss`` is present during the first
@@ -303,18 +251,13 @@ class Intermittent:
     kind: ClassVar[str] = "intermittent"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "motor", _motor_number(self.motor))
-        object.__setattr__(self, "loss", _fraction("loss", self.loss))
+        object.__setattr__(self, "motor", motor_number(self.motor))
+        object.__setattr__(self, "loss", fraction("loss", self.loss))
         if self.end is None:
             raise ValueError("end is required for an intermittent fault")
-        start, end = _window(self.start, self.end)
-        object.__setattr__(self, "start", start)
-        object.__setattr__(self, "end", end)
-        period = _finite("period", self.period)
-        if period <= 0.0:
-            raise ValueError(f"period {period:g} must be positive")
-        object.__setattr__(self, "period", period)
-        duty = _finite("duty", self.duty)
+        self._set_window()
+        object.__setattr__(self, "period", positive("period", self.period))
+        duty = finite("duty", self.duty)
         if not 0.0 < duty <= 1.0:
             raise ValueError(f"duty {duty:g} outside (0, 1]")
         object.__setattr__(self, "duty", duty)
@@ -333,13 +276,9 @@ class Intermittent:
             f"(period {self.period:g} s, duty {self.duty:g})"
         )
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-able dictionary with a ``"type"`` key; inverse of :func:`fault_from_dict`."""
-        return {"type": self.kind, **asdict(self)}
-
 
 @dataclass(frozen=True)
-class StuckAt:
+class StuckAt(_FaultSpec):
     """Lock-in-place fault: the motor's normalised command is frozen at ``value``.
 
     Beyond the thesis. It does not change the health ``l_c`` (its :meth:`loss_at` is zero);
@@ -365,11 +304,9 @@ class StuckAt:
     kind: ClassVar[str] = "stuck"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "motor", _motor_number(self.motor))
-        object.__setattr__(self, "value", _fraction("value", self.value))
-        start, end = _window(self.start, self.end)
-        object.__setattr__(self, "start", start)
-        object.__setattr__(self, "end", end)
+        object.__setattr__(self, "motor", motor_number(self.motor))
+        object.__setattr__(self, "value", fraction("value", self.value))
+        self._set_window()
 
     def loss_at(self, t: np.ndarray) -> np.ndarray:
         """Zero loss (same shape as ``t``): a stuck motor keeps its effectiveness."""
@@ -382,10 +319,6 @@ class StuckAt:
     def describe(self) -> str:
         """One-line human-readable description of the onset."""
         return f"motor {self.motor}: stuck at command {self.value:g}"
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-able dictionary with a ``"type"`` key; inverse of :func:`fault_from_dict`."""
-        return {"type": self.kind, **asdict(self)}
 
 
 Fault: TypeAlias = LossOfEffectiveness | Failure | Intermittent | StuckAt
@@ -493,7 +426,7 @@ class FaultSchedule:
         numpy.ndarray
             Shape (N, n_motors), values in [0, 1]; ``prod_k (1 - loss_k(t))`` per motor.
         """
-        grid = _as_time_grid(t)
+        grid = time_grid(t)
         health = np.ones((grid.size, self.n_motors))
         for fault in self.faults:
             health[:, fault.motor - 1] *= 1.0 - fault.loss_at(grid)
@@ -519,7 +452,7 @@ class FaultSchedule:
             Shape (N, n_motors): the frozen normalised command where ``mask`` is True, 0
             elsewhere. Where stuck faults overlap on one motor the last declared one wins.
         """
-        grid = _as_time_grid(t)
+        grid = time_grid(t)
         mask = np.zeros((grid.size, self.n_motors), dtype=bool)
         values = np.zeros((grid.size, self.n_motors))
         for fault in self.faults:

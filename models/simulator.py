@@ -20,7 +20,7 @@ from typing import Any, Literal, Protocol
 import numpy as np
 from tqdm import tqdm
 
-from .compiled import compile_function
+from .compiled import VirtualMachineFunction, compile_function
 from .disturbances import DisturbanceSet, ParameterSchedule
 from .fault_information import HealthInformation, PerfectInformation
 from .faults import FaultSchedule
@@ -156,7 +156,7 @@ def _plant_step(vehicle: Vehicle, config: SimulationConfig):
     cache = vehicle._cache
     if key not in cache:
         fn = vehicle.step(config.substeps)
-        cache[key] = compile_function(fn) if config.compiled else fn
+        cache[key] = compile_function(fn) if config.compiled else VirtualMachineFunction(fn)
     return cache[key]
 
 
@@ -268,7 +268,11 @@ def simulate(
         signals["v_allocated"] = np.zeros((n, 4))
         signals["alloc_status"] = np.zeros(n, dtype=np.int8)
 
-    step = _plant_step(vehicle, config)
+    # The plant step's flat input is [x, u, l_c, d, theta, dt]; the time-only part is tabulated.
+    plant = _plant_step(vehicle, config)
+    nx = vehicle.n_states
+    held = np.column_stack([health, dist, theta, np.full(n, dt)])
+    flat_in = np.empty(nx + m + held.shape[1])
     tells_controller = hasattr(controller, "set_health")
     controller.reset(float(t[0]), x[:12] + meas_noise[0])
     completed, lost_at = True, None
@@ -290,7 +294,7 @@ def simulate(
             signals["v_allocated"][k] = res.v
             signals["alloc_status"][k] = ALLOCATION_STATUSES.index(res.status)
         command = np.asarray(command, dtype=float)
-        if command.shape != (m,) or not np.all(np.isfinite(command)):
+        if command.shape != (m,) or not math.isfinite(command.sum()):
             # Inside the loop a bad command is flagged and the previous one held.
             invalid[k] = True
             command = u_prev
@@ -302,9 +306,13 @@ def simulate(
                 value = np.asarray(value, dtype=float)
                 signals[key] = np.full((n, *value.shape), np.nan)
             signals[key][k] = value
-        x = np.asarray(step(x, u_apply, health[k], dist[k], theta[k], dt)).reshape(-1)
+        flat_in[:nx] = x
+        flat_in[nx:nx + m] = u_apply
+        flat_in[nx + m:] = held[k]
+        x = plant.call_flat(flat_in).copy()
         u_prev = command
-        if not (np.all(np.isfinite(x)) and abs(x[6]) < LOSS_OF_CONTROL_TILT
+        # A NaN or inf anywhere in the state makes the sum non-finite.
+        if not (math.isfinite(x.sum()) and abs(x[6]) < LOSS_OF_CONTROL_TILT
                 and abs(x[7]) < LOSS_OF_CONTROL_TILT):
             completed, lost_at = False, float(t[k] + dt)
             break

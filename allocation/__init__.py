@@ -1,0 +1,1 @@
+"""allocation layer of rotorftc (see README). Filled by later issues."""

@@ -1,0 +1,1 @@
+"""controllers layer of rotorftc (see README). Filled by later issues."""

@@ -1,0 +1,62 @@
+"""Command line of rotorftc: ``rotorftc demo`` and ``rotorftc study list|run``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from .registry import STUDIES, get_study
+
+__all__ = ["main"]
+
+#: The headline study that ``rotorftc demo`` (and ``make demo``) runs.
+DEMO_STUDIES = ("open-loop-faults",)
+
+
+def _run_and_report(names: Sequence[str], out: Path, quick: bool) -> None:
+    for name in names:
+        written = get_study(name).runner(out, quick)
+        for path in written:
+            if path.name == "metrics.md":
+                print(f"\n## {name}\n")
+                print(path.read_text())
+        figures = [p for p in written if p.suffix == ".png"]
+        print("figures:")
+        for path in figures:
+            print(f"  {path}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``rotorftc`` console script."""
+    parser = argparse.ArgumentParser(prog="rotorftc", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    demo = sub.add_parser("demo", help="run the headline study and print its tables")
+    demo.add_argument("--out", type=Path, default=Path("results"))
+    study = sub.add_parser("study", help="list or run studies")
+    study_sub = study.add_subparsers(dest="action", required=True)
+    study_sub.add_parser("list", help="list the studies")
+    run = study_sub.add_parser("run", help="run one study")
+    run.add_argument("name")
+    run.add_argument("--out", type=Path, default=Path("results"))
+    run.add_argument("--quick", action="store_true", help="shortened run (for checks)")
+    args = parser.parse_args(argv)
+
+    if args.command == "demo":
+        _run_and_report(DEMO_STUDIES, args.out, quick=False)
+        return 0
+    if args.action == "list":
+        for study_ in STUDIES.values():
+            print(f"{study_.name}\n    {study_.description}")
+        return 0
+    try:
+        _run_and_report([args.name], args.out, args.quick)
+    except ValueError as exc:
+        print(f"rotorftc: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

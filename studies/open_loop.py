@@ -1,0 +1,86 @@
+"""Study ``open-loop-faults``: what an uncompensated actuator fault does to a trimmed vehicle.
+
+Each vehicle is trimmed at hover and held at the trim command with no feedback, once healthy and
+once with a 50 % loss of effectiveness on motor 1 from 1 s. The healthy run must stay at the trim
+to round-off; the faulty one shows how fast the plant departs, which is the time scale any
+fault-tolerant scheme has to beat.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from tqdm import tqdm
+
+from models.faults import FaultSchedule, LossOfEffectiveness
+from models.results import SimulationResult
+from models.simulator import OpenLoop, SimulationConfig, simulate
+from models.trim import hover_trim
+from models.vehicle import Vehicle, coaxial_octorotor_vehicle, qball_x4
+
+from .output import save_figure, write_table
+
+__all__ = ["run_open_loop_faults"]
+
+FAULT_TIME = 1.0
+HOVER_HEIGHT = 1.0
+
+
+def _run(vehicle: Vehicle, faulty: bool, duration: float) -> SimulationResult:
+    trim = hover_trim(vehicle, position=(0.0, 0.0, HOVER_HEIGHT))
+    faults = [LossOfEffectiveness(motor=1, loss=0.5, start=FAULT_TIME)] if faulty else []
+    return simulate(
+        vehicle, OpenLoop(trim.command), SimulationConfig(duration=duration),
+        initial_state=trim.state, faults=FaultSchedule(faults, vehicle.n_motors),
+        metadata={"study": "open-loop-faults", "fault": "motor 1: 50 % loss" if faulty else
+                  "none"},
+    )
+
+
+def _metrics(vehicle: Vehicle, fault: str, result: SimulationResult) -> dict:
+    trim = hover_trim(vehicle, position=(0.0, 0.0, HOVER_HEIGHT))
+    tilt = np.degrees(np.max(np.abs(result.state[:, 6:8])))
+    return {
+        "vehicle": vehicle.name,
+        "fault": fault,
+        "completed": result.metadata["completed"],
+        "lost_control_at_s": result.metadata["lost_control_at"],
+        "max_tilt_deg": float(tilt),
+        "max_state_deviation": float(np.max(np.abs(result.state[:, :12] - trim.state[:12]))),
+        "final_z_m": float(result.rigid("z")[-1]),
+    }
+
+
+def run_open_loop_faults(out_dir: Path, quick: bool = False) -> list[Path]:
+    """Run the study into ``out_dir/open-loop-faults``; return the files written."""
+    out = Path(out_dir) / "open-loop-faults"
+    duration = 2.0 if quick else 5.0
+    vehicles = (qball_x4(), coaxial_octorotor_vehicle())
+    rows, written = [], []
+    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
+    cases = [(v, faulty) for v in vehicles for faulty in (False, True)]
+    for vehicle, faulty in tqdm(cases, desc="open-loop-faults", unit="run"):
+        label = "motor 1: 50 % loss" if faulty else "none"
+        result = _run(vehicle, faulty, duration)
+        rows.append(_metrics(vehicle, label, result))
+        written += list(result.save(out / f"{vehicle.name}-{'fault' if faulty else 'healthy'}"))
+        axes[0].plot(result.t, np.degrees(result.rigid("theta")), label=f"{vehicle.name}, {label}")
+        axes[1].plot(result.t, result.rigid("z"), label=f"{vehicle.name}, {label}")
+    for ax in axes:
+        ax.axvline(FAULT_TIME, color="k", lw=0.8, ls=":")
+        ax.grid(True, alpha=0.3)
+    axes[0].set_ylabel("pitch theta (deg)")
+    axes[1].set_ylabel("height z (m)")
+    axes[1].set_xlabel("time (s)")
+    axes[0].legend(fontsize=8)
+    axes[0].set_title("Open-loop hover trim, fault on motor 1 at 1 s (no compensation)")
+    fig.tight_layout()
+    written.append(save_figure(fig, out / "open_loop_faults.png"))
+    plt.close(fig)
+    written += write_table(rows, out, "metrics")
+    return written

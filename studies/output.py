@@ -1,0 +1,59 @@
+"""Atomic writing of study outputs: tables (CSV and Markdown) and figures."""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from models.results import atomic_write_text
+
+__all__ = ["format_markdown_table", "save_figure", "write_table"]
+
+
+def _cell(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return "" if value is None else str(value)
+
+
+def format_markdown_table(rows: Sequence[Mapping[str, Any]]) -> str:
+    """A Markdown table with one column per key of the first row."""
+    if not rows:
+        return "(no rows)\n"
+    keys = list(rows[0])
+    lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+    lines += ["| " + " | ".join(_cell(row.get(k)) for k in keys) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def write_table(rows: Sequence[Mapping[str, Any]], directory: Path, stem: str) -> list[Path]:
+    """Write ``stem.csv`` and ``stem.md`` atomically; return their paths."""
+    buffer = io.StringIO()
+    if rows:
+        writer = csv.DictWriter(buffer, fieldnames=list(rows[0]), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows({k: _cell(v) if isinstance(v, float) else v for k, v in row.items()}
+                         for row in rows)
+    return [
+        atomic_write_text(directory / f"{stem}.csv", buffer.getvalue()),
+        atomic_write_text(directory / f"{stem}.md", format_markdown_table(rows)),
+    ]
+
+
+def save_figure(fig: Any, path: Path) -> Path:
+    """Save a matplotlib figure as PNG through a temporary file and a rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=120, format="png")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path

@@ -1,0 +1,46 @@
+"""The named studies that ``rotorftc study`` and :func:`studies.run` know."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType
+
+from .open_loop import run_open_loop_faults
+
+__all__ = ["STUDIES", "Study", "get_study"]
+
+
+@dataclass(frozen=True)
+class Study:
+    """A reproducible study: a name, what it shows, and the function that runs it.
+
+    ``runner(out_dir, quick)`` writes its results into ``out_dir`` and returns the paths of the
+    files it wrote; ``quick`` shortens it for tests.
+    """
+
+    name: str
+    description: str
+    runner: Callable[[Path, bool], list[Path]]
+
+
+STUDIES: Mapping[str, Study] = MappingProxyType({
+    study.name: study
+    for study in (
+        Study(
+            "open-loop-faults",
+            "Qball-X4 and coaxial octorotor held at hover trim with no feedback, with and "
+            "without a 50 % loss on motor 1: what an uncompensated fault does to the plant.",
+            run_open_loop_faults,
+        ),
+    )
+})
+
+
+def get_study(name: str) -> Study:
+    """The study called ``name``; ValueError listing the known ones otherwise."""
+    try:
+        return STUDIES[name]
+    except KeyError:
+        raise ValueError(f"unknown study {name!r}; known: {', '.join(STUDIES)}") from None
