@@ -22,12 +22,13 @@ pick-ups and drops.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal, Protocol, TypeAlias
 
 import numpy as np
+
+from .validation import finite, positive, positive_triple, time_grid, time_window, triple
 
 __all__ = [
     "Disturbance",
@@ -65,38 +66,6 @@ class Disturbance(Protocol):
 # --------------------------------------------------------------------------------------------
 
 
-def _finite(name: str, value: Any) -> float:
-    if isinstance(value, bool):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {value!r}") from None
-    if not math.isfinite(number):
-        raise ValueError(f"{name} is not finite ({number})")
-    return number
-
-
-def _triple(name: str, value: Any) -> tuple[float, float, float]:
-    try:
-        items = tuple(value)
-    except TypeError:
-        raise ValueError(f"{name} must have 3 components, got {value!r}") from None
-    if len(items) != 3:
-        raise ValueError(f"{name} must have 3 components, got {len(items)}")
-    x, y, z = (_finite(f"{name}[{i}]", item) for i, item in enumerate(items))
-    return x, y, z
-
-
-def _time_grid(t: Any) -> np.ndarray:
-    grid = np.asarray(t, dtype=float)
-    if grid.ndim != 1:
-        raise ValueError(f"t must be a 1-D time grid, got shape {grid.shape}")
-    if not np.all(np.isfinite(grid)):
-        raise ValueError("t contains non-finite times")
-    return grid
-
-
 def _inertia_vector(inertia: Any) -> np.ndarray:
     vector = np.asarray(inertia, dtype=float)
     if vector.shape != (3,):
@@ -104,16 +73,6 @@ def _inertia_vector(inertia: Any) -> np.ndarray:
     if not np.all(np.isfinite(vector) & (vector > 0.0)):
         raise ValueError(f"inertia must be positive and finite, got {vector.tolist()}")
     return vector
-
-
-def _window(start: Any, end: Any) -> tuple[float, float | None]:
-    start_f = _finite("start", start)
-    if end is None:
-        return start_f, None
-    end_f = _finite("end", end)
-    if end_f <= start_f:
-        raise ValueError(f"end {end_f:g} before start {start_f:g}")
-    return start_f, end_f
 
 
 # --------------------------------------------------------------------------------------------
@@ -156,13 +115,13 @@ class Wind:
 
     def __post_init__(self) -> None:
         for name in ("w0", "amplitude", "frequency", "phase", "drag"):
-            object.__setattr__(self, name, _triple(name, getattr(self, name)))
+            object.__setattr__(self, name, triple(name, getattr(self, name)))
         if min(self.drag) < 0.0:
             raise ValueError(f"drag must be non-negative, got {self.drag}")
 
     def velocity(self, t: np.ndarray) -> np.ndarray:
         """Wind velocity ``W(t)`` of (2-24) in m/s, shape (N, 3)."""
-        grid = _time_grid(t)[:, None]
+        grid = time_grid(t)[:, None]
         gust = np.asarray(self.amplitude) * np.sin(
             np.asarray(self.frequency) * grid + np.asarray(self.phase)
         )
@@ -217,8 +176,8 @@ class StepDisturbance:
     def __post_init__(self) -> None:
         if self.channel not in _CHANNELS:
             raise ValueError(f"channel {self.channel!r} unknown (valid: {', '.join(_CHANNELS)})")
-        object.__setattr__(self, "magnitude", _finite("magnitude", self.magnitude))
-        start, end = _window(self.start, self.end)
+        object.__setattr__(self, "magnitude", finite("magnitude", self.magnitude))
+        start, end = time_window(self.start, self.end)
         object.__setattr__(self, "start", start)
         object.__setattr__(self, "end", end)
         is_force = self.channel in _FORCE_CHANNELS
@@ -237,7 +196,7 @@ class StepDisturbance:
 
     def sample(self, t: np.ndarray, inertia: np.ndarray) -> np.ndarray:
         """Disturbance table, shape (N, 6), nonzero only in column :attr:`index`."""
-        grid = _time_grid(t)
+        grid = time_grid(t)
         active = grid >= self.start
         if self.end is not None:
             active &= grid < self.end
@@ -275,7 +234,7 @@ class DisturbanceSet:
 
     def sample(self, t: np.ndarray, inertia: np.ndarray) -> np.ndarray:
         """Sum of the items' tables, shape (N, 6)."""
-        total = np.zeros((_time_grid(t).size, 6))
+        total = np.zeros((time_grid(t).size, 6))
         for item in self.items:
             total += item.sample(t, inertia)
         return total
@@ -309,8 +268,8 @@ class PayloadEvent:
     mass: float
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "time", _finite("time", self.time))
-        object.__setattr__(self, "mass", _finite("mass", self.mass))
+        object.__setattr__(self, "time", finite("time", self.time))
+        object.__setattr__(self, "mass", finite("mass", self.mass))
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able description with a ``"type"`` key."""
@@ -335,14 +294,10 @@ class ParametricUncertainty:
     inertia_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
 
     def __post_init__(self) -> None:
-        mass_scale = _finite("mass_scale", self.mass_scale)
-        if mass_scale <= 0.0:
-            raise ValueError(f"mass_scale {mass_scale:g} must be positive")
-        inertia_scale = _triple("inertia_scale", self.inertia_scale)
-        if min(inertia_scale) <= 0.0:
-            raise ValueError(f"inertia_scale must be positive, got {inertia_scale}")
-        object.__setattr__(self, "mass_scale", mass_scale)
-        object.__setattr__(self, "inertia_scale", inertia_scale)
+        object.__setattr__(self, "mass_scale", positive("mass_scale", self.mass_scale))
+        object.__setattr__(
+            self, "inertia_scale", positive_triple("inertia_scale", self.inertia_scale)
+        )
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able description with a ``"type"`` key."""
@@ -385,12 +340,8 @@ class ParameterSchedule:
     uncertainty: ParametricUncertainty | None = None
 
     def __post_init__(self) -> None:
-        mass = _finite("nominal_mass", self.nominal_mass)
-        if mass <= 0.0:
-            raise ValueError(f"nominal_mass {mass:g} must be positive")
-        inertia = _triple("nominal_inertia", self.nominal_inertia)
-        if min(inertia) <= 0.0:
-            raise ValueError(f"nominal_inertia must be positive, got {inertia}")
+        mass = positive("nominal_mass", self.nominal_mass)
+        inertia = positive_triple("nominal_inertia", self.nominal_inertia)
         events = tuple(self.events)
         for event in events:
             if not isinstance(event, PayloadEvent):
@@ -418,7 +369,7 @@ class ParameterSchedule:
 
     def mass(self, t: np.ndarray) -> np.ndarray:
         """True mass in kg over a time grid, shape (N,)."""
-        grid = _time_grid(t)
+        grid = time_grid(t)
         mass = np.full(grid.size, self._base_mass)
         for event in self.events:
             mass += np.where(grid >= event.time, event.mass, 0.0)

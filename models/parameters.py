@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .validation import require_non_negative, require_positive
+
 __all__ = [
     "ActuatorParams",
     "RigidBodyParams",
@@ -19,16 +21,6 @@ __all__ = [
     "qball_x4_actuators",
     "qball_x4_rigid_body",
 ]
-
-
-def _require_positive(name: str, value: float) -> None:
-    if not math.isfinite(value) or value <= 0.0:
-        raise ValueError(f"{name} must be positive and finite, got {value!r}")
-
-
-def _require_non_negative(name: str, value: float) -> None:
-    if not math.isfinite(value) or value < 0.0:
-        raise ValueError(f"{name} must be non-negative and finite, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -66,10 +58,10 @@ class RigidBodyParams:
     gravity: float = 9.8
 
     def __post_init__(self) -> None:
-        _require_positive("mass", self.mass)
-        _require_positive("arm_length", self.arm_length)
-        _require_positive("gravity", self.gravity)
-        _require_non_negative("rotor_inertia", self.rotor_inertia)
+        require_positive("mass", self.mass)
+        require_positive("arm_length", self.arm_length)
+        require_positive("gravity", self.gravity)
+        require_non_negative("rotor_inertia", self.rotor_inertia)
         for name, values in (
             ("inertia", self.inertia),
             ("translational_drag", self.translational_drag),
@@ -77,7 +69,7 @@ class RigidBodyParams:
         ):
             if len(values) != 3:
                 raise ValueError(f"{name} needs 3 values, got {len(values)}")
-            check = _require_positive if name == "inertia" else _require_non_negative
+            check = require_positive if name == "inertia" else require_non_negative
             for axis, value in zip("xyz", values, strict=True):
                 check(f"{name}[{axis}]", float(value))
 
@@ -141,11 +133,11 @@ class ActuatorParams:
     u_max: float = 1.0
 
     def __post_init__(self) -> None:
-        _require_positive("thrust_gain", self.thrust_gain)
-        _require_positive("torque_gain", self.torque_gain)
-        _require_positive("pwm_span", self.pwm_span)
-        _require_positive("bandwidth", self.bandwidth)
-        _require_non_negative("max_speed", self.max_speed)
+        require_positive("thrust_gain", self.thrust_gain)
+        require_positive("torque_gain", self.torque_gain)
+        require_positive("pwm_span", self.pwm_span)
+        require_positive("bandwidth", self.bandwidth)
+        require_non_negative("max_speed", self.max_speed)
         if not (math.isfinite(self.u_min) and math.isfinite(self.u_max)):
             raise ValueError("u_min and u_max must be finite")
         if self.u_min >= self.u_max:

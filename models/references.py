@@ -22,6 +22,7 @@ from typing import Any, Literal, Protocol, TypeAlias
 import numpy as np
 
 from .disturbances import PayloadEvent
+from .validation import finite, positive, time_grid
 
 __all__ = [
     "CH3_CIRCLE_TIMELINE",
@@ -65,34 +66,6 @@ class Profile(Protocol):
         ...
 
 
-def _finite(name: str, value: Any) -> float:
-    if isinstance(value, bool):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {value!r}") from None
-    if not math.isfinite(number):
-        raise ValueError(f"{name} is not finite ({number})")
-    return number
-
-
-def _positive(name: str, value: Any) -> float:
-    number = _finite(name, value)
-    if number <= 0.0:
-        raise ValueError(f"{name} {number:g} must be positive")
-    return number
-
-
-def _time_grid(t: Any) -> np.ndarray:
-    grid = np.asarray(t, dtype=float)
-    if grid.ndim != 1:
-        raise ValueError(f"t must be a 1-D time grid, got shape {grid.shape}")
-    if not np.all(np.isfinite(grid)):
-        raise ValueError("t contains non-finite times")
-    return grid
-
-
 # --------------------------------------------------------------------------------------------
 # profiles
 # --------------------------------------------------------------------------------------------
@@ -105,11 +78,11 @@ class Constant:
     value: float = 0.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "value", _finite("value", self.value))
+        object.__setattr__(self, "value", finite("value", self.value))
 
     def sample(self, t: np.ndarray) -> np.ndarray:
         """Shape (N, 3): ``[value, 0, 0]`` on every row."""
-        table = np.zeros((_time_grid(t).size, 3))
+        table = np.zeros((time_grid(t).size, 3))
         table[:, 0] = self.value
         return table
 
@@ -149,8 +122,8 @@ def prefilter_step_response(
     tuple of numpy.ndarray
         ``(x, x', x'')``, each of the shape of ``tau``.
     """
-    a1 = _positive("a1", a1)
-    a0 = _positive("a0", a0)
+    a1 = positive("a1", a1)
+    a0 = positive("a0", a0)
     tau = np.asarray(tau, dtype=float)
     after = tau >= 0.0
     s = np.where(after, tau, 0.0)
@@ -212,18 +185,18 @@ class PrefilteredSteps:
     offset: float = 0.0
 
     def __post_init__(self) -> None:
-        times = tuple(_finite(f"times[{i}]", v) for i, v in enumerate(self.times))
-        levels = tuple(_finite(f"levels[{i}]", v) for i, v in enumerate(self.levels))
+        times = tuple(finite(f"times[{i}]", v) for i, v in enumerate(self.times))
+        levels = tuple(finite(f"levels[{i}]", v) for i, v in enumerate(self.levels))
         if len(times) != len(levels):
             raise ValueError(f"{len(times)} step times but {len(levels)} levels")
         if any(later <= earlier for earlier, later in pairwise(times)):
             raise ValueError(f"step times must be strictly increasing, got {times}")
         object.__setattr__(self, "times", times)
         object.__setattr__(self, "levels", levels)
-        object.__setattr__(self, "a1", _positive("a1", self.a1))
-        object.__setattr__(self, "a0", _positive("a0", self.a0))
-        object.__setattr__(self, "initial", _finite("initial", self.initial))
-        object.__setattr__(self, "offset", _finite("offset", self.offset))
+        object.__setattr__(self, "a1", positive("a1", self.a1))
+        object.__setattr__(self, "a0", positive("a0", self.a0))
+        object.__setattr__(self, "initial", finite("initial", self.initial))
+        object.__setattr__(self, "offset", finite("offset", self.offset))
 
     @property
     def step_times(self) -> tuple[float, ...]:
@@ -232,7 +205,7 @@ class PrefilteredSteps:
 
     def target(self, t: np.ndarray) -> np.ndarray:
         """The piecewise-constant target ``x*`` over a time grid, shape (N,)."""
-        grid = _time_grid(t)
+        grid = time_grid(t)
         steps = np.asarray(self.step_times)
         index = np.searchsorted(steps, grid, side="right")  # steps at or before t
         table = np.concatenate([[self.initial], np.asarray(self.levels, dtype=float)])
@@ -240,7 +213,7 @@ class PrefilteredSteps:
 
     def sample(self, t: np.ndarray) -> np.ndarray:
         """Shape (N, 3): ``[xd, xd', xd'']`` of the pre-filter output."""
-        grid = _time_grid(t)
+        grid = time_grid(t)
         steps = np.asarray(self.step_times)
         jumps = np.diff(np.concatenate([[self.initial], np.asarray(self.levels, dtype=float)]))
         value, rate, _ = prefilter_step_response(grid[:, None] - steps[None, :], self.a1, self.a0)
@@ -280,7 +253,7 @@ def pitch_prefilter_steps(
         Number of back-to-back copies of the sequence, each :data:`PITCH_CYCLE` = 20 s long
         (the second copy steps at 25, 30, 35, 40 s before ``offset``).
     """
-    amplitude = math.radians(_finite("amplitude_deg", amplitude_deg))
+    amplitude = math.radians(finite("amplitude_deg", amplitude_deg))
     if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
         raise ValueError(f"repeats must be a positive integer, got {repeats!r}")
     times: list[float] = []
@@ -343,16 +316,16 @@ class Circle:
     start_angle: float = 0.5 * math.pi
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "diameter", _positive("diameter", self.diameter))
+        object.__setattr__(self, "diameter", positive("diameter", self.diameter))
         center = tuple(self.center)
         if len(center) != 2:
             raise ValueError(f"center must be (x0, y0), got {self.center!r}")
         object.__setattr__(
-            self, "center", (_finite("center[0]", center[0]), _finite("center[1]", center[1]))
+            self, "center", (finite("center[0]", center[0]), finite("center[1]", center[1]))
         )
-        object.__setattr__(self, "start", _finite("start", self.start))
-        object.__setattr__(self, "period", _positive("period", self.period))
-        object.__setattr__(self, "start_angle", _finite("start_angle", self.start_angle))
+        object.__setattr__(self, "start", finite("start", self.start))
+        object.__setattr__(self, "period", positive("period", self.period))
+        object.__setattr__(self, "start_angle", finite("start_angle", self.start_angle))
         if self.axis not in ("x", "y"):
             raise ValueError(f"axis {self.axis!r} unknown (valid: x, y)")
         if not isinstance(self.clockwise, bool):
@@ -370,7 +343,7 @@ class Circle:
 
     def angle(self, t: np.ndarray) -> np.ndarray:
         """Polar angle ``a`` and its two derivatives about the centre, shape (N, 3)."""
-        grid = _time_grid(t)
+        grid = time_grid(t)
         omega = 2.0 * math.pi / self.period
         blend = self.blend_time
         elapsed = np.maximum(grid - self.start, 0.0)
@@ -492,7 +465,7 @@ class Reference:
 
     def sample(self, t: np.ndarray) -> np.ndarray:
         """Shape (N, 6, 3): value, first and second derivative of every channel."""
-        grid = _time_grid(t)
+        grid = time_grid(t)
         table = np.empty((grid.size, len(CHANNELS), 3))
         for index, name in enumerate(CHANNELS):
             table[:, index, :] = getattr(self, name).sample(grid)
