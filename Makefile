@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv demo test test-full bench lint clean
+.PHONY: venv demo test test-full bench bench-alloc lint clean
 
 venv: $(STAMP)
 
@@ -25,6 +25,10 @@ test-full: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_compiled.py
+	$(PY) benchmarks/bench_alloc.py
+
+bench-alloc: $(STAMP)
+	$(PY) benchmarks/bench_alloc.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

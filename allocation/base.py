@@ -1,0 +1,199 @@
+"""What every allocator shares: health updates, input guarding, bounds, result assembly.
+
+A concrete allocator implements :meth:`Allocator._solve` for a finite demand and the bounds of
+this call; everything a control loop relies on (never an exception for a bad demand, a finite
+command within the limits, the status) is enforced here once.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from abc import ABC, abstractmethod
+from typing import ClassVar
+
+import numpy as np
+from scipy.linalg import lapack
+
+from .problem import FAILED_BELOW, AllocationProblem, validate_health
+from .result import AllocationResult, Status
+
+__all__ = ["Allocator", "min_norm_solution"]
+
+_dposv = lapack.dposv
+
+
+def min_norm_solution(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Minimum-norm least-squares solution ``pinv(A) b``.
+
+    For a well-conditioned full-row-rank ``A`` this is ``A' (A A')^-1 b`` by one LAPACK
+    Cholesky solve (``dposv``), an order of magnitude cheaper than an SVD for the small matrices
+    of allocation; any other case (rank deficiency after failures, fewer columns than rows) uses
+    the SVD.
+    """
+    rows, cols = A.shape
+    if cols >= rows:
+        factor, x, info = _dposv(A @ A.T, b)
+        if info == 0:
+            pivots = factor.diagonal()
+            # Pivots below ~1e-6 of the largest signal a near-singular Gram matrix, whose
+            # inverse would amplify round-off; the SVD then truncates the weak direction.
+            if pivots.min() > 1e-6 * pivots.max():
+                return A.T @ x
+    return np.linalg.pinv(A) @ b
+
+
+class Allocator(ABC):
+    """Base of the allocators.
+
+    Parameters
+    ----------
+    problem
+        The allocation problem; its health is the initial health.
+    tol
+        The demand counts as met when ``max |v_d - v| <= tol * max(1, max |v_d|)``.
+    """
+
+    #: Short name used in tables and by :func:`allocation.allocate`.
+    method: ClassVar[str] = ""
+    #: True if the method finds the optimum of its problem, so that an unmet demand proves the
+    #: demand unattainable ("infeasible_demand"); False for heuristics ("saturated").
+    exact: ClassVar[bool] = False
+
+    def __init__(self, problem: AllocationProblem, *, tol: float = 1e-6) -> None:
+        if not (math.isfinite(tol) and tol > 0):
+            raise ValueError(f"tol must be positive and finite, got {tol}")
+        self.problem = problem
+        self.tol = float(tol)
+        self._last_u: np.ndarray | None = None
+        self.set_health(problem.health)
+
+    @property
+    def health(self) -> np.ndarray:
+        """The health the allocator currently assumes."""
+        return self._health.copy()
+
+    @property
+    def effective_B(self) -> np.ndarray:
+        """``B diag(l_c)`` for the current health."""
+        return self._B_eff
+
+    def set_health(self, l_c: np.ndarray) -> None:
+        """Apply fault-updated weights (6-12), (6-13) and effectiveness for health ``l_c``.
+
+        Raises
+        ------
+        ValueError
+            If ``l_c`` has the wrong size or a value outside [0, 1] (estimators clip first).
+        """
+        p = self.problem
+        self._health = validate_health(l_c, p.m)
+        self._healthy = self._health >= FAILED_BELOW
+        self._B_eff = p.effective_B(self._health)
+        self._Wu_eff = p.effective_Wu(self._health)
+        self._at_limit = 1e-9 * np.maximum(1.0, p.umax - p.umin)
+        self._any_failed = not self._healthy.all()
+        self._static_bounds = self._pin_failed(p.umin, p.umax)
+        self._static_near = (self._static_bounds[0] + self._at_limit,
+                             self._static_bounds[1] - self._at_limit)
+        self._static_fixed = self._static_bounds[0] == self._static_bounds[1]
+        self._configure()
+
+    def _configure(self) -> None:  # noqa: B027 - optional hook
+        """Precompute what depends on health only (called by :meth:`set_health`)."""
+
+    @abstractmethod
+    def _solve(
+        self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray, u0: np.ndarray | None
+    ) -> tuple[np.ndarray, int, Status]:
+        """Commands for a finite demand ``v`` within ``[lo, hi]``.
+
+        Failed motors arrive pinned (``lo == hi``). ``u0`` is a feasible starting point (the
+        previous command clipped to the bounds) or None. Returns ``(u, iterations, status)``;
+        the status is "optimal" unless the method knows better, and the base class turns an
+        unmet demand into "saturated" or "infeasible_demand".
+        """
+
+    def _pin_failed(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds with each failed motor pinned at its preferred command."""
+        if not self._any_failed:
+            return lo, hi
+        failed = ~self._healthy
+        pin = np.clip(self.problem.u_pref, lo, hi)
+        return np.where(failed, pin, lo), np.where(failed, pin, hi)
+
+    def _pinned_bounds(self, u_prev: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        if self.problem.rate_limit is None or u_prev is None:
+            return self._static_bounds
+        return self._pin_failed(*self.problem.bounds(u_prev))
+
+    def allocate(self, v_d: np.ndarray, u_prev: np.ndarray | None = None) -> AllocationResult:
+        """Distribute the demanded virtual control ``v_d`` over the motors.
+
+        Never raises for a bad demand: a non-finite ``v_d`` gives status "invalid_input" and the
+        safe hold command (``u_prev``, else this allocator's last output, else the midpoint of
+        the limits or ``u_pref``).
+        """
+        start = time.perf_counter()
+        p = self.problem
+        prev = _usable(u_prev, p.m)
+        v = np.asarray(v_d, dtype=float)
+        if v.shape != (p.k,) or not math.isfinite(v.sum()):
+            hold = p.safe_command(prev if prev is not None else self._last_u)
+            return self._result(hold, None, 0, "invalid_input", start, *p.bounds(prev))
+        lo, hi = self._pinned_bounds(prev)
+        u0 = None if prev is None else np.minimum(np.maximum(prev, lo), hi)
+        try:
+            u, iterations, status = self._solve(v, lo, hi, u0)
+        except (np.linalg.LinAlgError, ValueError, ArithmeticError):
+            u, iterations, status = None, 0, "solver_failed"
+        if u is None or u.shape != (p.m,) or not math.isfinite(u.sum()):
+            u, status = self._fallback(v, lo, hi), "solver_failed"
+        u = np.minimum(np.maximum(u, lo), hi)
+        return self._result(u, v, iterations, status, start, lo, hi)
+
+    def _fallback(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Command used when the solver fails: the redistributed pseudo-inverse."""
+        from .pseudo_inverse import cascading_inverse
+
+        u, _ = cascading_inverse(self._B_eff, v, lo, hi, self.problem.Wv, self._Wu_eff,
+                                 self.problem.u_pref, fixed=lo == hi)
+        return u if math.isfinite(u.sum()) else self.problem.safe_command(None)
+
+    def _result(self, u: np.ndarray, v_d: np.ndarray | None, iterations: int, status: Status,
+                start: float, lo: np.ndarray, hi: np.ndarray) -> AllocationResult:
+        v = self._B_eff @ u
+        if v_d is None:
+            error = np.zeros_like(v)
+        else:
+            error = v_d - v
+            worst = abs(error).max()
+            # The second reduction is needed only when the error exceeds the absolute floor.
+            if (status == "optimal" and worst > self.tol
+                    and worst > self.tol * abs(v_d).max()):
+                status = "infeasible_demand" if self.exact else "saturated"
+        if lo is self._static_bounds[0]:
+            saturated = (u <= self._static_near[0]) | (u >= self._static_near[1])
+        else:
+            saturated = (u <= lo + self._at_limit) | (u >= hi - self._at_limit)
+        if self._any_failed:
+            saturated &= self._healthy
+        self._last_u = u
+        return AllocationResult(u=u, v=v, v_error=error, saturated=saturated,
+                                iterations=int(iterations), status=status,
+                                solve_time_s=time.perf_counter() - start)
+
+    def describe(self) -> dict:
+        """JSON-able description for run metadata."""
+        return {"method": self.method, "class": type(self).__name__,
+                "health": self._health.tolist(), "tol": self.tol}
+
+
+def _usable(u_prev: np.ndarray | None, m: int) -> np.ndarray | None:
+    """``u_prev`` as an (m,) finite array, or None if it is missing or unusable."""
+    if u_prev is None:
+        return None
+    u = np.asarray(u_prev, dtype=float)
+    if u.shape != (m,) or not math.isfinite(u.sum()):
+        return None
+    return u

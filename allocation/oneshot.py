@@ -1,0 +1,59 @@
+"""QCAT-style one-shot allocation for scripts and cross-checks."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import Allocator
+from .problem import AllocationProblem
+from .result import AllocationResult
+
+__all__ = ["METHODS", "allocate", "make_allocator"]
+
+
+def _registry() -> dict[str, type[Allocator]]:
+    from .desaturation import SequentialDesaturation
+    from .pseudo_inverse import RedistributedPseudoInverse, WeightedPseudoInverse
+    from .qp import QPAllocator
+    from .wls import WLSActiveSet
+
+    return {"wpi": WeightedPseudoInverse, "rpi": RedistributedPseudoInverse,
+            "wls": WLSActiveSet, "qp": QPAllocator, "seqdesat": SequentialDesaturation}
+
+
+#: Method names accepted by :func:`allocate` and :func:`make_allocator`.
+METHODS: tuple[str, ...] = ("wpi", "rpi", "wls", "qp", "seqdesat")
+
+
+def make_allocator(method: str, problem: AllocationProblem, **options) -> Allocator:
+    """The allocator of ``method`` for ``problem``; ``options`` go to its constructor."""
+    registry = _registry()
+    if method not in registry:
+        raise ValueError(f"unknown allocation method {method!r}; choose one of "
+                         f"{', '.join(METHODS)}")
+    return registry[method](problem, **options)
+
+
+def allocate(
+    method: str,
+    B: np.ndarray,
+    v: np.ndarray,
+    umin: np.ndarray | float,
+    umax: np.ndarray | float,
+    Wv: np.ndarray | None = None,
+    Wu: np.ndarray | None = None,
+    ud: np.ndarray | None = None,
+    gamma: float = 1e6,
+    **options,
+) -> AllocationResult:
+    """Allocate ``v`` once, QCAT style; ``B`` is the effective matrix (health already in it).
+
+    ``"wls"`` solves ``min ||Wu (u - ud)||^2 + gamma ||Wv (B u - v)||^2`` on the limits, as
+    QCAT's ``wls_alloc``; ``"qp"`` the same problem with a QP solver (``solver=...``, OSQP by
+    default); ``"rpi"`` is QCAT's ``cgi_alloc``; ``"wpi"`` the clipped weighted pseudo-inverse;
+    ``"seqdesat"`` PX4-style sequential desaturation.
+    """
+    problem = AllocationProblem(B, umin, umax, Wv=Wv, Wu=Wu, u_pref=ud)
+    if method in ("wls", "qp"):
+        options = {"gamma": gamma, "normalize_gamma": False, **options}
+    return make_allocator(method, problem, **options).allocate(v)

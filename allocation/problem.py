@@ -1,0 +1,181 @@
+"""The control allocation problem: effectiveness, limits, weights and actuator health.
+
+Given the nominal effectiveness ``B`` (k x m) and health ``l_c``, the allocators distribute a
+demanded virtual control ``v_d`` over the motors against the effective matrix
+``B diag(l_c)`` (6-4). The actuator weights are fault-updated as in (6-12), (6-13): the
+quadratic effort cost of motor j is divided by ``l_cj``, so a weakened motor is asked for less
+and a failed one (``l_cj = 0``) is removed. The thesis prints the weighting matrix of (6-13)
+where its inverse is meant; see docs/theory.md.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["FAILED_BELOW", "AllocationProblem", "error_weight", "validate_health"]
+
+#: Health below which a motor counts as failed and is removed from the allocation: its weight
+#: 1/l_c would otherwise make the problem numerically singular.
+FAILED_BELOW = 1e-6
+
+
+def _matrix(name: str, value: np.ndarray | None, n: int) -> np.ndarray:
+    if value is None:
+        return np.eye(n)
+    w = np.asarray(value, dtype=float)
+    if w.ndim == 1:
+        w = np.diag(w)
+    if w.shape != (n, n):
+        raise ValueError(f"{name} must be ({n}, {n}) or a vector of {n} weights, got {w.shape}")
+    if not np.all(np.isfinite(w)):
+        raise ValueError(f"{name} must be finite")
+    # The weights enter as ||W x||; W must be nonsingular and W'W positive definite.
+    eig = np.linalg.eigvalsh(w.T @ w)
+    if eig[0] <= 1e-12 * max(eig[-1], 1.0):
+        raise ValueError(f"{name} must be nonsingular (W'W positive definite)")
+    return w
+
+
+def _vector(name: str, value: np.ndarray | float, m: int) -> np.ndarray:
+    v = np.broadcast_to(np.asarray(value, dtype=float), (m,)) if np.ndim(value) == 0 \
+        else np.asarray(value, dtype=float).reshape(-1)
+    if v.shape != (m,):
+        raise ValueError(f"{name} needs {m} values (one per motor), got {v.size}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"{name} must be finite")
+    return v.copy()
+
+
+def validate_health(health: np.ndarray | None, m: int) -> np.ndarray:
+    """Health vector in [0, 1]^m (ones if None); ValueError naming the motor otherwise."""
+    if health is None:
+        return np.ones(m)
+    lc = np.asarray(health, dtype=float).reshape(-1)
+    if lc.shape != (m,):
+        raise ValueError(f"health needs {m} values (one per motor), got {lc.size}")
+    for j, value in enumerate(lc):
+        if not (np.isfinite(value) and 0.0 <= value <= 1.0):
+            raise ValueError(f"health of motor {j + 1} is {value}, outside [0, 1]")
+    return lc.copy()
+
+
+def error_weight(gamma: float, wv_b: np.ndarray, working: np.ndarray, normalize: bool) -> float:
+    """Weight of the allocation error against the effort in WLS and QP allocation.
+
+    With ``normalize`` the user's ``gamma`` is divided by the squared smallest nonzero singular
+    value of ``Wv B_eff`` over the working motors. The residual of an attainable demand is then
+    about ``|Wu (u - u_pref)| / gamma`` whatever the units of the virtual axes: with newtons
+    on U_z and a yaw row twenty times weaker (the octorotor's smallest singular value is 0.57),
+    a raw ``gamma = 1e6`` would leave errors of several 1e-6 on yaw.
+    """
+    if not normalize or not working.any():
+        return float(gamma)
+    sv = np.linalg.svd(wv_b[:, working], compute_uv=False)
+    nonzero = sv[sv > 1e-9 * sv[0]] if sv.size and sv[0] > 0 else sv[:0]
+    return float(gamma) / float(nonzero[-1]) ** 2 if nonzero.size else float(gamma)
+
+
+class AllocationProblem:
+    """Effectiveness, limits, weights and health of an allocation problem.
+
+    Parameters
+    ----------
+    B
+        Nominal effectiveness (k x m), e.g. ``Vehicle.effectiveness``.
+    umin, umax
+        Command limits, scalars or (m,) arrays.
+    health
+        Actuator health l_c in [0, 1]^m (1 healthy, 0 failed); ones if None.
+    Wv
+        (k x k) priority of the virtual axes, entering as ``||Wv (B u - v)||`` (identity).
+    Wu
+        (m x m) actuator weighting, entering as ``||Wu (u - u_pref)||`` (identity).
+    u_pref
+        Preferred command (zeros: least effort).
+    rate_limit
+        Largest change of each command per second (scalar or (m,)); needs ``dt``.
+    dt
+        Allocation period, s.
+    """
+
+    def __init__(
+        self,
+        B: np.ndarray,
+        umin: np.ndarray | float,
+        umax: np.ndarray | float,
+        *,
+        health: np.ndarray | None = None,
+        Wv: np.ndarray | None = None,
+        Wu: np.ndarray | None = None,
+        u_pref: np.ndarray | None = None,
+        rate_limit: np.ndarray | float | None = None,
+        dt: float | None = None,
+    ) -> None:
+        b = np.asarray(B, dtype=float)
+        if b.ndim != 2 or b.shape[0] < 1 or b.shape[1] < 1:
+            raise ValueError(f"B must be a 2-D (k x m) matrix, got shape {b.shape}")
+        if not np.all(np.isfinite(b)):
+            raise ValueError("B must be finite")
+        self.B = b
+        self.k, self.m = b.shape
+        self.umin = _vector("umin", umin, self.m)
+        self.umax = _vector("umax", umax, self.m)
+        for j in range(self.m):
+            if self.umin[j] > self.umax[j]:
+                raise ValueError(f"umin > umax for motor {j + 1}: {self.umin[j]} > "
+                                 f"{self.umax[j]}")
+        self.Wv = _matrix("Wv", Wv, self.k)
+        self.Wu = _matrix("Wu", Wu, self.m)
+        self.u_pref = np.zeros(self.m) if u_pref is None else _vector("u_pref", u_pref, self.m)
+        if (rate_limit is None) != (dt is None):
+            raise ValueError("rate_limit and dt go together: give both or neither")
+        self.rate_limit = None
+        self.dt = None
+        if rate_limit is not None:
+            rate = _vector("rate_limit", rate_limit, self.m)
+            if np.any(rate <= 0):
+                raise ValueError("rate_limit must be positive")
+            if not (np.isfinite(dt) and dt > 0):
+                raise ValueError(f"dt must be positive and finite, got {dt}")
+            self.rate_limit, self.dt = rate, float(dt)
+        self.health = validate_health(health, self.m)
+
+    def effective_B(self, health: np.ndarray) -> np.ndarray:
+        """``B diag(l_c)`` (6-4)."""
+        return self.B * health
+
+    def effective_Wu(self, health: np.ndarray) -> np.ndarray:
+        """Fault-updated actuator weighting of (6-12), (6-13).
+
+        The effort cost ``||Wu_eff (u - u_pref)||^2`` weights motor j by ``l_min / l_cj``
+        (for diagonal Wu), where ``l_min`` is the lowest health of a working motor: the
+        thesis' ``w_j = 1/l_cj`` up to a common factor. The pseudo-inverse (6-13) is
+        invariant to that factor; dividing by it keeps the largest effort weight at the
+        nominal one, so that the allocation-error weight ``gamma`` of WLS and QP keeps its
+        meaning however weak a motor gets. Failed motors get weight 1; they are pinned, not
+        weighted.
+        """
+        working = health >= FAILED_BELOW
+        if not working.any():
+            return self.Wu.copy()
+        scale = np.where(working, health, 1.0) / health[working].min()
+        return self.Wu / np.sqrt(scale)
+
+    def bounds(self, u_prev: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """Position limits, tightened by the rate limit around ``u_prev`` when given."""
+        if self.rate_limit is None or u_prev is None:
+            return self.umin, self.umax
+        step = self.rate_limit * self.dt
+        lo = np.clip(u_prev - step, self.umin, self.umax)
+        hi = np.clip(u_prev + step, self.umin, self.umax)
+        return lo, hi
+
+    def safe_command(self, u_prev: np.ndarray | None) -> np.ndarray:
+        """Command to hold when the demand is invalid: ``u_prev`` if usable, else the midpoint
+        of the limits clipped towards ``u_pref`` if one was given."""
+        if u_prev is not None:
+            u = np.asarray(u_prev, dtype=float).reshape(-1)
+            if u.shape == (self.m,) and np.all(np.isfinite(u)):
+                return np.clip(u, self.umin, self.umax)
+        return np.clip(self.u_pref, self.umin, self.umax) if np.any(self.u_pref) \
+            else 0.5 * (self.umin + self.umax)

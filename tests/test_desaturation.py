@@ -1,0 +1,187 @@
+"""Sequential desaturation with yaw last (allocation/desaturation.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from allocation.desaturation import SequentialDesaturation, desaturation_gain
+from allocation.problem import AllocationProblem
+from allocation.pseudo_inverse import WeightedPseudoInverse
+from models.vehicle import coaxial_octorotor_vehicle, qball_x4
+
+OCTO_WEIGHT = 1.7 * 9.8
+QUAD_WEIGHT = 1.4 * 9.8
+MOMENTS = slice(1, 3)  # roll and pitch rows
+
+
+@pytest.fixture(scope="module")
+def octo_B() -> np.ndarray:
+    return coaxial_octorotor_vehicle().effectiveness
+
+
+@pytest.fixture(scope="module")
+def quad_B() -> np.ndarray:
+    return qball_x4().effectiveness
+
+
+@pytest.fixture(scope="module", params=["octo", "quad"])
+def vehicle(request, octo_B, quad_B) -> tuple[np.ndarray, float]:
+    """(effectiveness, hover thrust) of each vehicle."""
+    return (octo_B, OCTO_WEIGHT) if request.param == "octo" else (quad_B, QUAD_WEIGHT)
+
+
+def pair(B: np.ndarray, **kwargs) -> tuple[SequentialDesaturation, WeightedPseudoInverse]:
+    problem = AllocationProblem(B, 0.0, 1.0)
+    return SequentialDesaturation(problem, **kwargs), WeightedPseudoInverse(problem)
+
+
+# ----------------------------------------------------------------------------- the gain rule
+
+
+def test_gain_brings_the_worst_motor_back_when_all_violate_the_same_way() -> None:
+    u, d = np.array([1.5, 1.2, 0.5]), np.ones(3)
+    k = desaturation_gain(u, d, np.zeros(3), np.ones(3), np.ones(3, dtype=bool))
+    assert k == pytest.approx(-0.5)
+
+
+def test_gain_compromises_between_motors_pulling_opposite_ways() -> None:
+    u, d = np.array([1.4, -0.1, 0.5]), np.ones(3)
+    k = desaturation_gain(u, d, np.zeros(3), np.ones(3), np.ones(3, dtype=bool))
+    assert k == pytest.approx(-0.4 + 0.1)
+
+
+def test_gain_is_zero_without_saturation_or_usable_motors() -> None:
+    lo, hi, d = np.zeros(2), np.ones(2), np.ones(2)
+    assert desaturation_gain(np.array([0.2, 0.9]), d, lo, hi, np.ones(2, dtype=bool)) == 0.0
+    assert desaturation_gain(np.array([2.0, 0.9]), d, lo, hi, np.zeros(2, dtype=bool)) == 0.0
+
+
+# ----------------------------------------------------------------------------- behaviour
+
+
+def test_unsaturated_demand_equals_weighted_pseudo_inverse(vehicle) -> None:
+    B, weight = vehicle
+    seq, wpi = pair(B)
+    v = np.array([weight, 0.3, -0.2, 0.05])
+    result = seq.allocate(v)
+    np.testing.assert_array_equal(result.u, wpi.allocate(v).u)
+    assert result.status == "optimal"
+    assert result.iterations == 0
+    np.testing.assert_allclose(result.v, v, atol=1e-9)
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_large_yaw_is_sacrificed_before_roll_and_pitch(vehicle, sign) -> None:
+    B, weight = vehicle
+    seq, wpi = pair(B)
+    v = np.array([weight, 0.8, -0.5 * sign, 3.0 * sign])
+    result, clipped = seq.allocate(v), wpi.allocate(v)
+    assert result.status == "saturated" and result.iterations > 0
+    # Roll and pitch are met far better than by the clipped pseudo-inverse (exactly on the
+    # octorotor), while yaw keeps its sign and gives way.
+    attitude = np.abs(result.v_error[MOMENTS])
+    assert np.all(attitude <= 0.1 * np.abs(clipped.v_error[MOMENTS]))
+    assert 0.0 < sign * result.v[3] < abs(v[3])
+    relative = np.abs(result.v_error) / np.abs(v)
+    assert relative.argmax() == 3
+
+
+def test_octorotor_keeps_thrust_roll_and_pitch_exactly_under_large_yaw(octo_B) -> None:
+    seq, _ = pair(octo_B)
+    v = np.array([OCTO_WEIGHT, 0.8, 0.5, 3.0])
+    np.testing.assert_allclose(seq.allocate(v).v[:3], v[:3], atol=1e-9)
+
+
+def test_without_yaw_headroom_only_yaw_gives_way(quad_B) -> None:
+    seq, _ = pair(quad_B, yaw_headroom=0.0)
+    v = np.array([QUAD_WEIGHT, 0.8, 0.5, 3.0])
+    result = seq.allocate(v)
+    np.testing.assert_allclose(result.v[:3], v[:3], atol=1e-9)
+    assert 0.0 < result.v[3] < v[3]
+
+
+def test_huge_thrust_is_reduced_and_the_moments_kept(vehicle) -> None:
+    B, weight = vehicle
+    seq, _ = pair(B)
+    v = np.array([4.0 * weight, 0.5, 0.3, 0.1])
+    result = seq.allocate(v)
+    assert result.status == "saturated"
+    assert 0.0 < result.v[0] < B[0].sum()
+    np.testing.assert_allclose(result.v[1:], v[1:], atol=1e-9)
+    assert result.u.max() == pytest.approx(1.0)
+
+
+def test_low_thrust_is_never_raised_to_make_room_for_roll(vehicle) -> None:
+    B, _ = vehicle
+    seq, _ = pair(B)
+    v = np.array([2.0, 2.0, 0.0, 0.0])
+    result = seq.allocate(v)
+    assert result.v[0] == pytest.approx(v[0], abs=1e-9)
+    assert 0.0 < result.v[1] < v[1]
+
+
+def test_failed_motor_stays_at_its_pinned_command(octo_B) -> None:
+    problem = AllocationProblem(octo_B, 0.0, 1.0, u_pref=np.full(8, 0.2))
+    seq = SequentialDesaturation(problem)
+    seq.set_health(np.array([0.0, 1, 1, 1, 0.5, 1, 1, 1]))
+    for v in ([OCTO_WEIGHT, 0.0, 0.0, 0.0], [OCTO_WEIGHT, 1.0, -2.0, 3.0],
+              [5 * OCTO_WEIGHT, 0.5, 0.3, -0.1], [0.0, -3.0, 3.0, -3.0]):
+        assert seq.allocate(np.array(v)).u[0] == 0.2
+
+
+def test_rejects_other_than_four_virtual_axes(quad_B) -> None:
+    with pytest.raises(ValueError, match="4 virtual axes"):
+        SequentialDesaturation(AllocationProblem(quad_B[:3], 0.0, 1.0))
+
+
+@pytest.mark.parametrize("kwargs", [{"yaw_headroom": -0.1}, {"weak": 1.0}, {"weak": np.nan}])
+def test_rejects_invalid_tuning(quad_B, kwargs) -> None:
+    with pytest.raises(ValueError):
+        SequentialDesaturation(AllocationProblem(quad_B, 0.0, 1.0), **kwargs)
+
+
+# ----------------------------------------------------------------------------- properties
+
+_ALLOCATORS: dict[str, tuple[SequentialDesaturation, WeightedPseudoInverse,
+                              WeightedPseudoInverse]] = {}
+
+
+def allocators(name: str) -> tuple[SequentialDesaturation, WeightedPseudoInverse,
+                                   WeightedPseudoInverse]:
+    """Desaturation and pseudo-inverse on [0, 1], and the pseudo-inverse without real limits."""
+    if name not in _ALLOCATORS:
+        B = (coaxial_octorotor_vehicle() if name == "octo" else qball_x4()).effectiveness
+        unlimited = WeightedPseudoInverse(AllocationProblem(B, -1e9, 1e9))
+        _ALLOCATORS[name] = (*pair(B), unlimited)
+    return _ALLOCATORS[name]
+
+
+health_value = st.one_of(st.just(0.0), st.just(1.0), st.floats(0.0, 1.0))
+moment = st.floats(-5.0, 5.0)
+
+
+@settings(max_examples=150, deadline=None)
+@given(name=st.sampled_from(["octo", "quad"]), thrust=st.floats(-10.0, 100.0),
+       roll=moment, pitch=moment, yaw=moment, health=st.lists(health_value, min_size=8,
+                                                            max_size=8))
+def test_commands_always_within_limits_and_failed_motors_pinned(name, thrust, roll, pitch, yaw,
+                                                                health) -> None:
+    seq, wpi, unlimited = allocators(name)
+    l_c = np.array(health[:seq.problem.m])
+    for allocator in (seq, wpi, unlimited):
+        allocator.set_health(l_c)
+    v = np.array([thrust, roll, pitch, yaw])
+    result = seq.allocate(v)
+    assert np.all(np.isfinite(result.u))
+    assert np.all((result.u >= 0.0) & (result.u <= 1.0))
+    assert np.all(result.u[l_c == 0.0] == 0.0)
+    assert result.status in ("optimal", "saturated")
+    # Where the pseudo-inverse needs no clipping, with and without yaw (the first stage mixes
+    # without it), nothing is desaturated.
+    raw = unlimited.allocate(v).u
+    raw_no_yaw = unlimited.allocate(np.array([thrust, roll, pitch, 0.0])).u
+    if np.all((raw >= 0.0) & (raw <= 1.0) & (raw_no_yaw >= 0.0) & (raw_no_yaw <= 1.0)):
+        np.testing.assert_array_equal(result.u, wpi.allocate(v).u)
