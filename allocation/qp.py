@@ -309,17 +309,17 @@ class _OSQPBackend:
         result = self._solver.solve(raise_error=False)
         iterations = int(result.info.iter)
         u = np.array(result.x[:m], dtype=float)  # the solver reuses its solution buffer
-        if self._finish and not _osqp_polished(result.info):
-            if not np.isfinite(u).all():
-                return None, iterations
-            u, steps, converged = active_set_finish(self._data, v, lo, hi, u)
-            iterations += steps
-        elif self._finish:
-            converged = True
-        else:
+        if not self._finish:
             scale = max(1.0, float(np.abs(target).max()), float(np.abs(lo).max()),
                         float(np.abs(hi).max()))
             converged = _osqp_converged(result.info, scale, self._data, self._tol)
+        elif _osqp_polished(result.info):
+            converged = True
+        elif np.isfinite(u).all():
+            u, steps, converged = active_set_finish(self._data, v, lo, hi, u)
+            iterations += steps
+        else:
+            converged = False
         if not converged:
             return None, iterations
         self._u_prev = u.copy()
@@ -363,6 +363,13 @@ class _QPSolversBackend:
         from qpsolvers import Problem, solve_problem
 
         free, qp = reduced_dense_qp(self._data, v, lo, hi)
+        if self._solver == "quadprog":
+            # The same minimiser with the cost scaled to a unit largest Hessian entry (divided
+            # by ~gamma): quadprog's tolerances are absolute, and at the cost scale of an
+            # unattainable demand (gamma |e|^2 up to 1e14) it returns wrong solutions. (ProxQP
+            # would then stop with errors ~eps gamma; DAQP does not need it.)
+            scale = float(np.abs(qp["P"]).max())
+            qp["P"], qp["q"] = qp["P"] / scale, qp["q"] / scale
         initvals = None
         if self._warm_start and start is not None:
             initvals = np.concatenate((start[free], self._data.wv_b @ start - self._data.target(v)))
@@ -499,8 +506,9 @@ class QPAllocator(Allocator):
         active-set methods).
     polish
         OSQP: polish the ADMM solution (OSQP's polishing) and, if that does not succeed,
-        finish it exactly by an active set (see the module docstring). False: the plain ADMM solution, accepted only when
-        OSQP reports it solved (or solved inaccurately within ``tol``).
+        finish it exactly by an active set (see the module docstring). False: the plain ADMM
+        solution, accepted only when OSQP reports it solved (or solved inaccurately within
+        ``tol``).
     warm_start
         Warm start from the previous command, else the previous solution (OSQP, ProxQP).
 

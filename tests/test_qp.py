@@ -80,9 +80,16 @@ def test_polished_osqp_matches_cvxpy_and_wls_on_random_problems(random_cases, cv
     for (problem, v, wls), ref in zip(random_cases, cvxpy_solutions, strict=True):
         osqp = QPAllocator(problem, solver="osqp").allocate(v)
         assert osqp.status in ("optimal", "infeasible_demand")
-        assert ref.status == wls.status == osqp.status
-        np.testing.assert_allclose(osqp.u, ref.u, rtol=0, atol=1e-5)
+        assert osqp.status == wls.status
         np.testing.assert_allclose(osqp.u, wls.u, rtol=0, atol=1e-5)
+        if ref.status != "solver_failed":  # CLARABEL: ~0.3 % of far unattainable demands
+            assert ref.status == osqp.status
+            np.testing.assert_allclose(osqp.u, ref.u, rtol=0, atol=1e-5)
+
+
+def test_cvxpy_reference_converges_on_almost_all_random_problems(cvxpy_solutions):
+    failed = sum(ref.status == "solver_failed" for ref in cvxpy_solutions)
+    assert failed <= 0.02 * len(cvxpy_solutions)
 
 
 def test_plain_osqp_matches_cvxpy_whenever_it_reports_convergence(random_cases,
@@ -92,7 +99,7 @@ def test_plain_osqp_matches_cvxpy_whenever_it_reports_convergence(random_cases,
     accepted = 0
     for (problem, v, _), ref in zip(random_cases, cvxpy_solutions, strict=True):
         plain = QPAllocator(problem, solver="osqp", polish=False).allocate(v)
-        if plain.status == "solver_failed":
+        if "solver_failed" in (plain.status, ref.status):
             continue
         accepted += 1
         np.testing.assert_allclose(plain.u, ref.u, rtol=0, atol=1e-5)
@@ -101,10 +108,18 @@ def test_plain_osqp_matches_cvxpy_whenever_it_reports_convergence(random_cases,
 
 @pytest.mark.parametrize("solver", QPSOLVERS_BACKENDS)
 def test_qpsolvers_backends_match_wls_on_random_problems(random_cases, solver):
+    # On far unattainable demands with a large normalised gamma, ProxQP (about 1 % of such
+    # random problems) and DAQP (rarely) report no solution; that must be flagged, never a
+    # wrong answer.
+    failed = 0
     for problem, v, wls in random_cases:
         result = QPAllocator(problem, solver=solver).allocate(v)
+        if result.status == "solver_failed":
+            failed += 1
+            continue
         assert result.status == wls.status
         np.testing.assert_allclose(result.u, wls.u, rtol=0, atol=1e-6)
+    assert failed <= 0.02 * len(random_cases)
 
 
 def test_demands_in_the_random_set_are_both_attainable_and_unattainable(random_cases):
