@@ -58,8 +58,8 @@ class Controller(Protocol):
 
     output: Literal["motor", "virtual"]
 
-    def reset(self, t0: float, measurement: np.ndarray) -> None:
-        """Start a run."""
+    def reset(self, t0: float, measurement: np.ndarray, reference: np.ndarray) -> None:
+        """Start a run: measurement (12,) and reference (6, 3) at ``t0``."""
         ...
 
     def step(
@@ -88,7 +88,7 @@ class OpenLoop:
     command: np.ndarray
     output: Literal["motor", "virtual"] = "motor"
 
-    def reset(self, t0: float, measurement: np.ndarray) -> None:
+    def reset(self, t0: float, measurement: np.ndarray, reference: np.ndarray) -> None:
         """Nothing to reset."""
 
     def step(
@@ -274,7 +274,7 @@ def simulate(
     held = np.column_stack([health, dist, theta, np.full(n, dt)])
     flat_in = np.empty(nx + m + held.shape[1])
     tells_controller = hasattr(controller, "set_health")
-    controller.reset(float(t[0]), x[:12] + meas_noise[0])
+    controller.reset(float(t[0]), x[:12] + meas_noise[0], ref[0])
     completed, lost_at = True, None
     bar = tqdm(total=n, disable=not config.progress, desc="simulate", unit="step",
                mininterval=0.5)

@@ -144,11 +144,40 @@ def test_wls_warm_start_gives_the_same_optimum():
         np.testing.assert_allclose(warm.u, cold.u, atol=1e-8)
 
 
+def kkt_violation(B, v, lo, hi, Wv, Wu, ud, gamma, u):
+    """Largest violation of the optimality conditions of the bounded least-squares problem."""
+    A = np.vstack([np.sqrt(gamma) * Wv @ B, Wu])
+    b = np.concatenate([np.sqrt(gamma) * Wv @ v, Wu @ ud])
+    grad = A.T @ (A @ u - b)
+    scale = max(1.0, np.max(np.abs(A.T @ b)))
+    at_lo, at_hi = u <= lo + 1e-12, u >= hi - 1e-12
+    free = ~(at_lo | at_hi)
+    worst = max(np.max(np.abs(grad[free]), initial=0.0),
+                np.max(-grad[at_lo], initial=0.0), np.max(grad[at_hi], initial=0.0))
+    return worst / scale
+
+
 @pytest.mark.slow
-def test_wls_equals_bounded_least_squares_on_20000_problems():
+def test_wls_is_optimal_on_20000_problems_where_bvls_is_the_reference():
+    """Agreement with bvls to 1e-8, or, where the two differ, a certificate that WLS is right.
+
+    scipy's bvls occasionally stops short of the optimum (seen on 1 problem in 20000, with an
+    objective 1 % above the active set's); the KKT conditions and the objective then decide.
+    """
     rng = np.random.default_rng(15)
+    disagreements = 0
     for _ in range(20000):
         B, v, lo, hi, Wv, Wu, ud = random_problem(rng, square_weights=True)
         result = allocate("wls", B, v, lo, hi, Wv, Wu, ud, gamma=1e6)
-        np.testing.assert_allclose(result.u, bvls_reference(B, v, lo, hi, Wv, Wu, ud, 1e6),
-                                   atol=1e-8)
+        reference = bvls_reference(B, v, lo, hi, Wv, Wu, ud, 1e6)
+        assert kkt_violation(B, v, lo, hi, Wv, Wu, ud, 1e6, result.u) < 1e-9
+        if np.max(np.abs(result.u - reference)) > 1e-8:
+            # The problem is strictly convex: a KKT point with the lower objective is the optimum.
+            disagreements += 1
+            assert objective(B, v, Wv, Wu, ud, 1e6, result.u) < objective(B, v, Wv, Wu, ud, 1e6,
+                                                                         reference)
+    assert disagreements <= 2
+
+
+def objective(B, v, Wv, Wu, ud, gamma, u):
+    return np.sum((Wu @ (u - ud)) ** 2) + gamma * np.sum((Wv @ (B @ u - v)) ** 2)

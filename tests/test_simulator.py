@@ -68,7 +68,7 @@ class NanController:
         self.command = command
         self.k = 0
 
-    def reset(self, t0, measurement):
+    def reset(self, t0, measurement, reference):
         self.k = 0
 
     def step(self, t, measurement, reference):
@@ -124,7 +124,7 @@ def test_measurement_noise_is_reproducible_by_seed(quad):
         def __init__(self):
             self.seen = []
 
-        def reset(self, t0, y):
+        def reset(self, t0, y, r):
             self.seen = []
 
         def step(self, t, y, r):
@@ -170,7 +170,7 @@ class HoverVirtual:
     def __init__(self, v):
         self.v = v
 
-    def reset(self, t0, y):
+    def reset(self, t0, y, r):
         pass
 
     def step(self, t, y, r):

@@ -1,0 +1,135 @@
+"""Controllers as CasADi step functions, run compiled in the simulator.
+
+A control law is written once, as a ``casadi.Function``
+
+    step(t, y, r, s, dt) -> (command, s_next, diagnostics)
+
+with ``y`` the 12 measured rigid-body states (``models.dynamics.RIGID_STATE_NAMES``), ``r`` the
+reference flattened from shape (6, 3) in row-major order (channels ``models.references.CHANNELS``,
+each with value, rate and acceleration), ``s`` the controller state (integrators, adaptive
+parameters), ``dt`` the control period, and ``diagnostics`` a vector whose named slices (sliding
+variables, boundary layers, adaptive parameters, demanded virtual control) the simulator logs.
+The same function is simulated (compiled through ``models.compiled``), differentiated and
+exported to C by the code generator.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import casadi as ca
+import numpy as np
+
+from models.compiled import VirtualMachineFunction, compile_function
+
+__all__ = ["CasadiController", "ControllerLaw", "sat"]
+
+
+def sat(x: ca.SX | ca.MX, width: float | ca.SX) -> ca.SX | ca.MX:
+    """Saturation ``sat(x / width)`` of (3-28) and (6-30): ``x / width`` clipped to [-1, 1]."""
+    return ca.fmin(ca.fmax(x / width, -1.0), 1.0)
+
+
+@dataclass(frozen=True)
+class ControllerLaw:
+    """A control law as a CasADi step function and how to read it.
+
+    Attributes
+    ----------
+    name
+        Identifier (also of the generated C).
+    step
+        ``step(t, y, r, s, dt) -> (command, s_next, diagnostics)``.
+    output
+        ``"motor"`` (motor commands) or ``"virtual"`` (U_z, U_phi, U_theta, U_psi).
+    initial_state
+        ``initial_state(y0, r0) -> s0`` with ``r0`` of shape (6, 3); integral sliding surfaces
+        start on the surface, so ``s0`` depends on the first measurement and reference.
+    diagnostics
+        Names of the diagnostic signals and their slices of the diagnostics vector.
+    parameters
+        JSON-able gains and settings, for run metadata.
+    """
+
+    name: str
+    step: ca.Function
+    output: Literal["motor", "virtual"]
+    initial_state: Callable[[np.ndarray, np.ndarray], np.ndarray]
+    diagnostics: Mapping[str, slice]
+    parameters: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        names = [self.step.name_in(i) for i in range(self.step.n_in())]
+        if names != ["t", "y", "r", "s", "dt"]:
+            raise ValueError(f"step inputs must be (t, y, r, s, dt), got {names}")
+        if self.step.n_out() != 3:
+            raise ValueError("step must return (command, s_next, diagnostics)")
+        if self.output not in ("motor", "virtual"):
+            raise ValueError(f"output must be 'motor' or 'virtual', got {self.output!r}")
+
+
+class CasadiController:
+    """Runs a :class:`ControllerLaw` in the simulator, compiled by default.
+
+    Parameters
+    ----------
+    law
+        The control law.
+    dt
+        Control period, s (the simulator's ``1 / control_rate``).
+    compiled
+        Run the step as compiled C (default) or in CasADi's virtual machine.
+    """
+
+    def __init__(self, law: ControllerLaw, dt: float, *, compiled: bool = True) -> None:
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be positive, got {dt}")
+        self.law = law
+        self.dt = float(dt)
+        self.output = law.output
+        fn = law.step
+        self._fn = compile_function(fn) if compiled else VirtualMachineFunction(fn)
+        self._n_cmd = fn.nnz_out(0)
+        self._n_state = fn.nnz_in(3)
+        self._flat = np.empty(fn.nnz_in())
+        self._state = np.zeros(self._n_state)
+
+    @property
+    def state(self) -> np.ndarray:
+        """Current controller state."""
+        return self._state.copy()
+
+    def reset(self, t0: float, measurement: np.ndarray, reference: np.ndarray) -> None:
+        """Start on the sliding surface for the first measurement and reference."""
+        s0 = np.asarray(self.law.initial_state(measurement, reference), dtype=float)
+        if s0.shape != (self._n_state,):
+            raise ValueError(f"initial state needs {self._n_state} values, got {s0.shape}")
+        self._state = s0
+
+    def step(
+        self, t: float, measurement: np.ndarray, reference: np.ndarray
+    ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """One control period."""
+        flat = self._flat
+        flat[0] = t
+        flat[1:13] = measurement
+        flat[13:31] = reference.reshape(-1)
+        flat[31:31 + self._n_state] = self._state
+        flat[-1] = self.dt
+        out = self._fn.call_flat(flat)
+        n_cmd, n_state = self._n_cmd, self._n_state
+        command = out[:n_cmd].copy()
+        new_state = out[n_cmd:n_cmd + n_state]
+        # A non-finite state (from a non-finite measurement) would poison every later step:
+        # keep the last good one; the non-finite command is flagged and held by the simulator.
+        if np.isfinite(new_state.sum()):
+            self._state = new_state.copy()
+        diag = out[n_cmd + n_state:]
+        return command, {key: diag[sl].copy() for key, sl in self.law.diagnostics.items()}
+
+    def describe(self) -> dict:
+        """JSON-able description for run metadata."""
+        return {"law": self.law.name, "output": self.output, "dt": self.dt,
+                "parameters": dict(self.law.parameters)}

@@ -1,0 +1,90 @@
+"""Performance metrics of a closed-loop run, as the studies tabulate them."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from models.results import SimulationResult
+
+__all__ = ["chattering", "recovery_time", "rmse", "run_metrics", "virtual_error_rms"]
+
+
+def rmse(result: SimulationResult, channel: str, t0: float | None = None,
+         t1: float | None = None) -> float:
+    """Root-mean-square tracking error of (4-48) over ``[t0, t1]`` (the whole run by default).
+
+    ``sqrt(1/(t1 - t0) * integral |x1 - x1d|^2 dt)``, by the rectangle rule on the controller's
+    time grid.
+    """
+    mask = _window(result.t, t0, t1)
+    error = result.tracking_error(channel)[mask]
+    return float(np.sqrt(np.mean(error ** 2))) if error.size else math.nan
+
+
+def chattering(result: SimulationResult, t0: float | None = None,
+               t1: float | None = None) -> float:
+    """Mean absolute change of the motor commands per second, averaged over the motors."""
+    mask = _window(result.t, t0, t1)
+    u = result.command[mask]
+    if len(u) < 2:
+        return 0.0
+    dt = float(np.median(np.diff(result.t)))
+    return float(np.mean(np.abs(np.diff(u, axis=0))) / dt)
+
+
+def virtual_error_rms(result: SimulationResult, t0: float | None = None,
+                      t1: float | None = None) -> float:
+    """RMS (over time, summed over the 4 axes) of the demanded minus the delivered virtual
+    control, ``v_demand - nu_achieved``: the virtual-control error of (6-14) that the plant sees.
+    NaN for controllers without an allocator."""
+    if "v_demand" not in result.signals:
+        return math.nan
+    mask = _window(result.t, t0, t1)
+    error = result.signals["v_demand"][mask] - result.signals["nu_achieved"][mask]
+    return float(np.sqrt(np.mean(np.sum(error ** 2, axis=1)))) if error.size else math.nan
+
+
+def recovery_time(result: SimulationResult, channel: str, fault_time: float | None, *,
+                  band: float, hold: float = 1.0) -> float:
+    """Time from the fault until the tracking error of ``channel`` stays within ``band``.
+
+    The error must stay within the band for at least ``hold`` seconds (or until the end). 0 if
+    the fault never pushes it out; NaN if it never returns or there is no fault.
+    """
+    if fault_time is None:
+        return math.nan
+    after = result.t >= fault_time
+    t, error = result.t[after], np.abs(result.tracking_error(channel)[after])
+    if t.size == 0:
+        return math.nan
+    outside = np.flatnonzero(error > band)
+    if outside.size == 0:
+        return 0.0
+    last_out = outside[-1]
+    if last_out == t.size - 1 or t[-1] - t[last_out] < min(hold, t[-1] - fault_time) * 0.999:
+        return math.nan
+    return float(t[last_out + 1] - fault_time)
+
+
+def run_metrics(result: SimulationResult, *, fault_time: float | None, recovery_channel: str,
+                recovery_band: float) -> dict[str, float]:
+    """The metrics columns of a study table for one run."""
+    return {
+        "rmse_z": rmse(result, "z"),
+        "rmse_phi": rmse(result, "phi"),
+        "rmse_theta": rmse(result, "theta"),
+        "rmse_psi": rmse(result, "psi"),
+        "max_u": float(np.max(result.command)),
+        "chattering": chattering(result),
+        "virtual_error_rms": virtual_error_rms(result),
+        "recovery_time_s": recovery_time(result, recovery_channel, fault_time,
+                                         band=recovery_band),
+    }
+
+
+def _window(t: np.ndarray, t0: float | None, t1: float | None) -> np.ndarray:
+    lo = -np.inf if t0 is None else t0
+    hi = np.inf if t1 is None else t1
+    return (t >= lo) & (t <= hi)
