@@ -267,6 +267,8 @@ def simulate(
         signals["v_demand"] = np.zeros((n, 4))
         signals["v_allocated"] = np.zeros((n, 4))
         signals["alloc_status"] = np.zeros(n, dtype=np.int8)
+        signals["alloc_iterations"] = np.zeros(n, dtype=np.int32)
+        signals["alloc_saturated"] = np.zeros((n, m), dtype=bool)
 
     # The plant step's flat input is [x, u, l_c, d, theta, dt]; the time-only part is tabulated.
     plant = _plant_step(vehicle, config)
@@ -293,6 +295,8 @@ def simulate(
             command = res.u
             signals["v_allocated"][k] = res.v
             signals["alloc_status"][k] = ALLOCATION_STATUSES.index(res.status)
+            signals["alloc_iterations"][k] = res.iterations
+            signals["alloc_saturated"][k] = res.saturated
         command = np.asarray(command, dtype=float)
         if command.shape != (m,) or not math.isfinite(command.sum()):
             # Inside the loop a bad command is flagged and the previous one held.

@@ -161,6 +161,7 @@ class RecordingAllocator:
 
         r = R()
         r.u, r.v, r.status = u, b_eff @ u, "optimal"
+        r.iterations, r.saturated = 1, np.zeros(u.size, dtype=bool)
         return r
 
 

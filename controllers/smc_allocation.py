@@ -1,0 +1,363 @@
+"""Integral sliding-mode virtual control for control allocation, Chapter 6 (ASMCA, NSMCA).
+
+The high-level controller of Fig. 6.2 computes the virtual control
+``nu = (U_z, U_phi, U_theta, U_psi)`` for an allocator, one channel at a time
+(i = 1..4: height, roll, pitch, yaw) on the transformed state (6-6)
+``x = [z, z', phi, phi', theta, theta', psi, psi']`` with the Euler-angle rates formed from the
+measured body rates by (2-3). Each channel is ``x_{2i}' = f_i(x) + h_i nu_i + d_i`` (6-11);
+``f_i`` and ``h_i`` come from :func:`models.subsystems.channel_affine_function` with
+``Omega = 0`` and ``d_ext = 0``: the controller does not know the disturbance ``d_i``, as in
+(6-26).
+
+Per channel, with ``e1 = x_{2i-1} - x_{2i-1}^d`` and ``e2 = x_{2i} - x_{2i}^d``:
+
+* sliding variable (6-24)
+  ``sigma = e2 + k2 e1 + k1 int_{t0}^t e1 - k2 e1(t0) - e2(t0)``;
+* nominal acceleration (the bracket of (6-31) and (6-33))
+  ``a = x_{2i}^d' - k2 e2 - k1 e1 - f_i(x)``;
+* control (6-33) ``nu = Upsilon_hat (a - kc sat(sigma / Phi)) / g(x)``, NSMCA (6-31) with
+  ``Upsilon_hat`` fixed at its nominal value;
+* boundary-layer distance (6-34) ``sigma_Delta = sigma - Phi sat(sigma / Phi)``;
+* adaptation (6-35) ``Upsilon_hat' = -gamma (a - kc sat(sigma / Phi)) sigma_Delta``.
+
+Here ``g(x) = h_i(x) / h_i(0)`` is the state-dependent part of ``h_i``: ``cos phi cos theta`` for
+height and 1 for the attitude channels, so ``Upsilon_hat`` estimates ``m`` and ``I_xx``,
+``I_yy``, ``I_zz`` (see Deviations).
+
+Discretisation (forward Euler at the control period ``dt``): the integral of ``e1`` and
+``Upsilon_hat`` at step k+1 are those at step k plus ``dt`` times their rates at step k, so the
+command at t_k uses the integral up to t_{k-1}, and ``sigma(t0) = 0`` exactly.
+
+Controller state ``s`` (12 values, slices in :data:`STATE_SLICES`): ``integral`` (the integral of
+``e1`` per channel), ``offset`` (``k2 e1(t0) + e2(t0)``, held constant) and ``upsilon``
+(``Upsilon_hat`` per channel, in kg and kg m^2).
+
+Deviations
+----------
+1. **Height channel parametrisation.** (6-33) writes ``Upsilon_hat = h_hat^-1`` for a constant
+   ``h``, but ``h_1 = cos phi cos theta / m`` depends on the state. The toolkit factors
+   ``h_i(x) = g_i(x) / Upsilon_i`` with ``g_1 = cos phi cos theta`` (``g_2..4 = 1``) and lets
+   ``Upsilon_hat_1`` estimate the effective mass, so that
+   ``nu_1 = Upsilon_hat_1 / (cos phi cos theta) (a_1 - kc_1 sat(sigma_1 / Phi_1))``.
+   The virtual-control error (6-32) is taken as a change of that constant,
+   ``x_2' = f_1 + g_1 nu_1d / Upsilon_1 + d_1``. Then
+   ``sigma_1' = (Upsilon_hat_1 / Upsilon_1 - 1)(a_1 - kc_1 sat) - kc_1 sat + d_1``,
+   the factor ``g_1`` cancels, and the Lyapunov function (6-36) gives the same (6-37), (6-38)
+   and the same adaptive law (6-35) for every channel; nothing else changes.
+2. **Sign of (6-35).** With ``V_i = sigma_Delta^2 / 2 + (Upsilon_hat - Upsilon)^2 / (2 gamma
+   Upsilon)``, ``V_i' = (Upsilon_hat / Upsilon - 1)[Upsilon_hat' / gamma + (a - kc sat)
+   sigma_Delta] - kc sat sigma_Delta + d sigma_Delta``. The bracket vanishes for
+   ``Upsilon_hat' = -gamma (a - kc sat) sigma_Delta
+   = gamma (-x_2d' + k2 e2 + k1 e1 + f + kc sat) sigma_Delta``, which is (6-35) as printed
+   (for ``gamma = 1``); the sign is right. The last lines of (6-37) contain typos
+   (``- f_i(x) - f_i(x)``, a missing ``Upsilon_i^-1`` factor), which do not affect the result.
+3. **Adaptation gain.** (6-35) has no gain: ``gamma = 1`` in the units of
+   ``Upsilon`` s^3 / (unit of x)^2, i.e. kg s / m^2 for height and kg m^2 s / rad^2 for the
+   attitude channels. The toolkit adds ``Ch6Gains.adaptation_gain`` (one per channel, default
+   1 as printed) and the extra ``1 / gamma`` in (6-36) above.
+4. **Projection.** ``Upsilon_hat`` is clipped after each update to
+   ``[lo, hi] * Upsilon_nominal`` (``Ch6Gains.upsilon_bounds``, default ``(0.2, 10)``) so that
+   the law stays defined and of the right sign; this is the standard projection modification,
+   which keeps (6-38) whenever the true ``Upsilon`` lies in the range.
+5. **Tilt guard.** ``g_1 = cos phi cos theta`` is bounded below by ``Ch6Gains.min_tilt_cosine``
+   (0.1, about 84 degrees of tilt) so that ``nu_1`` stays finite.
+6. **Rates.** The transformed state (6-6) uses Euler-angle rates; they are formed from the
+   measured body rates with ``T_B^I`` of (2-3) (equal to the body rates at hover). For a
+   ``small_angle`` vehicle the measured rates already are Euler rates.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass
+from types import MappingProxyType
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from models.dynamics import euler_rate_matrix
+from models.references import CHANNELS
+from models.subsystems import channel_affine_function
+from models.vehicle import Vehicle
+
+from .base import ControllerLaw, sat
+
+__all__ = [
+    "DIAGNOSTICS",
+    "STATE_SLICES",
+    "SUBSYSTEM_CHANNELS",
+    "Ch6Gains",
+    "adaptation_rate",
+    "asmca_law",
+    "boundary_distance",
+    "channel_state",
+    "nominal_acceleration",
+    "nominal_upsilon",
+    "nsmca_law",
+    "sliding_variable",
+    "smc_virtual_control",
+    "tracking_errors",
+]
+
+#: Reference channels of the four subsystems (height, roll, pitch, yaw), in ``CHANNELS``.
+SUBSYSTEM_CHANNELS: tuple[str, ...] = ("z", "phi", "theta", "psi")
+
+#: Slices of the controller state.
+STATE_SLICES: Mapping[str, slice] = MappingProxyType(
+    {"integral": slice(0, 4), "offset": slice(4, 8), "upsilon": slice(8, 12)}
+)
+
+#: Slices of the diagnostics vector.
+DIAGNOSTICS: Mapping[str, slice] = MappingProxyType(
+    {"sigma": slice(0, 4), "boundary_layer": slice(4, 8), "upsilon": slice(8, 12),
+     "v_demand": slice(12, 16)}
+)
+
+Symbolic = ca.SX | ca.MX
+
+
+def _four(name: str, values: Sequence[float], *, positive: bool = True) -> tuple[float, ...]:
+    out = tuple(float(v) for v in values)
+    if len(out) != 4:
+        raise ValueError(f"{name} needs 4 values (height, roll, pitch, yaw), got {len(out)}")
+    if not all(np.isfinite(out)) or (positive and min(out) <= 0.0):
+        raise ValueError(f"{name} must be positive and finite, got {out}")
+    return out
+
+
+@dataclass(frozen=True)
+class Ch6Gains:
+    """Gains of the sliding-mode virtual controllers of Section 6.4.1.
+
+    Per channel (height, roll, pitch, yaw).
+
+    Attributes
+    ----------
+    k1
+        ``k_i1`` of (6-24), the position (and integral) gain, 1/s^2: 25, 100, 100, 25.
+    k2
+        ``k_i2`` of (6-24), the rate gain, 1/s: 10, 20, 20, 10. On the sliding surface
+        ``e'' + k2 e' + k1 e = 0`` (6-25), (6-28): critically damped, ``omega_n = sqrt(k1)``
+        = 5, 10, 10, 5 rad/s.
+    kc
+        Discontinuous gain ``k_ci`` of (6-29), in m/s^2 or rad/s^2: 5, 10, 10, 5.
+    boundary_layer
+        ``Phi_i`` of (6-30), in m/s or rad/s: 0.1 for all channels.
+    adaptation_gain
+        ``gamma_i`` multiplying (6-35) (the thesis prints none, i.e. 1); units
+        ``Upsilon`` s^3 / (unit of x)^2.
+    upsilon_bounds
+        ``(lo, hi)``: ``Upsilon_hat`` is kept in ``[lo, hi]`` times its nominal value.
+    min_tilt_cosine
+        Lower bound on ``cos phi cos theta`` in the height channel.
+    """
+
+    k1: tuple[float, ...] = (25.0, 100.0, 100.0, 25.0)
+    k2: tuple[float, ...] = (10.0, 20.0, 20.0, 10.0)
+    kc: tuple[float, ...] = (5.0, 10.0, 10.0, 5.0)
+    boundary_layer: tuple[float, ...] = (0.1, 0.1, 0.1, 0.1)
+    adaptation_gain: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
+    upsilon_bounds: tuple[float, float] = (0.2, 10.0)
+    min_tilt_cosine: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("k1", "k2", "kc", "boundary_layer", "adaptation_gain"):
+            object.__setattr__(self, name, _four(name, getattr(self, name)))
+        lo, hi = (float(v) for v in self.upsilon_bounds)
+        if not (0.0 < lo <= 1.0 <= hi < np.inf):
+            raise ValueError(f"upsilon_bounds must satisfy 0 < lo <= 1 <= hi, got {(lo, hi)}")
+        object.__setattr__(self, "upsilon_bounds", (lo, hi))
+        if not 0.0 < self.min_tilt_cosine <= 1.0:
+            raise ValueError(f"min_tilt_cosine must lie in (0, 1], got {self.min_tilt_cosine}")
+
+    @property
+    def natural_frequency(self) -> np.ndarray:
+        """``omega_n = sqrt(k_i1)`` of the sliding dynamics (6-25), rad/s."""
+        return np.sqrt(self.k1)
+
+    @property
+    def damping(self) -> np.ndarray:
+        """``zeta = k_i2 / (2 sqrt(k_i1))`` of the sliding dynamics (6-25)."""
+        return np.asarray(self.k2) / (2.0 * np.sqrt(self.k1))
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able description."""
+        return {key: list(value) if isinstance(value, tuple) else value
+                for key, value in asdict(self).items()}
+
+
+# --------------------------------------------------------------------------------------------
+# the equations, one function each
+# --------------------------------------------------------------------------------------------
+
+
+def channel_state(y: Symbolic, vehicle: Vehicle) -> Symbolic:
+    """Transformed state (6-6) from the 12 measured rigid-body states.
+
+    Euler-angle rates are ``T_B^I(phi, theta) [p, q, r]`` of (2-3) for the full model and the
+    measured rates themselves for the small-angle form.
+    """
+    euler = y[6:9]
+    rates = y[9:12]
+    euler_rates = rates if vehicle.form == "small_angle" else ca.mtimes(
+        euler_rate_matrix(euler), rates)
+    return ca.vertcat(y[2], y[5], euler[0], euler_rates[0], euler[1], euler_rates[1],
+                      euler[2], euler_rates[2])
+
+
+def tracking_errors(x: Symbolic, r: Symbolic) -> tuple[Symbolic, Symbolic, Symbolic]:
+    """``(e1, e2, x2d_dot)`` of the four channels, Section 6.3.2.
+
+    ``e1 = x_{2i-1} - x_{2i-1}^d``, ``e2 = x_{2i} - x_{2i}^d`` and the desired acceleration
+    ``x_{2i}^d'``, from the transformed state (6-6) and the flattened (6, 3) reference.
+    """
+    rows = [CHANNELS.index(c) for c in SUBSYSTEM_CHANNELS]
+    value = ca.vertcat(*[r[3 * c] for c in rows])
+    rate = ca.vertcat(*[r[3 * c + 1] for c in rows])
+    accel = ca.vertcat(*[r[3 * c + 2] for c in rows])
+    position = ca.vertcat(x[0], x[2], x[4], x[6])
+    velocity = ca.vertcat(x[1], x[3], x[5], x[7])
+    return position - value, velocity - rate, accel
+
+
+def sliding_variable(e1: Symbolic, e2: Symbolic, integral: Symbolic, offset: Symbolic,
+                     k1: Symbolic, k2: Symbolic) -> Symbolic:
+    """Integral switching function (6-24).
+
+    ``sigma = e2 + k2 e1 + k1 int e1 - offset`` with ``offset = k2 e1(t0) + e2(t0)``.
+    """
+    return e2 + k2 * e1 + k1 * integral - offset
+
+
+def nominal_acceleration(e1: Symbolic, e2: Symbolic, x2d_dot: Symbolic, f: Symbolic,
+                         k1: Symbolic, k2: Symbolic) -> Symbolic:
+    """``a = x_{2i}^d' - k2 e2 - k1 e1 - f_i(x)``, the bracket of (6-27), (6-31) and (6-33)."""
+    return x2d_dot - k2 * e2 - k1 * e1 - f
+
+
+def smc_virtual_control(upsilon: Symbolic, gain_shape: Symbolic, accel: Symbolic,
+                        kc: Symbolic, switching: Symbolic) -> Symbolic:
+    """Virtual control (6-33): ``nu = Upsilon_hat (a - kc sat(sigma / Phi)) / g(x)``.
+
+    With ``Upsilon_hat = h^-1`` (nominal) this is (6-31). ``gain_shape`` is ``g(x)`` of the
+    module docstring (``cos phi cos theta`` for height, 1 otherwise).
+    """
+    return upsilon * (accel - kc * switching) / gain_shape
+
+
+def boundary_distance(sigma: Symbolic, boundary_layer: Symbolic) -> Symbolic:
+    """``sigma_Delta = sigma - Phi sat(sigma / Phi)`` of (6-34): 0 inside the layer."""
+    return sigma - boundary_layer * sat(sigma, boundary_layer)
+
+
+def adaptation_rate(accel: Symbolic, kc: Symbolic, switching: Symbolic,
+                    sigma_delta: Symbolic, gamma: Symbolic) -> Symbolic:
+    """``Upsilon_hat' = gamma (-x_2d' + k2 e2 + k1 e1 + f + kc sat) sigma_Delta``, (6-35).
+
+    Written with ``a`` of :func:`nominal_acceleration`: ``-gamma (a - kc sat) sigma_Delta``.
+    """
+    return -gamma * (accel - kc * switching) * sigma_delta
+
+
+# --------------------------------------------------------------------------------------------
+# the control law
+# --------------------------------------------------------------------------------------------
+
+
+def nominal_upsilon(vehicle: Vehicle) -> np.ndarray:
+    """``Upsilon_i = 1 / h_i`` at hover from the extracted model: ``[m, I_xx, I_yy, I_zz]``."""
+    _, h, _ = channel_affine_function(vehicle)(np.zeros(8), 0.0, np.zeros(6),
+                                               vehicle.nominal_uncertain)
+    return 1.0 / np.asarray(h, dtype=float).reshape(-1)
+
+
+def _error_function(vehicle: Vehicle) -> ca.Function:
+    y, r = ca.SX.sym("y", 12), ca.SX.sym("r", 18)
+    e1, e2, _ = tracking_errors(channel_state(y, vehicle), r)
+    return ca.Function("ch6_errors", [y, r], [e1, e2], ["y", "r"], ["e1", "e2"])
+
+
+def _initial_state_factory(vehicle: Vehicle, gains: Ch6Gains, upsilon0: np.ndarray):
+    errors = _error_function(vehicle)
+    k2 = np.asarray(gains.k2)
+
+    def initial_state(y0: np.ndarray, r0: np.ndarray) -> np.ndarray:
+        """``[0, k2 e1(t0) + e2(t0), Upsilon_nominal]``: ``sigma(t0) = 0`` in (6-24)."""
+        y0 = np.asarray(y0, dtype=float).reshape(-1)[:12]
+        r0 = np.asarray(r0, dtype=float).reshape(-1)
+        e1, e2 = (np.asarray(v, dtype=float).reshape(-1) for v in errors(y0, r0))
+        return np.concatenate([np.zeros(4), k2 * e1 + e2, upsilon0])
+
+    return initial_state
+
+
+def asmca_law(vehicle: Vehicle, gains: Ch6Gains | None = None, *, adaptive: bool = True,
+              name: str | None = None) -> ControllerLaw:
+    """Adaptive (ASMCA, (6-33) to (6-35)) or normal (NSMCA, (6-31)) sliding-mode virtual control.
+
+    Parameters
+    ----------
+    vehicle
+        The vehicle; ``f_i`` and ``h_i`` of (6-7) to (6-10) are extracted from its equations
+        at the nominal mass and inertia, ``Omega = 0`` and no external disturbance.
+    gains
+        Section 6.4.1 gains by default.
+    adaptive
+        True: ``Upsilon_hat`` follows (6-35) (ASMCA). False: it stays at ``h_i^-1`` (NSMCA).
+    name
+        Function name (a C identifier); ``"asmca"`` or ``"nsmca"`` by default.
+
+    Returns
+    -------
+    ControllerLaw
+        Output ``"virtual"``; state slices :data:`STATE_SLICES`, diagnostics
+        :data:`DIAGNOSTICS` (``sigma``, ``boundary_layer``, ``upsilon``, ``v_demand``).
+    """
+    gains = gains if gains is not None else Ch6Gains()
+    name = name if name is not None else ("asmca" if adaptive else "nsmca")
+    upsilon0 = nominal_upsilon(vehicle)
+    lo, hi = gains.upsilon_bounds
+    k1, k2, kc = (ca.DM(getattr(gains, key)) for key in ("k1", "k2", "kc"))
+    layer, gamma = ca.DM(gains.boundary_layer), ca.DM(gains.adaptation_gain)
+
+    t, y, r = ca.SX.sym("t"), ca.SX.sym("y", 12), ca.SX.sym("r", 18)
+    s, dt = ca.SX.sym("s", 12), ca.SX.sym("dt")
+    integral, offset = s[STATE_SLICES["integral"]], s[STATE_SLICES["offset"]]
+    upsilon = s[STATE_SLICES["upsilon"]]
+
+    x = channel_state(y, vehicle)
+    f, h, _ = channel_affine_function(vehicle)(x, 0.0, ca.DM.zeros(6), vehicle.nominal_uncertain)
+    gain_shape = ca.fmax(h * ca.DM(upsilon0), gains.min_tilt_cosine)
+    e1, e2, x2d_dot = tracking_errors(x, r)
+    sigma = sliding_variable(e1, e2, integral, offset, k1, k2)
+    switching = sat(sigma, layer)
+    accel = nominal_acceleration(e1, e2, x2d_dot, f, k1, k2)
+    nu = smc_virtual_control(upsilon, gain_shape, accel, kc, switching)
+
+    integral_next = integral + dt * e1
+    if adaptive:
+        rate = adaptation_rate(accel, kc, switching, boundary_distance(sigma, layer), gamma)
+        upsilon_next = ca.fmin(ca.fmax(upsilon + dt * rate, lo * ca.DM(upsilon0)),
+                               hi * ca.DM(upsilon0))
+    else:
+        upsilon_next = upsilon
+    s_next = ca.vertcat(integral_next, offset, upsilon_next)
+    diagnostics = ca.vertcat(sigma, layer, upsilon, nu)
+    step = ca.Function(name, [t, y, r, s, dt], [nu, s_next, diagnostics],
+                       ["t", "y", "r", "s", "dt"], ["command", "s_next", "diagnostics"])
+    return ControllerLaw(
+        name=name,
+        step=step,
+        output="virtual",
+        initial_state=_initial_state_factory(vehicle, gains, upsilon0),
+        diagnostics=DIAGNOSTICS,
+        parameters={"scheme": "ASMCA" if adaptive else "NSMCA", "adaptive": adaptive,
+                    "upsilon_nominal": upsilon0.tolist(), **gains.to_dict()},
+    )
+
+
+def nsmca_law(vehicle: Vehicle, gains: Ch6Gains | None = None, *,
+              name: str = "nsmca") -> ControllerLaw:
+    """The normal sliding-mode control allocation (6-31): :func:`asmca_law` without adaptation."""
+    return asmca_law(vehicle, gains, adaptive=False, name=name)
