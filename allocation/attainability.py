@@ -26,13 +26,14 @@ the ``*_idx`` fields are indexed from 0.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.optimize import OptimizeResult, linprog
+
+from models.validation import finite, non_negative
 
 if TYPE_CHECKING:
     from models.vehicle import Vehicle
@@ -268,7 +269,7 @@ def moment_envelope(
         On malformed inputs, naming the problem.
     """
     Beff, bounds, lc = _effective(B, umin, umax, health)
-    t = _non_negative("thrust", thrust)
+    t = non_negative("thrust", thrust)
     thrust_range = _zero_moment_thrust_range(Beff, bounds)
     hover = _solve(np.zeros(Beff.shape[1]), Beff, np.array([t, 0.0, 0.0, 0.0]), bounds)
     if hover is None:
@@ -404,7 +405,7 @@ def check_hover(
     ValueError
         On malformed inputs, naming the problem.
     """
-    w = _non_negative("weight", weight)
+    w = non_negative("weight", weight)
     req = _margin(margin)
     env = moment_envelope(B, umin, umax, health=health, thrust=w)
     suffix = _health_text(env.health)
@@ -459,7 +460,7 @@ def check_vehicle_hover(
     -------
     HoverCheck
     """
-    mass = vehicle.body.mass if uncertain_mass is None else _finite("uncertain_mass",
+    mass = vehicle.body.mass if uncertain_mass is None else finite("uncertain_mass",
                                                                     uncertain_mass)
     if mass <= 0.0:
         raise ValueError(f"uncertain_mass must be positive, got {mass:g}")
@@ -551,33 +552,14 @@ def _vector4(name: str, value: Any) -> np.ndarray:
     return v.copy()
 
 
-def _finite(name: str, value: Any) -> float:
-    if isinstance(value, bool):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {value!r}") from None
-    if not math.isfinite(number):
-        raise ValueError(f"{name} must be finite, got {number}")
-    return number
-
-
-def _non_negative(name: str, value: Any) -> float:
-    number = _finite(name, value)
-    if number < 0.0:
-        raise ValueError(f"{name} must be >= 0, got {number:g}")
-    return number
-
-
 def _margin(margin: Any) -> np.ndarray:
     if np.ndim(margin) == 0:
-        return np.full(3, _non_negative("margin", margin))
+        return np.full(3, non_negative("margin", margin))
     items = list(margin)
     if len(items) != 3:
         raise ValueError(f"margin must be a scalar or 3 values (roll, pitch, yaw), "
                          f"got {len(items)}")
-    return np.array([_non_negative(f"margin[{i}] ({label})", item)
+    return np.array([non_negative(f"margin[{i}] ({label})", item)
                      for i, (label, item) in enumerate(zip(AXIS_LABELS, items, strict=True))])
 
 

@@ -55,6 +55,14 @@ def positive(name: str, value: Any) -> float:
     return number
 
 
+def non_negative(name: str, value: Any) -> float:
+    """Return ``value`` as a finite float >= 0; see :func:`finite`."""
+    number = finite(name, value)
+    if number < 0.0:
+        raise ValueError(f"{name} must be >= 0, got {number:g}")
+    return number
+
+
 def fraction(name: str, value: Any) -> float:
     """Return ``value`` as a finite float in [0, 1]; see :func:`finite`."""
     number = finite(name, value)

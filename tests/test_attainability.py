@@ -345,7 +345,7 @@ B4 = qball_x4().effectiveness
         ({"health": [1.0, 1.0]}, "health needs 4 values"),
         ({"health": 0.5}, "health needs 4 values"),
         ({"thrust": -1.0}, "thrust must be >= 0"),
-        ({"thrust": np.inf}, "thrust must be finite"),
+        ({"thrust": np.inf}, "thrust is not finite"),
         ({"thrust": "heavy"}, "thrust must be a real number"),
     ],
 )
@@ -359,7 +359,7 @@ def test_moment_envelope_rejects_bad_input(kwargs, match):
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"weight": np.nan}, "weight must be finite"),
+        ({"weight": np.nan}, "weight is not finite"),
         ({"weight": -13.72}, "weight must be >= 0"),
         ({"margin": -0.01}, "margin must be >= 0"),
         ({"margin": (0.05, -0.05, 0.05)}, "margin\\[1\\] \\(pitch\\) must be >= 0"),
