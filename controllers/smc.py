@@ -1,0 +1,564 @@
+"""Integral sliding mode controllers of Chapter 3: NSMC (3-27) and ASMC (3-29) to (3-39).
+
+Both laws act on the second-order design model of Section 3.3,
+
+    x'' = A x + B0 u + c,        x = (x_e, y_e, z_e, phi, theta, psi),            (3-1)
+
+with ``u`` the m normalised motor commands in [0, 1]. ``A``, ``B0`` and ``c`` are taken from
+the CasADi linearisation of the rigid body at hover (``models.trim.linearize_rigid_body``,
+which reproduces (2-20), (2-21)): the acceleration rows (x'', y'', z'') and the body-rate rows
+(p', q', r' = phi'', theta'', psi'' at hover) against the position and Euler-angle columns, and
+``B0 = B_nu E`` with ``E = vehicle.effectiveness``. ``c`` is the affine offset of that
+linearisation, ``(0, 0, -g, 0, 0, 0)``: (3-1) leaves gravity out, and without it the laws
+would command zero thrust at hover.
+
+Sliding surface, (3-11) to (3-13), with ``e = x - x_d``::
+
+    sigma = e + e' + z,     z' = -e' + Kc1 e' + Kc2 e,     z(t0) = -e(t0) - e'(t0)
+
+so that ``sigma' = e'' + Kc1 e' + Kc2 e`` (3-16) and ``sigma(t0) = 0``. With the gains of
+Section 3.4.1 the sliding motion ``e'' + Kc1 e' + Kc2 e = 0`` is critically damped on every
+channel: x, y ``s^2 + 4 s + 4`` (omega_n 2 rad/s), z, psi ``s^2 + 10 s + 25`` (5 rad/s),
+phi, theta ``s^2 + 20 s + 100`` (10 rad/s). This is the printed pairing (Kc1 on e', Kc2 on e);
+the swapped one would give phi, theta ``s^2 + 100 s + 20``, a 0.2 rad/s pole.
+
+Laws, with ``v = x_d'' - Kc1 e' - Kc2 e - A x - c`` (the ``u*`` of (3-21) plus the offset)::
+
+    NSMC  (3-27)  u = B0^+ (v - Kc3 sat(sigma / Phi)),                B0^+ of (3-15)
+    ASMC  (3-29), (3-39)  u = B^+_hat (v - Kc3 sat(sigma / Phi))
+          (3-31)  d/dt B^+_hat = -Gamma B0' sigma_Delta w',   w = v - Kc3 sat(sigma / Phi)
+
+``sigma_Delta = sigma - Phi sat(sigma / Phi)`` is zero inside the boundary layer (3-26), so the
+adaptation stops there. ``sat`` acts channel by channel. Both laws are discretised with the
+forward Euler rule over the control period ``dt``: ``z`` and ``B^+_hat`` are the controller
+state.
+
+Position loop (Remark 3.9). ``B0`` has zero x and y rows (rank 4 = m), so the x, y entries of
+``sigma`` and ``v`` never reach ``u``: B0^+ has zero x, y columns. To track x and y, the
+optional :class:`PositionLoop` turns the x, y reference into attitude references through the
+x, y rows of (2-20), ``x'' = A[x, theta] theta`` (= g theta) and ``y'' = A[y, phi] phi``
+(= -g phi)::
+
+    a_x = x_d'' - kd_x e_x' - kp_x e_x,     theta_d = a_x / A[x, theta]
+    a_y = y_d'' - kd_y e_y' - kp_y e_y,     phi_d   = a_y / A[y, phi]
+
+with rate and acceleration references of phi_d, theta_d set to zero (quasi-static commands;
+the phi and theta channels of ``r`` are then not used). The default PD gains are the x, y
+entries of Kc2 (kp = 4) and Kc1 (kd = 4), the values the thesis gives for those channels:
+``s^2 + 4 s + 4`` (2 rad/s, critically damped), a factor 5 below the attitude loop. With the
+attitude loop's response ``100 / (s^2 + 20 s + 100)`` to the quasi-static command, the cascade
+has the characteristic polynomial ``s^4 + 20 s^3 + 100 s^2 + 400 s + 400``, stable by Routh
+(first column 1, 20, 80, 300, 400). Without the loop (the pitch cases of Sections 3.4.1 and
+3.4.2, which command theta directly) the position drifts freely, as in the thesis.
+
+Deviations from the printed equations
+-------------------------------------
+(3-1), offset
+    The design model gets the affine offset ``c`` of the hover linearisation (gravity on z''),
+    which (3-1) leaves out; ``v`` subtracts it like ``A x``. The velocity columns of the
+    Jacobian (translational and rotational drag, ``-K_i / m`` and ``-K_i L_d / I``) are dropped,
+    since (3-1) has no ``x'`` term: drag is left to the robustness of the laws.
+(3-12), (3-13)
+    (3-13) is printed ``z' = -x~ + Kc1 x~ + Kc2 x~``: the dots are lost. The law that gives
+    (3-16) from (3-11), (3-12) is ``z' = -x~' + Kc1 x~' + Kc2 x~``, the integral-SMC choice
+    (3-7) ``z' = -(d/dt sigma_0 along the ideal system)``.
+(3-17), (3-27)
+    ``K_c1 x~''`` (printed with a double dot) is ``K_c1 x~'``, as in (3-16) and (3-20).
+(3-26), (3-28)
+    The boundary layer is printed with the vector norm, ``||sigma|| <= Phi``; Kc3 is a vector
+    of per-channel gains, so ``sat`` and ``sigma_Delta`` act channel by channel (each channel
+    has its own layer of width Phi).
+(3-21), (3-33), eta
+    eta enters only these sufficient conditions on Kc3, not the laws; it is kept in
+    :class:`Ch3Gains` for the record.
+(3-29), (3-39)
+    (3-39), ``u = -B^+_hat [x_d'' + Kc1 x~' + Kc2 x~ + A x + Kc3 sat]``, has the signs of
+    ``x_d''`` and of the Kc terms inverted against (3-29), (3-20) and (3-27). The consistent law
+    is (3-29) plus the discontinuous part of (3-27) with ``B^+_hat`` in place of ``B0^+``:
+    ``u = B^+_hat [x_d'' - Kc1 x~' - Kc2 x~ - A x - c - Kc3 sat(sigma / Phi)]``; it reduces to
+    NSMC (3-27) when ``B^+_hat = B0^+``.
+(3-31), (3-34)
+    (3-31) multiplies the 6-vector ``[-x_d'' + ... + Kc3 sat] = -w`` by the 6-vector
+    ``sigma_Delta``, which cannot give the 4x6 matrix ``B^+_hat``, and (3-34) weights a matrix
+    product by ``B``. Derivation: the faulty effectiveness is ``B = B0 Lambda`` with
+    ``Lambda = I - L_f`` diagonal and positive ((3-1), ``l_fi < 1``), and
+    ``B^+ = Lambda^-1 B0^+`` satisfies ``B B^+ = B0 B0^+ = P`` (the projection onto the
+    actuated channels z, phi, theta, psi). With ``B~ = B^+_hat - B^+``, (3-16) gives on the
+    actuated channels ``sigma' = P (B B^+_hat w - v) = -P Kc3 sat(sigma / Phi) + B B~ w``.
+    Take ``V2 = 1/2 sigma_Delta' P sigma_Delta + 1/2 tr(B~' Lambda Gamma^-1 B~)`` in place of
+    (3-34). Outside the layer ``sigma_Delta' = sigma'``, and since
+    ``sigma_Delta' B B~ w = tr(B~' Lambda B0' sigma_Delta w')``,
+    ``d/dt B^+_hat = -Gamma B0' sigma_Delta w'`` cancels the cross term and leaves
+    ``V2' = -sum_i Kc3_i |sigma_Delta,i| <= 0`` over the actuated channels, the (3-38) result.
+    The fix is therefore: transpose the outer product, premultiply by the known ``B0'`` (the
+    unknown ``Lambda`` is absorbed into ``V2``), and add the adaptation gain Gamma (scalar,
+    the thesis gives none; default 1, i.e. the printed law has unit gain). The sign is the
+    printed one.
+(3-31), x and y columns
+    The true ``B^+`` has zero x, y columns (B has zero x, y rows), and so does the initial
+    ``B0^+``. By default those 8 entries are not adapted (the regressor is ``P w``); this keeps
+    ``B~ (I - P) = 0``, so the Lyapunov argument above holds unchanged, and keeps the free x, y
+    drift of the pitch cases out of ``u``. ``adapt_unactuated=True`` adapts all 24 entries
+    with the full ``w`` (also Lyapunov-consistent, but the unbounded x, y regressor then leaks
+    into the commands).
+(3-30)
+    ``B^+_hat`` is estimated directly, as (3-31) does; ``B_hat`` itself is never formed.
+
+Nothing is clipped: commands outside [u_min, u_max] are saturated by the ESC model
+(``models.dynamics.motor_lag``) and flagged in the ``saturated`` diagnostic.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+
+import casadi as ca
+import numpy as np
+
+from models.dynamics import euler_rate_matrix
+from models.trim import hover_trim, linearize_rigid_body
+from models.vehicle import Vehicle
+
+from .base import ControllerLaw, sat
+
+__all__ = [
+    "Ch3Gains",
+    "DesignModel",
+    "PositionLoop",
+    "asmc_law",
+    "boundary_layer_distance",
+    "design_model",
+    "nsmc_law",
+    "pseudo_inverse",
+    "sliding_variable",
+    "surface_integrand",
+]
+
+#: Design-model channels, the order of x in (3-1) (Section 3.3).
+DOF: tuple[str, ...] = ("x", "y", "z", "phi", "theta", "psi")
+
+#: Rigid-state indices of the channel values (position, Euler angles) ...
+_VALUE_ROWS: tuple[int, ...] = (0, 1, 2, 6, 7, 8)
+#: ... and of the rows whose derivative is the channels' second derivative at hover
+#: (translational acceleration; body-rate derivative = Euler-angle acceleration).
+_ACCEL_ROWS: tuple[int, ...] = (3, 4, 5, 9, 10, 11)
+
+_THETA, _PHI = DOF.index("theta"), DOF.index("phi")
+
+
+def _vector(name: str, values: Sequence[float], size: int) -> tuple[float, ...]:
+    out = tuple(float(v) for v in values)
+    if len(out) != size:
+        raise ValueError(f"{name} needs {size} values, got {len(out)}")
+    if not all(math.isfinite(v) and v > 0 for v in out):
+        raise ValueError(f"{name} must be positive and finite, got {out}")
+    return out
+
+
+def _positive(name: str, value: float) -> float:
+    value = float(value)
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be positive and finite, got {value}")
+    return value
+
+
+@dataclass(frozen=True)
+class Ch3Gains:
+    """Gains of Section 3.4.1, shared by NSMC and ASMC.
+
+    Parameters
+    ----------
+    eta
+        Reachability margin of (3-21), (3-33) (0.1); enters only those gain conditions.
+    boundary_layer
+        Boundary-layer width Phi of (3-26) to (3-28) (0.1), per channel.
+    kc1
+        Diagonal of Kc1, on the rate error in (3-13), (3-16): (4, 4, 10, 20, 20, 10).
+    kc2
+        Diagonal of Kc2, on the error: (4, 4, 25, 100, 100, 25).
+    kc3
+        Discontinuous gain Kc3 of (3-19), (3-27): (5, 5, 10, 12, 12, 10).
+
+    Channels are ordered as :data:`DOF`.
+    """
+
+    eta: float = 0.1
+    boundary_layer: float = 0.1
+    kc1: tuple[float, ...] = (4.0, 4.0, 10.0, 20.0, 20.0, 10.0)
+    kc2: tuple[float, ...] = (4.0, 4.0, 25.0, 100.0, 100.0, 25.0)
+    kc3: tuple[float, ...] = (5.0, 5.0, 10.0, 12.0, 12.0, 10.0)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "eta", _positive("eta", self.eta))
+        object.__setattr__(self, "boundary_layer",
+                           _positive("boundary_layer", self.boundary_layer))
+        for name in ("kc1", "kc2", "kc3"):
+            object.__setattr__(self, name, _vector(name, getattr(self, name), len(DOF)))
+
+    def sliding_poles(self) -> np.ndarray:
+        """(6, 2) roots of ``s^2 + Kc1 s + Kc2``, the sliding motion of (3-16), per channel."""
+        return np.array([np.roots([1.0, a, b]) for a, b in zip(self.kc1, self.kc2, strict=True)])
+
+
+@dataclass(frozen=True)
+class PositionLoop:
+    """PD outer loop from the x, y reference to theta_d, phi_d (Remark 3.9, Section 3.4.3).
+
+    Parameters
+    ----------
+    kp
+        Position gains (x, y), 1/s^2. Default 4: the x, y entries of Kc2.
+    kd
+        Velocity gains (x, y), 1/s. Default 4: the x, y entries of Kc1. With kp = kd^2 / 4 the
+        loop ``s^2 + kd s + kp`` is critically damped (omega_n = 2 rad/s).
+    """
+
+    kp: tuple[float, float] = (4.0, 4.0)
+    kd: tuple[float, float] = (4.0, 4.0)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "kp", _vector("kp", self.kp, 2))
+        object.__setattr__(self, "kd", _vector("kd", self.kd, 2))
+
+
+@dataclass(frozen=True)
+class DesignModel:
+    """The second-order design model ``x'' = A x + B0 u + c`` of (3-1), Section 3.3.
+
+    Attributes
+    ----------
+    A
+        (6, 6) state matrix on x = (x_e, y_e, z_e, phi, theta, psi).
+    B0
+        (6, m) effectiveness per unit normalised motor command.
+    offset
+        (6,) affine offset c, the gravity column ``(0, 0, -g, 0, 0, 0)`` at hover.
+    """
+
+    A: np.ndarray
+    B0: np.ndarray
+    offset: np.ndarray
+
+    @property
+    def B0_pinv(self) -> np.ndarray:
+        """(m, 6) ``B0^+ = (B0' B0)^-1 B0'`` of (3-15)."""
+        return pseudo_inverse(self.B0)
+
+    @property
+    def actuated(self) -> np.ndarray:
+        """(6,) 1 for the channels B0 acts on (z, phi, theta, psi), 0 for x, y."""
+        return np.any(self.B0 != 0.0, axis=1).astype(float)
+
+    def to_dict(self) -> dict:
+        """JSON-able description."""
+        return {"A": self.A.tolist(), "B0": self.B0.tolist(), "offset": self.offset.tolist()}
+
+
+def pseudo_inverse(b0: np.ndarray) -> np.ndarray:
+    """Left pseudo-inverse ``(B0' B0)^-1 B0'`` of a full-column-rank matrix, (3-15).
+
+    Raises
+    ------
+    ValueError
+        If ``B0`` does not have full column rank (Assumption 3.1).
+    """
+    b0 = np.asarray(b0, dtype=float)
+    if np.linalg.matrix_rank(b0) != b0.shape[1]:
+        raise ValueError(f"B0 of shape {b0.shape} must have full column rank (Assumption 3.1)")
+    return np.linalg.solve(b0.T @ b0, b0.T)
+
+
+def design_model(vehicle: Vehicle) -> DesignModel:
+    """A, B0 and the offset of (3-1) from the CasADi hover linearisation (2-20), (2-21).
+
+    The 12-state Jacobian of the rigid body at the hover trim is reduced to the
+    second-order form: rows x'', y'', z'', p', q', r' against the position and Euler-angle
+    columns (the velocity columns, drag only, are dropped since (3-1) has no ``x'`` term), and
+    ``B0 = B_nu E`` with the effectiveness ``E`` per unit command. The offset is the
+    linearisation's affine offset on the same rows.
+
+    Raises
+    ------
+    ValueError
+        If the Euler-angle rates are not the body rates at the trim (the reduction assumes
+        ``T_B^I = I``, true at hover with psi = 0 in both model forms).
+    """
+    trim = hover_trim(vehicle)
+    lin = linearize_rigid_body(vehicle, trim.state, trim.nu)
+    kinematics = lin.A[np.ix_((6, 7, 8), (9, 10, 11))]
+    if not np.allclose(kinematics, np.eye(3), atol=1e-12):
+        raise ValueError("the Euler-angle rates are not the body rates at the trim")
+    rows, cols = list(_ACCEL_ROWS), list(_VALUE_ROWS)
+    return DesignModel(
+        A=lin.A[np.ix_(rows, cols)],
+        B0=lin.B[rows] @ vehicle.effectiveness,
+        offset=lin.affine_offset[rows],
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# building blocks, one per equation
+# --------------------------------------------------------------------------------------------
+
+
+def sliding_variable(e: ca.SX, e_dot: ca.SX, z: ca.SX) -> ca.SX:
+    """``sigma = sigma_0 + z`` with ``sigma_0 = e + e'``, (3-11), (3-12)."""
+    return e + e_dot + z
+
+
+def surface_integrand(e: ca.SX, e_dot: ca.SX, kc1: ca.DM, kc2: ca.DM) -> ca.SX:
+    """``z' = -e' + Kc1 e' + Kc2 e``, (3-13) as (3-16) requires (see Deviations)."""
+    return -e_dot + kc1 * e_dot + kc2 * e
+
+
+def boundary_layer_distance(sigma: ca.SX, width: float) -> ca.SX:
+    """``sigma_Delta = sigma - Phi sat(sigma / Phi)`` of Theorem 3.2, channel by channel."""
+    return sigma - width * sat(sigma, width)
+
+
+def _nominal_acceleration(
+    xdd_d: ca.SX, e: ca.SX, e_dot: ca.SX, x: ca.SX, model: DesignModel, gains: Ch3Gains
+) -> ca.SX:
+    """``v = x_d'' - Kc1 e' - Kc2 e - A x - c``: the bracket of (3-17), (3-29) with offset."""
+    kc1, kc2 = ca.DM(gains.kc1), ca.DM(gains.kc2)
+    return xdd_d - kc1 * e_dot - kc2 * e - ca.mtimes(ca.DM(model.A), x) - ca.DM(model.offset)
+
+
+def _measured(y: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """Design-model state x and its rate from the 12 rigid states (Euler rates via (2-3))."""
+    euler = y[6:9]
+    euler_rate = ca.mtimes(euler_rate_matrix(euler), y[9:12])
+    return ca.vertcat(y[0:3], euler), ca.vertcat(y[3:6], euler_rate)
+
+
+def _attitude_from_position(
+    y: ca.SX, ref: ca.SX, model: DesignModel, loop: PositionLoop
+) -> tuple[ca.SX, ca.SX]:
+    """theta_d, phi_d from the x, y reference through the x, y rows of (2-20)."""
+    accel = []
+    for axis in (0, 1):
+        e = y[axis] - ref[axis, 0]
+        e_dot = y[3 + axis] - ref[axis, 1]
+        accel.append(ref[axis, 2] - loop.kd[axis] * e_dot - loop.kp[axis] * e)
+    theta_d = accel[0] / float(model.A[0, _THETA])
+    phi_d = accel[1] / float(model.A[1, _PHI])
+    return theta_d, phi_d
+
+
+def _references(
+    y: ca.SX, r: ca.SX, model: DesignModel, loop: PositionLoop | None
+) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """Value, rate and acceleration references of the six channels (r is (6, 3) row-major)."""
+    ref = ca.reshape(r, 3, 6).T  # CasADi reshapes column-major
+    value, rate, accel = ref[:, 0], ref[:, 1], ref[:, 2]
+    if loop is None:
+        return value, rate, accel
+    theta_d, phi_d = _attitude_from_position(y, ref, model, loop)
+    value = ca.vertcat(value[0:3], phi_d, theta_d, value[5])
+    rate = ca.vertcat(rate[0:3], 0.0, 0.0, rate[5])
+    accel = ca.vertcat(accel[0:3], 0.0, 0.0, accel[5])
+    return value, rate, accel
+
+
+@dataclass(frozen=True)
+class _Surface:
+    """Symbolic signals every Chapter 3 law shares at one step."""
+
+    x: ca.SX
+    e: ca.SX
+    e_dot: ca.SX
+    xdd_d: ca.SX
+    reference: ca.SX
+
+
+def _surface(y: ca.SX, r: ca.SX, model: DesignModel, loop: PositionLoop | None) -> _Surface:
+    x, x_dot = _measured(y)
+    value, rate, accel = _references(y, r, model, loop)
+    return _Surface(x=x, e=x - value, e_dot=x_dot - rate, xdd_d=accel, reference=value)
+
+
+def _initial_z(
+    vehicle: Vehicle, model: DesignModel, loop: PositionLoop | None
+) -> ca.Function:
+    """``z(t0) = -e(t0) - e'(t0)`` of (3-13) as a function of (y0, r0)."""
+    y, r = ca.SX.sym("y", 12), ca.SX.sym("r", 18)
+    s = _surface(y, r, model, loop)
+    return ca.Function(f"{vehicle.name}_smc_z0", [y, r], [-s.e - s.e_dot], ["y", "r"], ["z0"])
+
+
+def _saturated(u: ca.SX, vehicle: Vehicle) -> ca.SX:
+    """1 where a command lies outside [u_min, u_max] (the ESC will clip it), else 0."""
+    a = vehicle.actuators
+    return ca.logic_or(u < a.u_min, u > a.u_max)
+
+
+def _diagnostic_slices(sizes: Sequence[tuple[str, int]]) -> dict[str, slice]:
+    out, start = {}, 0
+    for name, size in sizes:
+        out[name] = slice(start, start + size)
+        start += size
+    return out
+
+
+def _symbols(n_state: int) -> tuple[ca.SX, ...]:
+    return (ca.SX.sym("t"), ca.SX.sym("y", 12), ca.SX.sym("r", 18), ca.SX.sym("s", n_state),
+            ca.SX.sym("dt"))
+
+
+def _parameters(
+    gains: Ch3Gains, model: DesignModel, loop: PositionLoop | None, **extra: object
+) -> dict:
+    return {"gains": asdict(gains), "position_loop": None if loop is None else asdict(loop),
+            "design_model": model.to_dict(), **extra}
+
+
+# --------------------------------------------------------------------------------------------
+# the two laws
+# --------------------------------------------------------------------------------------------
+
+
+def nsmc_law(
+    vehicle: Vehicle,
+    gains: Ch3Gains | None = None,
+    *,
+    position_loop: PositionLoop | None = None,
+) -> ControllerLaw:
+    """Integral SMC with bounded-uncertainty gain (NSMC), (3-11) to (3-13), (3-20), (3-27).
+
+    ``u = B0^+ (x_d'' - Kc1 e' - Kc2 e - A x - c - Kc3 sat(sigma / Phi))`` with the
+    boundary layer of (3-26) to (3-28); see the module docstring for the design model and the
+    deviations.
+
+    Parameters
+    ----------
+    vehicle
+        The plant; the design model is its hover linearisation (:func:`design_model`).
+    gains
+        Section 3.4.1 gains (:class:`Ch3Gains` by default).
+    position_loop
+        PD outer loop from the x, y reference to phi_d, theta_d (for x, y tracking, Section
+        3.4.3); ``None`` (default) takes phi_d, theta_d from the reference (Sections 3.4.1,
+        3.4.2).
+
+    Returns
+    -------
+    ControllerLaw
+        Output ``"motor"``; state: the six integrals z of (3-13). Diagnostics: ``sigma``,
+        ``sigma_delta`` (6 each), ``Phi``, ``u0`` (continuous part), ``u1`` (discontinuous
+        part), ``saturated`` (1 where the command is outside the motor limits), and
+        ``reference`` (the six channel references used, with the position loop's phi_d,
+        theta_d).
+    """
+    gains = gains if gains is not None else Ch3Gains()
+    model = design_model(vehicle)
+    return _build_law(f"{vehicle.name}_nsmc", vehicle, model, gains, position_loop,
+                      adaptation=None)
+
+
+def asmc_law(
+    vehicle: Vehicle,
+    gains: Ch3Gains | None = None,
+    *,
+    adaptation_gain: float = 1.0,
+    adapt_unactuated: bool = False,
+    position_loop: PositionLoop | None = None,
+) -> ControllerLaw:
+    """Adaptive integral SMC (ASMC), (3-29) to (3-31), (3-39), with the fixes of the docstring.
+
+    ``u = B^+_hat (v - Kc3 sat(sigma / Phi))`` and
+    ``d/dt B^+_hat = -Gamma B0' sigma_Delta w'`` with ``w = v - Kc3 sat(sigma / Phi)`` and
+    ``v = x_d'' - Kc1 e' - Kc2 e - A x - c``; ``B^+_hat(t0) = B0^+``. The estimate enters the
+    continuous part ``u0 = B^+_hat v`` and the discontinuous part
+    ``u1 = -B^+_hat Kc3 sat(sigma / Phi)``; it changes only outside the boundary layer.
+
+    Parameters
+    ----------
+    vehicle
+        The plant; the design model is its hover linearisation (:func:`design_model`).
+    gains
+        Section 3.4.1 gains (:class:`Ch3Gains` by default), the same as NSMC's.
+    adaptation_gain
+        Gamma > 0 (not given by the thesis; 1 is the printed law's implicit unit gain).
+    adapt_unactuated
+        Also adapt the x, y columns of ``B^+_hat`` (regressor ``w`` instead of ``P w``).
+    position_loop
+        As for :func:`nsmc_law`.
+
+    Returns
+    -------
+    ControllerLaw
+        Output ``"motor"``; state: the six integrals z of (3-13), then the 24 entries of
+        ``B^+_hat`` (4x6, row-major). Diagnostics: those of :func:`nsmc_law` plus
+        ``B_pinv_hat`` (24, row-major) and ``adaptive_parameter``, the entry of
+        ``B^+_hat`` for motor 1 on pitch (Figs. 3.7, 3.12; ``B0^+`` gives it 1.25e-2).
+    """
+    gains = gains if gains is not None else Ch3Gains()
+    gamma = _positive("adaptation_gain", adaptation_gain)
+    model = design_model(vehicle)
+    return _build_law(f"{vehicle.name}_asmc", vehicle, model, gains, position_loop,
+                      adaptation=(gamma, bool(adapt_unactuated)))
+
+
+def _build_law(
+    name: str,
+    vehicle: Vehicle,
+    model: DesignModel,
+    gains: Ch3Gains,
+    loop: PositionLoop | None,
+    adaptation: tuple[float, bool] | None,
+) -> ControllerLaw:
+    """Assemble NSMC (``adaptation=None``) or ASMC (``(Gamma, adapt_unactuated)``)."""
+    m, n = vehicle.n_motors, len(DOF)
+    b0_pinv = model.B0_pinv
+    n_state = n + (m * n if adaptation is not None else 0)
+    t, y, r, s, dt = _symbols(n_state)
+    z = s[:n]
+    srf = _surface(y, r, model, loop)
+    sigma = sliding_variable(srf.e, srf.e_dot, z)
+    switching = ca.DM(gains.kc3) * sat(sigma, gains.boundary_layer)
+    v = _nominal_acceleration(srf.xdd_d, srf.e, srf.e_dot, srf.x, model, gains)
+    sigma_delta = boundary_layer_distance(sigma, gains.boundary_layer)
+    z_next = z + dt * surface_integrand(srf.e, srf.e_dot, ca.DM(gains.kc1), ca.DM(gains.kc2))
+
+    if adaptation is None:
+        gain_matrix = ca.DM(b0_pinv)
+        state_next = z_next
+        extra: list[tuple[str, ca.SX]] = []
+        parameters = _parameters(gains, model, loop, law="nsmc")
+        s0_tail = np.zeros(0)
+    else:
+        gamma, adapt_unactuated = adaptation
+        gain_matrix = ca.reshape(s[n:], n, m).T  # row-major (m, 6)
+        regressor = v - switching
+        if not adapt_unactuated:
+            regressor = ca.DM(model.actuated) * regressor
+        rate = -gamma * ca.mtimes(ca.mtimes(ca.DM(model.B0.T), sigma_delta), regressor.T)
+        b_next = gain_matrix + dt * rate
+        state_next = ca.vertcat(z_next, ca.reshape(b_next.T, m * n, 1))
+        extra = [("B_pinv_hat", ca.reshape(gain_matrix.T, m * n, 1)),
+                 ("adaptive_parameter", gain_matrix[0, _THETA])]
+        parameters = _parameters(gains, model, loop, law="asmc", adaptation_gain=gamma,
+                                 adapt_unactuated=adapt_unactuated)
+        s0_tail = b0_pinv.reshape(-1)
+
+    u0 = ca.mtimes(gain_matrix, v)
+    u1 = -ca.mtimes(gain_matrix, switching)
+    u = u0 + u1
+    diag = [("sigma", sigma), ("sigma_delta", sigma_delta),
+            ("Phi", ca.SX(gains.boundary_layer)), ("u0", u0), ("u1", u1),
+            ("saturated", _saturated(u, vehicle)), ("reference", srf.reference), *extra]
+    slices = _diagnostic_slices([(key, value.numel()) for key, value in diag])
+    step = ca.Function(name, [t, y, r, s, dt], [u, state_next, ca.vertcat(*(d for _, d in diag))],
+                       ["t", "y", "r", "s", "dt"], ["command", "s_next", "diagnostics"])
+    z0 = _initial_z(vehicle, model, loop)
+
+    def initial_state(y0: np.ndarray, r0: np.ndarray) -> np.ndarray:
+        """``z(t0) = -e(t0) - e'(t0)`` (so sigma(t0) = 0), then ``B^+_hat(t0) = B0^+``."""
+        y0 = np.asarray(y0, dtype=float).reshape(-1)[:12]
+        r0 = np.asarray(r0, dtype=float).reshape(-1)
+        return np.concatenate([np.asarray(z0(y0, r0)).reshape(-1), s0_tail])
+
+    return ControllerLaw(name=name, step=step, output="motor", initial_state=initial_state,
+                         diagnostics=slices, parameters=parameters)

@@ -1,0 +1,159 @@
+"""Figures that mirror the thesis': tracking and error, motor commands, sliding variables with
+the boundary layer, adaptive parameters, demanded against achieved virtual commands.
+
+Each function takes labelled results (``{label: SimulationResult}``) of one scenario and writes
+one PNG atomically.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from models.geometry import VIRTUAL_AXES
+from models.results import SimulationResult
+
+from .output import save_figure
+
+__all__ = [
+    "plot_adaptive",
+    "plot_motor_commands",
+    "plot_sliding",
+    "plot_tracking",
+    "plot_virtual",
+]
+
+_ANGLES = {"phi", "theta", "psi"}
+_UNITS = {"x": "m", "y": "m", "z": "m", "phi": "deg", "theta": "deg", "psi": "deg"}
+
+
+def _scale(channel: str) -> float:
+    return float(np.degrees(1.0)) if channel in _ANGLES else 1.0
+
+
+def _mark(ax: plt.Axes, fault_time: float | None) -> None:
+    if fault_time is not None:
+        ax.axvline(fault_time, color="k", lw=0.8, ls=":", label="_fault")
+    ax.grid(True, alpha=0.3)
+
+
+def plot_tracking(results: Mapping[str, SimulationResult], channels: Sequence[str], path: Path,
+                  *, title: str, fault_time: float | None = None) -> Path:
+    """Reference and response (top) and tracking error (bottom) for each channel."""
+    fig, axes = plt.subplots(2, len(channels), figsize=(5.5 * len(channels), 6), squeeze=False,
+                             sharex=True)
+    first = next(iter(results.values()))
+    for col, channel in enumerate(channels):
+        k = _scale(channel)
+        top, bottom = axes[0, col], axes[1, col]
+        top.plot(first.t, k * first.reference_of(channel), "k--", lw=1.0, label="reference")
+        for label, result in results.items():
+            top.plot(result.t, k * result.rigid(channel), lw=1.0, label=label)
+            bottom.plot(result.t, k * result.tracking_error(channel), lw=1.0, label=label)
+        top.set_ylabel(f"{channel} ({_UNITS[channel]})")
+        bottom.set_ylabel(f"{channel} error ({_UNITS[channel]})")
+        bottom.set_xlabel("time (s)")
+        for ax in (top, bottom):
+            _mark(ax, fault_time)
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_motor_commands(results: Mapping[str, SimulationResult], path: Path, *, title: str,
+                        motors: Sequence[int] | None = None,
+                        fault_time: float | None = None) -> Path:
+    """Commands of the given motors (1-based; all by default), one panel per design."""
+    fig, axes = plt.subplots(len(results), 1, figsize=(9, 2.6 * len(results)), squeeze=False,
+                             sharex=True)
+    for ax, (label, result) in zip(axes[:, 0], results.items(), strict=True):
+        chosen = motors if motors is not None else range(1, result.n_motors + 1)
+        for motor in chosen:
+            ax.plot(result.t, result.command[:, motor - 1], lw=0.9, label=f"motor {motor}")
+        ax.set_ylabel(f"{label}\ncommand u")
+        ax.set_ylim(-0.05, 1.05)
+        _mark(ax, fault_time)
+        ax.legend(fontsize=7, ncol=4, loc="upper right")
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_sliding(results: Mapping[str, SimulationResult], labels: Sequence[str], path: Path, *,
+                 title: str, fault_time: float | None = None) -> Path:
+    """Sliding variables with their boundary layer (``signals["sigma"]``, ``["Phi"]``)."""
+    usable = {k: r for k, r in results.items() if "sigma" in r.signals}
+    n = len(labels)
+    fig, axes = plt.subplots(n, 1, figsize=(9, 2.4 * n), squeeze=False, sharex=True)
+    for i, name in enumerate(labels):
+        ax = axes[i, 0]
+        for label, result in usable.items():
+            ax.plot(result.t, result.signals["sigma"][:, i], lw=0.9, label=label)
+        if usable:
+            phi = next(iter(usable.values())).signals.get("Phi")
+            if phi is not None:
+                ax.plot(result.t, phi[:, i], "k--", lw=0.8, label="boundary layer")
+                ax.plot(result.t, -phi[:, i], "k--", lw=0.8, label="_layer")
+        ax.set_ylabel(f"sigma {name}")
+        _mark(ax, fault_time)
+    axes[0, 0].legend(fontsize=8)
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_adaptive(results: Mapping[str, SimulationResult], key: str, labels: Sequence[str],
+                  path: Path, *, title: str, fault_time: float | None = None) -> Path:
+    """Adaptive parameters ``signals[key]`` (one column per label) of the designs that have them."""
+    usable = {k: r for k, r in results.items() if key in r.signals}
+    fig, axes = plt.subplots(len(labels), 1, figsize=(9, 2.4 * len(labels)), squeeze=False,
+                             sharex=True)
+    for i, name in enumerate(labels):
+        ax = axes[i, 0]
+        for label, result in usable.items():
+            ax.plot(result.t, result.signals[key][:, i], lw=1.0, label=label)
+        ax.set_ylabel(name)
+        _mark(ax, fault_time)
+    axes[0, 0].legend(fontsize=8)
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_virtual(results: Mapping[str, SimulationResult], path: Path, *, title: str,
+                 fault_time: float | None = None) -> Path:
+    """Demanded (dashed) against achieved (solid) virtual control, per axis."""
+    usable = {k: r for k, r in results.items() if "v_demand" in r.signals}
+    fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
+    for i, axis_name in enumerate(VIRTUAL_AXES):
+        ax = axes[i]
+        for j, (label, result) in enumerate(usable.items()):
+            color = f"C{j}"
+            ax.plot(result.t, result.signals["v_demand"][:, i], "--", color=color, lw=0.8,
+                    label=f"{label} demanded")
+            ax.plot(result.t, result.signals["nu_achieved"][:, i], color=color, lw=0.9,
+                    label=f"{label} achieved")
+        ax.set_ylabel(axis_name + (" (N)" if i == 0 else " (N m)"))
+        _mark(ax, fault_time)
+    axes[0].legend(fontsize=7, ncol=2)
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _save(fig: plt.Figure, path: Path) -> Path:
+    try:
+        return save_figure(fig, path)
+    finally:
+        plt.close(fig)
