@@ -28,8 +28,9 @@ Default weights (:func:`triple_pole_weights`): per channel, with the acceleratio
 triple integrator ``xi''' = a`` the symmetric root locus of this cost is
 ``(omega^2 - s^2)^3``, so all three closed-loop poles sit at ``-omega``: the LQR channel is
 critically damped at the natural frequency of the SMC's sliding dynamics (6-25),
-``omega = sqrt(k_i1) = 5, 10, 10, 5`` rad/s. The small drag terms of the linearisation move the
-poles by less than 0.1 rad/s (see :attr:`HoverLQR.poles`).
+``omega = sqrt(k_i1) = 5, 10, 10, 5`` rad/s. The drag terms of the linearisation, which the
+weights ignore, split each triple pole slightly (octorotor: height -5.03, -4.99 +- 0.02j; roll
+and pitch -10.18, -9.91 +- 0.15j; yaw -5.35, -4.83 +- 0.27j; see :attr:`HoverLQR.poles`).
 """
 
 from __future__ import annotations

@@ -32,6 +32,18 @@ Controller state ``s`` (12 values, slices in :data:`STATE_SLICES`): ``integral``
 ``e1`` per channel), ``offset`` (``k2 e1(t0) + e2(t0)``, held constant) and ``upsilon``
 (``Upsilon_hat`` per channel, in kg and kg m^2).
 
+Actuator lag
+------------
+The design model (6-3), (6-4) has no actuator dynamics. Inside the boundary layer (6-31) is a
+linear loop whose switching part has the gain ``b = kc / Phi`` (100 1/s for roll and pitch);
+with a first-order motor lag of bandwidth ``w`` the characteristic polynomial per channel is
+``s^4 + w s^3 + w (k2 + b) s^2 + w (k1 + b k2) s + w b k1``. For the Section 6.4.1 gains it is
+unstable for ``w`` below 18.2 rad/s (roots ``1.5 +- 42j`` at the 15 rad/s of Table 3.1), and
+the pitch steps then excite a limit cycle of about 1 degree that (6-35) turns into a drift of
+``Upsilon_hat`` to its upper bound. Chapter 6 runs therefore need faster motors (100 rad/s:
+roots ``-40 +- 93j``, ``-9.8 +- 1j``) or a thicker roll/pitch boundary layer
+(``Phi >= 0.38`` at 15 rad/s).
+
 Deviations
 ----------
 1. **Height channel parametrisation.** (6-33) writes ``Upsilon_hat = h_hat^-1`` for a constant
