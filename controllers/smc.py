@@ -92,8 +92,16 @@ Deviations from the printed equations
     ``V2' = -sum_i Kc3_i |sigma_Delta,i| <= 0`` over the actuated channels, the (3-38) result.
     The fix is therefore: transpose the outer product, premultiply by the known ``B0'`` (the
     unknown ``Lambda`` is absorbed into ``V2``), and add the adaptation gain Gamma (scalar,
-    the thesis gives none; default 1, i.e. the printed law has unit gain). The sign is the
-    printed one.
+    the thesis gives none). The sign is the printed one.
+Gamma
+    The printed law has unit gain, but with ``B0'`` in per-unit-command units Gamma = 1 is far
+    too fast: outside the layer ``sigma'' ~ -Gamma |w|^2 B B0' sigma``, an oscillation at
+    ``omega_a = sqrt(Gamma lambda_max(B0 B0') |w|^2)``; at hover ``|w| ~ g`` and
+    ``lambda_max = 2 * 40^2 = 3200`` (roll, pitch rows of B0, in rad/s^2 per unit command),
+    so Gamma = 1 gives about 550 rad/s, far above
+    the 15 rad/s motor lag, and the closed loop diverges as soon as sigma leaves the layer
+    (observed in every case). The default 1e-4 puts ``omega_a`` at about 5.5 rad/s, below the
+    10 rad/s attitude sliding motion and the motor bandwidth (time-scale separation).
 (3-31), x and y columns
     The true ``B^+`` has zero x, y columns (B has zero x, y rows), and so does the initial
     ``B0^+``. By default those 8 entries are not adapted (the regressor is ``P w``); this keeps
@@ -103,6 +111,17 @@ Deviations from the printed equations
     into the commands).
 (3-30)
     ``B^+_hat`` is estimated directly, as (3-31) does; ``B_hat`` itself is never formed.
+
+Motor lag and the thesis' boundary layer. The design model has no motor lag, the plant has
+the 15 rad/s lag of Table 3.1. Inside the layer the roll and pitch loop is then
+``s^4 + w s^3 + w (Kc1 + k) s^2 + w (Kc2 + k Kc1) s + w k Kc2`` with ``k = Kc3 / Phi`` and
+``w`` the motor bandwidth (:func:`boundary_layer_poles`); by Routh it is stable only for
+``k < 10 + sqrt(300) = 27.3 s^-1`` (Phi > 0.44 with Kc3 = 12), while the thesis has
+``k = 120 s^-1``. With the thesis gains the attitude therefore settles into a limit cycle (about
+24 rad/s, |sigma| about 0.6, i.e. outside the layer: the describing function of ``sat`` predicts
+25 rad/s and 4 Kc3 / (pi 27.3) = 0.56), and the ASMC estimate, adapting whenever
+``sigma_Delta != 0``, drifts without bound. The gains are kept as printed; a wider layer is a
+:class:`Ch3Gains` option.
 
 Nothing is clipped: commands outside [u_min, u_max] are saturated by the ESC model
 (``models.dynamics.motor_lag``) and flagged in the ``saturated`` diagnostic.
@@ -129,6 +148,7 @@ __all__ = [
     "PositionLoop",
     "asmc_law",
     "boundary_layer_distance",
+    "boundary_layer_poles",
     "design_model",
     "nsmc_law",
     "pseudo_inverse",
@@ -298,6 +318,36 @@ def design_model(vehicle: Vehicle) -> DesignModel:
     )
 
 
+def boundary_layer_poles(gains: Ch3Gains, motor_bandwidth: float) -> np.ndarray:
+    """(6, 4) closed-loop poles per channel inside the boundary layer with a motor lag.
+
+    The design model (3-1) has ``x'' = a`` for the demanded acceleration ``a``; with the
+    first-order lag (2-11), (2-12) of bandwidth ``w`` the actuated channels obey
+    ``x''(1 + s / w) = a``. Inside the layer, ``a = x_d'' - Kc1 e' - Kc2 e - (Kc3 / Phi) sigma``
+    with ``sigma = e' + Kc1 e + Kc2 int(e)`` (the e of sigma_0 cancels against z), which gives
+    ``s^4 + w s^3 + w (Kc1 + k) s^2 + w (Kc2 + k Kc1) s + w k Kc2 = 0``, ``k = Kc3 / Phi``.
+
+    Parameters
+    ----------
+    gains
+        Surface and switching gains.
+    motor_bandwidth
+        Motor bandwidth ``w`` in rad/s (``vehicle.actuators.bandwidth``; 15 in Table 3.1).
+
+    Returns
+    -------
+    numpy.ndarray
+        Complex poles, one row per channel of :data:`DOF` (x and y rows describe the same loop
+        as if those channels were actuated).
+    """
+    w = _positive("motor_bandwidth", motor_bandwidth)
+    rows = []
+    for a, b, c in zip(gains.kc1, gains.kc2, gains.kc3, strict=True):
+        k = c / gains.boundary_layer
+        rows.append(np.roots([1.0, w, w * (a + k), w * (b + k * a), w * k * b]))
+    return np.array(rows)
+
+
 # --------------------------------------------------------------------------------------------
 # building blocks, one per equation
 # --------------------------------------------------------------------------------------------
@@ -461,7 +511,7 @@ def asmc_law(
     vehicle: Vehicle,
     gains: Ch3Gains | None = None,
     *,
-    adaptation_gain: float = 1.0,
+    adaptation_gain: float = 1.0e-4,
     adapt_unactuated: bool = False,
     position_loop: PositionLoop | None = None,
 ) -> ControllerLaw:
@@ -480,7 +530,8 @@ def asmc_law(
     gains
         Section 3.4.1 gains (:class:`Ch3Gains` by default), the same as NSMC's.
     adaptation_gain
-        Gamma > 0 (not given by the thesis; 1 is the printed law's implicit unit gain).
+        Gamma > 0, not given by the thesis. The printed law's implicit 1 diverges; the default
+        1e-4 separates the adaptation from the sliding motion (module docstring, "Gamma").
     adapt_unactuated
         Also adapt the x, y columns of ``B^+_hat`` (regressor ``w`` instead of ``P w``).
     position_loop
