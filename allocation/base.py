@@ -65,6 +65,7 @@ class Allocator(ABC):
             raise ValueError(f"tol must be positive and finite, got {tol}")
         self.problem = problem
         self.tol = float(tol)
+        self._ones_k, self._ones_m = np.ones(problem.k), np.ones(problem.m)
         self._last_u: np.ndarray | None = None
         self.set_health(problem.health)
 
@@ -136,9 +137,9 @@ class Allocator(ABC):
         """
         start = time.perf_counter()
         p = self.problem
-        prev = _usable(u_prev, p.m)
+        prev = None if u_prev is None else _usable(u_prev, self._ones_m)
         v = np.asarray(v_d, dtype=float)
-        if v.shape != (p.k,) or not math.isfinite(v.sum()):
+        if v.shape != (p.k,) or not math.isfinite(v.dot(self._ones_k)):
             hold = p.safe_command(prev if prev is not None else self._last_u)
             return self._result(hold, None, 0, "invalid_input", start, *p.bounds(prev))
         lo, hi = self._pinned_bounds(prev)
@@ -147,7 +148,7 @@ class Allocator(ABC):
             u, iterations, status = self._solve(v, lo, hi, u0)
         except (np.linalg.LinAlgError, ValueError, ArithmeticError):
             u, iterations, status = None, 0, "solver_failed"
-        if u is None or u.shape != (p.m,) or not math.isfinite(u.sum()):
+        if u is None or u.shape != (p.m,) or not math.isfinite(u.dot(self._ones_m)):
             u, status = self._fallback(v, lo, hi), "solver_failed"
         u = np.minimum(np.maximum(u, lo), hi)
         return self._result(u, v, iterations, status, start, lo, hi)
@@ -189,11 +190,10 @@ class Allocator(ABC):
                 "health": self._health.tolist(), "tol": self.tol}
 
 
-def _usable(u_prev: np.ndarray | None, m: int) -> np.ndarray | None:
-    """``u_prev`` as an (m,) finite array, or None if it is missing or unusable."""
-    if u_prev is None:
-        return None
+def _usable(u_prev: np.ndarray, ones: np.ndarray) -> np.ndarray | None:
+    """``u_prev`` as a finite array shaped like ``ones``, or None if it is unusable."""
     u = np.asarray(u_prev, dtype=float)
-    if u.shape != (m,) or not math.isfinite(u.sum()):
+    # A NaN or inf anywhere makes the dot product with ones non-finite.
+    if u.shape != ones.shape or not math.isfinite(u.dot(ones)):
         return None
     return u

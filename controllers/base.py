@@ -95,6 +95,8 @@ class CasadiController:
         self._n_state = fn.nnz_in(3)
         self._flat = np.empty(fn.nnz_in())
         self._state = np.zeros(self._n_state)
+        self._ones_state = np.ones(self._n_state)
+        self._diag_items = tuple(law.diagnostics.items())
 
     @property
     def state(self) -> np.ndarray:
@@ -118,16 +120,17 @@ class CasadiController:
         flat[13:31] = reference.reshape(-1)
         flat[31:31 + self._n_state] = self._state
         flat[-1] = self.dt
-        out = self._fn.call_flat(flat)
+        # One copy of the output buffer (the next call overwrites it); the pieces are views.
+        out = self._fn.call_flat(flat).copy()
         n_cmd, n_state = self._n_cmd, self._n_state
-        command = out[:n_cmd].copy()
+        command = out[:n_cmd]
         new_state = out[n_cmd:n_cmd + n_state]
         # A non-finite state (from a non-finite measurement) would poison every later step:
         # keep the last good one; the non-finite command is flagged and held by the simulator.
-        if np.isfinite(new_state.sum()):
-            self._state = new_state.copy()
+        if np.isfinite(new_state.dot(self._ones_state)):
+            self._state = new_state
         diag = out[n_cmd + n_state:]
-        return command, {key: diag[sl].copy() for key, sl in self.law.diagnostics.items()}
+        return command, {key: diag[sl] for key, sl in self._diag_items}
 
     def describe(self) -> dict:
         """JSON-able description for run metadata."""

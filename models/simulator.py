@@ -275,6 +275,9 @@ def simulate(
     nx = vehicle.n_states
     held = np.column_stack([health, dist, theta, np.full(n, dt)])
     flat_in = np.empty(nx + m + held.shape[1])
+    # Finite checks as dot products with ones: a NaN or inf anywhere makes them non-finite, at
+    # a fraction of the cost of ndarray.sum() for these short vectors.
+    ones_m, ones_x = np.ones(m), np.ones(nx)
     tells_controller = hasattr(controller, "set_health")
     controller.reset(float(t[0]), x[:12] + meas_noise[0], ref[0])
     completed, lost_at = True, None
@@ -298,7 +301,7 @@ def simulate(
             signals["alloc_iterations"][k] = res.iterations
             signals["alloc_saturated"][k] = res.saturated
         command = np.asarray(command, dtype=float)
-        if command.shape != (m,) or not math.isfinite(command.sum()):
+        if command.shape != (m,) or not math.isfinite(command.dot(ones_m)):
             # Inside the loop a bad command is flagged and the previous one held.
             invalid[k] = True
             command = u_prev
@@ -315,8 +318,7 @@ def simulate(
         flat_in[nx + m:] = held[k]
         x = plant.call_flat(flat_in).copy()
         u_prev = command
-        # A NaN or inf anywhere in the state makes the sum non-finite.
-        if not (math.isfinite(x.sum()) and abs(x[6]) < LOSS_OF_CONTROL_TILT
+        if not (math.isfinite(x.dot(ones_x)) and abs(x[6]) < LOSS_OF_CONTROL_TILT
                 and abs(x[7]) < LOSS_OF_CONTROL_TILT):
             completed, lost_at = False, float(t[k] + dt)
             break

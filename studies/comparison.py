@@ -133,6 +133,7 @@ def run_comparison(
     quick: bool = False,
     claims: Sequence[Claim] = (),
     figures: Callable[[Scenario, Mapping[str, SimulationResult], Path], list[Path]] | None = None,
+    extra_metrics: Callable[[SimulationResult], Mapping[str, float]] | None = None,
     control_rate: float = 1000.0,
 ) -> list[Path]:
     """Run every design on every scenario and write the study's files.
@@ -157,6 +158,8 @@ def run_comparison(
         row.update(run_metrics(result, fault_time=scenario.fault_time,
                                recovery_channel=scenario.recovery_channel,
                                recovery_band=scenario.recovery_band))
+        if extra_metrics is not None:
+            row.update(extra_metrics(result))
         row["completed"] = bool(result.metadata["completed"])
         rows.append(row)
     if figures is not None:
@@ -164,6 +167,7 @@ def run_comparison(
             written += figures(scenario, results[scenario.name], out / scenario.name)
     written += write_table(rows, out, "metrics")
     verdicts = [(claim.text, *claim.check(rows)) for claim in claims]
+    verdicts = [(text, bool(holds), str(detail)) for text, holds, detail in verdicts]
     if verdicts:
         lines = ["\n## Thesis claims\n"]
         for text, holds, detail in verdicts:

@@ -48,7 +48,7 @@ def plot_tracking(results: Mapping[str, SimulationResult], channels: Sequence[st
     """Reference and response (top) and tracking error (bottom) for each channel."""
     fig, axes = plt.subplots(2, len(channels), figsize=(5.5 * len(channels), 6), squeeze=False,
                              sharex=True)
-    first = next(iter(results.values()))
+    first = max(results.values(), key=lambda r: r.t.size)
     for col, channel in enumerate(channels):
         k = _scale(channel)
         top, bottom = axes[0, col], axes[1, col]
@@ -89,7 +89,8 @@ def plot_motor_commands(results: Mapping[str, SimulationResult], path: Path, *, 
 
 def plot_sliding(results: Mapping[str, SimulationResult], labels: Sequence[str], path: Path, *,
                  title: str, fault_time: float | None = None) -> Path:
-    """Sliding variables with their boundary layer (``signals["sigma"]``, ``["Phi"]``)."""
+    """Sliding variables with their boundary layer (``signals["sigma"]``,
+    ``signals["boundary_layer"]``)."""
     usable = {k: r for k, r in results.items() if "sigma" in r.signals}
     n = len(labels)
     fig, axes = plt.subplots(n, 1, figsize=(9, 2.4 * n), squeeze=False, sharex=True)
@@ -98,10 +99,11 @@ def plot_sliding(results: Mapping[str, SimulationResult], labels: Sequence[str],
         for label, result in usable.items():
             ax.plot(result.t, result.signals["sigma"][:, i], lw=0.9, label=label)
         if usable:
-            phi = next(iter(usable.values())).signals.get("Phi")
+            longest = max(usable.values(), key=lambda r: r.t.size)
+            phi = longest.signals.get("boundary_layer")
             if phi is not None:
-                ax.plot(result.t, phi[:, i], "k--", lw=0.8, label="boundary layer")
-                ax.plot(result.t, -phi[:, i], "k--", lw=0.8, label="_layer")
+                ax.plot(longest.t, phi[:, i], "k--", lw=0.8, label="boundary layer")
+                ax.plot(longest.t, -phi[:, i], "k--", lw=0.8, label="_layer")
         ax.set_ylabel(f"sigma {name}")
         _mark(ax, fault_time)
     axes[0, 0].legend(fontsize=8)

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
 
+from .ch6 import run_ch6_allocators, run_ch6_case1, run_ch6_case2
 from .open_loop import run_open_loop_faults
 
 __all__ = ["STUDIES", "Study", "get_study"]
@@ -34,6 +35,15 @@ STUDIES: Mapping[str, Study] = MappingProxyType({
             "without a 50 % loss on motor 1: what an uncompensated fault does to the plant.",
             run_open_loop_faults,
         ),
+        Study("ch6-case1", "Octorotor, motor 1 loses 0-100 % at 14 s (ramp and step sweep): "
+              "ASMCA against NSMCA and LQRCA with the weighted pseudo-inverse (6-13).",
+              run_ch6_case1),
+        Study("ch6-case2", "Octorotor, motor 1 fails and motor 5 loses 40 % at 14 s, with the "
+              "virtual-control error from (a) incomplete fault information and (b) binding "
+              "limits: ASMCA against NSMCA and LQRCA.", run_ch6_case2),
+        Study("ch6-allocators", "ASMCA fed by each allocator (wpi, rpi, wls, OSQP QP, "
+              "sequential desaturation) on ch6 case 1 (ramp) and case 2 (a), (b).",
+              run_ch6_allocators),
     )
 })
 
