@@ -12,7 +12,7 @@ from .registry import STUDIES, get_study
 __all__ = ["main"]
 
 #: The headline study that ``rotorftc demo`` (and ``make demo``) runs.
-DEMO_STUDIES = ("open-loop-faults",)
+DEMO_STUDIES = ("ch6-case2", "ch6-allocators")
 
 
 def _run_and_report(names: Sequence[str], out: Path, quick: bool) -> None:

@@ -88,9 +88,10 @@ def plot_motor_commands(results: Mapping[str, SimulationResult], path: Path, *, 
 
 
 def plot_sliding(results: Mapping[str, SimulationResult], labels: Sequence[str], path: Path, *,
-                 title: str, fault_time: float | None = None) -> Path:
-    """Sliding variables with their boundary layer (``signals["sigma"]``,
-    ``signals["boundary_layer"]``)."""
+                 title: str, fault_time: float | None = None,
+                 layer_key: str = "boundary_layer") -> Path:
+    """Sliding variables ``signals["sigma"]`` with their boundary layer
+    ``signals[layer_key]``."""
     usable = {k: r for k, r in results.items() if "sigma" in r.signals}
     n = len(labels)
     fig, axes = plt.subplots(n, 1, figsize=(9, 2.4 * n), squeeze=False, sharex=True)
@@ -100,10 +101,12 @@ def plot_sliding(results: Mapping[str, SimulationResult], labels: Sequence[str],
             ax.plot(result.t, result.signals["sigma"][:, i], lw=0.9, label=label)
         if usable:
             longest = max(usable.values(), key=lambda r: r.t.size)
-            phi = longest.signals.get("boundary_layer")
+            phi = longest.signals.get(layer_key)
             if phi is not None:
-                ax.plot(longest.t, phi[:, i], "k--", lw=0.8, label="boundary layer")
-                ax.plot(longest.t, -phi[:, i], "k--", lw=0.8, label="_layer")
+                # One layer per channel, or one shared by all.
+                layer = phi.reshape(len(longest.t), -1)[:, min(i, phi.size // len(longest.t) - 1)]
+                ax.plot(longest.t, layer, "k--", lw=0.8, label="boundary layer")
+                ax.plot(longest.t, -layer, "k--", lw=0.8, label="_layer")
         ax.set_ylabel(f"sigma {name}")
         _mark(ax, fault_time)
     axes[0, 0].legend(fontsize=8)

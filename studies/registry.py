@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
 
+from .ch3 import run_ch3_case1, run_ch3_case2, run_ch3_case3
 from .ch6 import run_ch6_allocators, run_ch6_case1, run_ch6_case2
 from .open_loop import run_open_loop_faults
 
@@ -35,6 +36,12 @@ STUDIES: Mapping[str, Study] = MappingProxyType({
             "without a 50 % loss on motor 1: what an uncompensated fault does to the plant.",
             run_open_loop_faults,
         ),
+        Study("ch3-case1", "Qball-X4, 20 % loss on motor 1 at 14 s, pitch pre-filter steps "
+              "(3-41): NSMC against ASMC, motors at 15 and 100 rad/s.", run_ch3_case1),
+        Study("ch3-case2", "Qball-X4, 50 % loss on motor 1 at 14 s (hover unattainable with "
+              "6 N motors): NSMC against ASMC.", run_ch3_case2),
+        Study("ch3-case3", "Qball-X4 3-D circle, 50 % losses on motor 1 at 50 s and motor 4 "
+              "at 70 s: NSMC against ASMC with a PD position loop.", run_ch3_case3),
         Study("ch6-case1", "Octorotor, motor 1 loses 0-100 % at 14 s (ramp and step sweep): "
               "ASMCA against NSMCA and LQRCA with the weighted pseudo-inverse (6-13).",
               run_ch6_case1),
