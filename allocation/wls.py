@@ -162,6 +162,18 @@ class WLSActiveSet(Allocator):
         self._c_u = self._Wu_eff.T @ self._Wu_eff @ p.u_pref
         self._A = np.vstack([self._sqrt_gamma * wv_b, self._Wu_eff])
         self._b_u = self._Wu_eff @ p.u_pref
+        self._reduced_cache: dict[bytes, tuple[np.ndarray, ...]] = {}
+
+    def _reduced(self, pinned: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Blocks of H and A for a set of pinned motors; failed motors pin the same set at
+        every call, so the blocks are cached until the next health change."""
+        key = pinned.tobytes()
+        if key not in self._reduced_cache:
+            free = ~pinned
+            self._reduced_cache[key] = (free, self._H[np.ix_(free, free)],
+                                        self._H[np.ix_(free, pinned)], self._A[:, free],
+                                        self._A[:, pinned])
+        return self._reduced_cache[key]
 
     def _solve(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                u0: np.ndarray | None) -> tuple[np.ndarray, int, Status]:
@@ -169,13 +181,12 @@ class WLSActiveSet(Allocator):
         c = self._c_v @ v + self._c_u
         b = np.concatenate([self._sqrt_gamma * (self.problem.Wv @ v), self._b_u])
         if pinned.any():
-            free = ~pinned
+            free, H, h_fp, a, a_p = self._reduced(pinned)
             if not free.any():
                 return lo.copy(), 0, "optimal"
             # Pinned motors move to the right-hand side.
-            c = c[free] - self._H[np.ix_(free, pinned)] @ lo[pinned]
-            b = b - self._A[:, pinned] @ lo[pinned]
-            H, a = self._H[np.ix_(free, free)], self._A[:, free]
+            c = c[free] - h_fp @ lo[pinned]
+            b = b - a_p @ lo[pinned]
             lo_f, hi_f = lo[free], hi[free]
         else:
             free, H, a, lo_f, hi_f = None, self._H, self._A, lo, hi
