@@ -183,7 +183,25 @@ def run_ch3_case2(out_dir: Path, quick: bool = False) -> list[Path]:
                           extra_metrics=_extra_metrics(FAULT_TIME))
 
 
+def _case3_claims() -> list[Claim]:
+    """Section 3.4.3: after the faults ASMC keeps the attitude loop and so the circle."""
+    def check(plant: str):
+        def run(rows):
+            a = _row(rows, plant, "ASMC")
+            n = _row(rows, plant, "NSMC")
+            detail = f"{plant}: " + "; ".join(
+                f"{name} " + (f"lost control at {r['lost_control_at_s']:.2f} s"
+                              if r["lost_control_at_s"] else "completed")
+                for name, r in (("ASMC", a), ("NSMC", n)))
+            return bool(a["completed"]), detail
+        return run
+
+    return [Claim(f"case 3 ({plant}): ASMC keeps tracking the circle after the faults on "
+                  "motors 1 and 4", check(plant)) for plant in PLANTS]
+
+
 def run_ch3_case3(out_dir: Path, quick: bool = False) -> list[Path]:
     """``ch3-case3``: the circle with faults on motors 1 and 4."""
     return run_comparison("ch3-case3", _circle_scenarios(), _designs(PositionLoop()), out_dir,
-                          quick=quick, figures=_figures, extra_metrics=_extra_metrics(50.0))
+                          quick=quick, claims=_case3_claims(), figures=_figures,
+                          extra_metrics=_extra_metrics(50.0))
