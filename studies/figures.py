@@ -109,11 +109,7 @@ def plot_sliding(results: Mapping[str, SimulationResult], labels: Sequence[str],
                 ax.plot(longest.t, -layer, "k--", lw=0.8, label="_layer")
         ax.set_ylabel(f"sigma {name}")
         _mark(ax, fault_time)
-    axes[0, 0].legend(fontsize=8)
-    axes[-1, 0].set_xlabel("time (s)")
-    fig.suptitle(title)
-    fig.tight_layout()
-    return _save(fig, path)
+    return _finish(fig, axes[:, 0], path, title)
 
 
 def plot_adaptive(results: Mapping[str, SimulationResult], key: str, labels: Sequence[str],
@@ -128,11 +124,7 @@ def plot_adaptive(results: Mapping[str, SimulationResult], key: str, labels: Seq
             ax.plot(result.t, result.signals[key][:, i], lw=1.0, label=label)
         ax.set_ylabel(name)
         _mark(ax, fault_time)
-    axes[0, 0].legend(fontsize=8)
-    axes[-1, 0].set_xlabel("time (s)")
-    fig.suptitle(title)
-    fig.tight_layout()
-    return _save(fig, path)
+    return _finish(fig, axes[:, 0], path, title)
 
 
 def plot_virtual(results: Mapping[str, SimulationResult], path: Path, *, title: str,
@@ -152,6 +144,15 @@ def plot_virtual(results: Mapping[str, SimulationResult], path: Path, *, title: 
         _mark(ax, fault_time)
     axes[0].legend(fontsize=7, ncol=2)
     axes[-1].set_xlabel("time (s)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _finish(fig: plt.Figure, column: Sequence[plt.Axes], path: Path, title: str) -> Path:
+    """Legend on the top panel, time axis on the bottom one, title; save."""
+    column[0].legend(fontsize=8)
+    column[-1].set_xlabel("time (s)")
     fig.suptitle(title)
     fig.tight_layout()
     return _save(fig, path)

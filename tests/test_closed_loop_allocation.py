@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from doubles import FixedVirtual
 
 from allocation import AllocationProblem, make_allocator
 from models.fault_information import PerfectInformation
@@ -11,28 +12,13 @@ from models.trim import hover_trim
 from models.vehicle import coaxial_octorotor_vehicle
 
 
-class HoldVirtual:
-    """Demands the hover virtual control, with no feedback."""
-
-    output = "virtual"
-
-    def __init__(self, v):
-        self.v = v
-
-    def reset(self, t0, y, r):
-        pass
-
-    def step(self, t, y, r):
-        return self.v, {}
-
-
 @pytest.mark.parametrize("method", ["wpi", "rpi", "wls", "qp", "seqdesat"])
 def test_motor_1_failure_is_redistributed_and_the_octorotor_keeps_hover_thrust(method):
     octo = coaxial_octorotor_vehicle()
     trim = hover_trim(octo)
     allocator = make_allocator(method, AllocationProblem(octo.effectiveness, 0.0, 1.0))
     faults = FaultSchedule([Failure(motor=1, start=0.1)], 8)
-    result = simulate(octo, HoldVirtual(trim.nu), SimulationConfig(0.6), allocator=allocator,
+    result = simulate(octo, FixedVirtual(trim.nu), SimulationConfig(0.6), allocator=allocator,
                       faults=faults, information=PerfectInformation(), initial_state=trim.state)
     late = result.t > 0.5
     assert np.all(result.command[late, 0] == 0.0)

@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+from doubles import FixedVirtual
 
 from models.disturbances import DisturbanceSet, ParameterSchedule, PayloadEvent, StepDisturbance
 from models.fault_information import PartialInformation
@@ -165,26 +166,13 @@ class RecordingAllocator:
         return r
 
 
-class HoverVirtual:
-    output = "virtual"
-
-    def __init__(self, v):
-        self.v = v
-
-    def reset(self, t0, y, r):
-        pass
-
-    def step(self, t, y, r):
-        return self.v, {}
-
-
 def test_allocator_is_told_only_what_the_information_model_reports():
     octo = coaxial_octorotor_vehicle()
     trim = hover_trim(octo)
     faults = FaultSchedule.from_text(["fail:motor=1,start=0.05", "loe:motor=5,loss=0.4,start=0.05"],
                                      8)
     alloc = RecordingAllocator(octo.effectiveness)
-    result = simulate(octo, HoverVirtual(trim.nu), SimulationConfig(0.1), allocator=alloc,
+    result = simulate(octo, FixedVirtual(trim.nu), SimulationConfig(0.1), allocator=alloc,
                       initial_state=trim.state, faults=faults,
                       information=PartialInformation(motors=(1,)))
     assert len(alloc.health_calls) == 2
@@ -199,7 +187,7 @@ def test_allocator_is_told_only_what_the_information_model_reports():
 
 def test_virtual_controller_without_allocator_is_rejected(quad):
     with pytest.raises(ValueError, match="give an allocator"):
-        simulate(quad, HoverVirtual(np.zeros(4)), SimulationConfig(0.01))
+        simulate(quad, FixedVirtual(np.zeros(4)), SimulationConfig(0.01))
 
 
 def test_fault_schedule_for_wrong_motor_count_is_rejected(quad):
