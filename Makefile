@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv demo test test-full bench bench-alloc lint clean
+.PHONY: venv demo test test-full bench bench-alloc bench-codegen lint clean
 
 venv: $(STAMP)
 
@@ -30,6 +30,9 @@ bench: $(STAMP)
 
 bench-alloc: $(STAMP)
 	$(PY) benchmarks/bench_alloc.py
+
+bench-codegen: $(STAMP)
+	$(PY) benchmarks/bench_codegen.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -1,4 +1,5 @@
-"""Command line of rotorftc: ``rotorftc demo`` and ``rotorftc study list|run``."""
+"""Command line of rotorftc: ``rotorftc demo``, ``rotorftc study list|run`` and
+``rotorftc codegen allocation``."""
 
 from __future__ import annotations
 
@@ -14,6 +15,9 @@ __all__ = ["main"]
 #: The headline study that ``rotorftc demo`` (and ``make demo``) runs.
 DEMO_STUDIES = ("ch6-case2", "ch6-allocators")
 
+#: Vehicles of ``rotorftc codegen allocation``.
+CODEGEN_VEHICLES = ("octorotor", "qball_x4")
+
 
 def _run_and_report(names: Sequence[str], out: Path, quick: bool) -> None:
     for name in names:
@@ -26,6 +30,21 @@ def _run_and_report(names: Sequence[str], out: Path, quick: bool) -> None:
         print("figures:")
         for path in figures:
             print(f"  {path}")
+
+
+def _codegen_allocation(vehicle: str, method: str, out: Path, float32: bool) -> int:
+    from allocation.codegen import generate_allocation_code
+    from models.vehicle import coaxial_octorotor_vehicle, qball_x4
+
+    builders = {"octorotor": coaxial_octorotor_vehicle, "qball_x4": qball_x4}
+    try:
+        written = generate_allocation_code(builders[vehicle](), method, out, float32=float32)
+    except ValueError as exc:
+        print(f"rotorftc: {exc}", file=sys.stderr)
+        return 2
+    for path in written:
+        print(path)
+    return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -41,11 +60,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     run.add_argument("name")
     run.add_argument("--out", type=Path, default=Path("results"))
     run.add_argument("--quick", action="store_true", help="shortened run (for checks)")
+    codegen = sub.add_parser("codegen", help="write standalone C code")
+    codegen_sub = codegen.add_subparsers(dest="target", required=True)
+    alloc = codegen_sub.add_parser(
+        "allocation", help="a generated allocator: C source, header, README, example build")
+    alloc.add_argument("--vehicle", choices=CODEGEN_VEHICLES, default="octorotor")
+    alloc.add_argument("--method", choices=("wpi", "rpi", "wls", "qp"), default="rpi")
+    alloc.add_argument("--out", type=Path, required=True, help="output directory")
+    alloc.add_argument("--float32", action="store_true", help="single-precision code")
     args = parser.parse_args(argv)
 
     if args.command == "demo":
         _run_and_report(DEMO_STUDIES, args.out, quick=False)
         return 0
+    if args.command == "codegen":
+        return _codegen_allocation(args.vehicle, args.method, args.out, args.float32)
     if args.action == "list":
         for study_ in STUDIES.values():
             print(f"{study_.name}\n    {study_.description}")

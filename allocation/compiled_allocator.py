@@ -1,0 +1,211 @@
+"""The generated C allocators behind the :class:`~allocation.base.Allocator` interface.
+
+:class:`CompiledAllocator` builds the CasADi transcription of an allocator
+(:mod:`allocation.casadi_allocators`), compiles it with :func:`models.compiled.compile_function`
+and calls the shared library in ``_solve``, passing the health and the (pinned, rate-limited)
+bounds of the call as inputs. It is what studies use as "the generated C allocator": the same
+code as ``rotorftc codegen allocation`` writes, with the input guarding, statuses and result
+assembly of the Python allocators.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+from typing import ClassVar
+
+import casadi as ca
+import numpy as np
+
+from models.compiled import CompiledFunction, compile_function
+
+from .base import Allocator
+from .casadi_allocators import ALLOCATION_METHODS, allocation_function
+from .problem import AllocationProblem
+from .result import Status
+
+__all__ = ["CompiledAllocator", "Float32Function", "compile_float32"]
+
+
+class Float32Function:
+    """A compiled single-precision CasADi function, called on flat float32 buffers.
+
+    The library is built by :func:`models.compiled.compile_function` with
+    ``-Dcasadi_real=float`` (the generated source defines ``casadi_real`` only if it is not
+    yet defined), so all arithmetic and the wrapper's buffers are ``float``; this class maps
+    those buffers as float32 arrays.
+
+    Parameters
+    ----------
+    compiled
+        The :class:`~models.compiled.CompiledFunction` of that build (its double views of the
+        buffers are not used).
+    """
+
+    def __init__(self, compiled: CompiledFunction) -> None:
+        self.function = compiled.function
+        self.library_path = compiled.library_path
+        lib = ctypes.PyDLL(os.fspath(compiled.library_path))
+        for sym in ("rotorftc_in_ptr", "rotorftc_out_ptr"):
+            getattr(lib, sym).argtypes = []
+            getattr(lib, sym).restype = ctypes.POINTER(ctypes.c_float)
+        lib.rotorftc_call.argtypes = []
+        lib.rotorftc_call.restype = ctypes.c_int
+        self.nnz_in, self.nnz_out = self.function.nnz_in(), self.function.nnz_out()
+        self._in = np.ctypeslib.as_array(lib.rotorftc_in_ptr(), shape=(max(self.nnz_in, 1),))
+        self._out = np.ctypeslib.as_array(lib.rotorftc_out_ptr(),
+                                          shape=(max(self.nnz_out, 1),))
+        self._lib = lib
+        self._call = lib.rotorftc_call
+
+    def call_flat(self, flat_in: np.ndarray) -> np.ndarray:
+        """Evaluate on the concatenated input nonzeros (rounded to float32).
+
+        Returns
+        -------
+        numpy.ndarray
+            float32 view of the output buffer, overwritten by the next call.
+        """
+        if np.shape(flat_in) != (self.nnz_in,):
+            raise ValueError(f"call_flat expects shape ({self.nnz_in},), got "
+                             f"{np.shape(flat_in)}")
+        self._in[:self.nnz_in] = flat_in
+        if self._call():
+            raise RuntimeError(f"evaluation of {self.function.name()} failed")
+        return self._out[:self.nnz_out]
+
+
+def compile_float32(fn: ca.Function, *,
+                    cache_dir: str | os.PathLike | None = None) -> Float32Function:
+    """Compile ``fn`` in single precision (see :class:`Float32Function`).
+
+    Raises
+    ------
+    RuntimeError
+        If no C compiler is available (CasADi's virtual machine has no single precision).
+    """
+    compiled = compile_function(fn, cache_dir=cache_dir, cflags=("-O2", "-Dcasadi_real=float"))
+    if not isinstance(compiled, CompiledFunction):
+        raise RuntimeError("single-precision allocation needs a C compiler")
+    return Float32Function(compiled)
+
+
+class CompiledAllocator(Allocator):
+    """An allocator whose solve is the generated C code of its method.
+
+    Parameters
+    ----------
+    problem
+        The allocation problem; ``B``, ``Wv``, ``Wu`` and ``u_pref`` become constants of the
+        generated code, health and limits are passed on every call.
+    method
+        ``wpi``, ``rpi``, ``wls`` or ``qp`` (see :mod:`allocation.casadi_allocators`).
+    float32
+        Compile in single precision.
+    tol
+        See :class:`~allocation.base.Allocator`; default 1e-6, 1e-4 in single precision (whose
+        commands are accurate to ~1e-5 of the range).
+    cache_dir
+        Library cache (default :func:`models.compiled.default_cache_dir`).
+    **options
+        Options of the method (``gamma``, ``normalize_gamma``, ``max_iter``, ``early_exit``).
+
+    Notes
+    -----
+    The status is that of the Python allocator: "optimal", then "saturated" or
+    "infeasible_demand" when the demand is not met (WLS and QP are exact), "solver_failed"
+    when WLS reached its iteration cap or qrqp failed (then, as in Python, the redistributed
+    pseudo-inverse fallback), "invalid_input" for a non-finite demand. Without a C compiler,
+    float64 falls back to CasADi's virtual machine (with a warning), float32 raises; the QP
+    has no single-precision version (see :func:`~allocation.casadi_allocators.qp_function`).
+    """
+
+    method: ClassVar[str] = "compiled"
+
+    def __init__(self, problem: AllocationProblem, *, method: str = "rpi",
+                 float32: bool = False, tol: float | None = None,
+                 cache_dir: str | os.PathLike | None = None, **options) -> None:
+        if method not in ALLOCATION_METHODS:
+            raise ValueError(f"no generated code for allocation method {method!r}; choose one "
+                             f"of {', '.join(ALLOCATION_METHODS)}")
+        self.solver_method = method
+        self.exact = method in ("wls", "qp")
+        self.float32 = bool(float32)
+        self.options = dict(options)
+        self.function = allocation_function(method, problem, float32=self.float32, **options)
+        self.compiled = (compile_float32(self.function, cache_dir=cache_dir) if self.float32
+                         else compile_function(self.function, cache_dir=cache_dir))
+        k, m = problem.B.shape
+        self._k, self._m = k, m
+        self._flat = np.zeros(self.function.nnz_in())
+        self._warm = method == "wls"
+        super().__init__(problem, tol=(1e-4 if self.float32 else 1e-6) if tol is None else tol)
+
+    def _configure(self) -> None:
+        k, m = self._k, self._m
+        self._flat[k:k + m] = self._health
+
+    def evaluate(
+        self,
+        v: np.ndarray,
+        l_c: np.ndarray,
+        umin: np.ndarray,
+        umax: np.ndarray,
+        u_prev: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, int, bool]:
+        """The generated function itself for explicit health and limits.
+
+        Touches neither the allocator's health nor its last command; inputs are not guarded
+        (finite values, ``umin <= umax``, health in [0, 1] are the caller's business).
+
+        Parameters
+        ----------
+        v
+            Demand (k,).
+        l_c, umin, umax
+            Health and limits (m,).
+        u_prev
+            Warm start of WLS (default: the midpoint of the limits); ignored otherwise.
+
+        Returns
+        -------
+        tuple
+            ``(u, v_achieved, iterations, converged)``.
+
+        Raises
+        ------
+        RuntimeError
+            If the generated function reports a failure (qrqp).
+        """
+        k, m = self._k, self._m
+        x = np.empty(self.function.nnz_in())
+        x[:k], x[k:k + m], x[k + m:k + 2 * m], x[k + 2 * m:k + 3 * m] = v, l_c, umin, umax
+        if self._warm:
+            x[k + 3 * m:] = 0.5 * (np.asarray(umin) + np.asarray(umax)) if u_prev is None \
+                else u_prev
+        out = np.array(self.compiled.call_flat(x), dtype=float)
+        return out[:m], out[m:m + k], int(out[m + k]), bool(out[m + k + 1] > 0.5)
+
+    def _solve(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+               u0: np.ndarray | None) -> tuple[np.ndarray | None, int, Status]:
+        k, m = self._k, self._m
+        x = self._flat
+        x[:k] = v
+        x[k + m:k + 2 * m] = lo
+        x[k + 2 * m:k + 3 * m] = hi
+        if self._warm:
+            start = self._last_u if u0 is None else u0
+            x[k + 3 * m:] = 0.5 * (lo + hi) if start is None else start
+        try:
+            out = self.compiled.call_flat(x)
+        except RuntimeError:
+            return None, 0, "solver_failed"
+        u = np.array(out[:m], dtype=float)
+        converged = bool(out[m + k + 1] > 0.5)
+        return u, max(int(out[m + k]), 0), "optimal" if converged else "solver_failed"
+
+    def describe(self) -> dict:
+        """JSON-able description for run metadata."""
+        path = getattr(self.compiled, "library_path", None)
+        return {**super().describe(), "method": self.solver_method, "float32": self.float32,
+                "options": self.options, "library": None if path is None else str(path)}
