@@ -34,6 +34,7 @@ from allocation import AllocationProblem, make_allocator
 from allocation.casadi_allocators import allocation_function, qp_function
 from allocation.codegen import (
     CFLAGS,
+    UNUSED_PARAMETER_PRAGMA,
     allocation_cases,
     export_function,
     generate_allocation_code,
@@ -366,10 +367,13 @@ def _strict_compile_check(method: str, problem: AllocationProblem, tmp_path: Pat
     source = tmp_path / f"{fn.name()}.c"
     strict = _compile(source, list(CFLAGS))
     assert strict.returncode == 0, strict.stderr
-    # Without -Wno-unused-parameter the only warnings are unused parameters of CasADi's
-    # function signatures: the flag is needed, and it hides nothing else.
-    flags = [f for f in CFLAGS if f not in ("-Werror", "-Wno-unused-parameter")]
-    warnings = re.findall(r"\[(-W[\w-]+)\]", _compile(source, flags).stderr)
+    assert "-Wno-unused-parameter" not in CFLAGS
+    # Without the pragma the only warnings are unused parameters of CasADi's function
+    # signatures: the pragma is needed, and it hides nothing else.
+    bare = source.with_name("bare.c")
+    bare.write_text(source.read_text().replace(UNUSED_PARAMETER_PRAGMA, ""))
+    flags = [f for f in CFLAGS if f != "-Werror"]
+    warnings = re.findall(r"\[(-W[\w-]+)\]", _compile(bare, flags).stderr)
     assert warnings and set(warnings) == {"-Wunused-parameter"}
 
 
@@ -414,7 +418,7 @@ def test_cli_writes_the_files_and_the_example_builds_runs_and_benchmarks(tmp_pat
     assert {p.name for p in out.iterdir()} == expected
     readme = (out / "README.md").read_text()
     for word in ("l_c", "umin", "umax", "v_achieved", "motor j", "column-major",
-                 "-Wno-unused-parameter"):
+                 "-Wunused-parameter"):
         assert word in readme
     subprocess.run(["make", "-s", "-C", str(out)], check=True, capture_output=True)
     assert (out / f"lib{name}.a").exists()
