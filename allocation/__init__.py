@@ -14,6 +14,7 @@ from .attainability import (
     moment_envelope,
 )
 from .base import Allocator
+from .compiled_allocator import CompiledAllocator
 from .desaturation import SequentialDesaturation
 from .oneshot import METHODS, allocate, make_allocator
 from .problem import AllocationProblem
@@ -28,6 +29,7 @@ __all__ = [
     "AllocationProblem",
     "AllocationResult",
     "Allocator",
+    "CompiledAllocator",
     "HoverCheck",
     "MomentEnvelope",
     "QPAllocator",

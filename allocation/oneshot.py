@@ -12,26 +12,30 @@ __all__ = ["METHODS", "allocate", "make_allocator"]
 
 
 def _registry() -> dict[str, type[Allocator]]:
+    from .compiled_allocator import CompiledAllocator
     from .desaturation import SequentialDesaturation
     from .pseudo_inverse import RedistributedPseudoInverse, WeightedPseudoInverse
     from .qp import QPAllocator
     from .wls import WLSActiveSet
 
     return {"wpi": WeightedPseudoInverse, "rpi": RedistributedPseudoInverse,
-            "wls": WLSActiveSet, "qp": QPAllocator, "seqdesat": SequentialDesaturation}
+            "wls": WLSActiveSet, "qp": QPAllocator, "seqdesat": SequentialDesaturation,
+            "compiled": CompiledAllocator}
 
 
-#: Method names accepted by :func:`allocate` and :func:`make_allocator`.
+#: The Python allocators, accepted by :func:`allocate` and :func:`make_allocator`. The latter
+#: also takes ``"compiled"`` (generated C, ``method=`` one of wpi, rpi, wls, qp).
 METHODS: tuple[str, ...] = ("wpi", "rpi", "wls", "qp", "seqdesat")
 
 
-def make_allocator(method: str, problem: AllocationProblem, **options) -> Allocator:
-    """The allocator of ``method`` for ``problem``; ``options`` go to its constructor."""
+def make_allocator(name: str, problem: AllocationProblem, /, **options) -> Allocator:
+    """The allocator called ``name`` for ``problem``; ``options`` go to its constructor
+    (``make_allocator("compiled", problem, method="rpi")`` for generated C)."""
     registry = _registry()
-    if method not in registry:
-        raise ValueError(f"unknown allocation method {method!r}; choose one of "
-                         f"{', '.join(METHODS)}")
-    return registry[method](problem, **options)
+    if name not in registry:
+        raise ValueError(f"unknown allocation method {name!r}; choose one of "
+                         f"{', '.join(registry)}")
+    return registry[name](problem, **options)
 
 
 def allocate(

@@ -18,7 +18,8 @@ Scenarios (Section 6.4): lift to 0.5 m, then the pitch pre-filter steps (6-39); 
     saturates. A cap of 0.6 leaves too little error to show anything (virtual_error_rms 0.94
     and the three designs alike); 0.5 makes hover unattainable.
 ``ch6-allocators``
-    ASMCA fed by each allocator on case 1 (ramp) and on both case-2 mechanisms.
+    ASMCA fed by each allocator on case 1 (ramp) and on both case-2 mechanisms, the generated
+    C allocators (``allocation.CompiledAllocator``, rpi and wls) included.
 
 Plant: the nonlinear model with motors of bandwidth 100 rad/s. The thesis' model (6-1), (6-4) has
 no actuator dynamics. With Table 3.1's 15 rad/s lag, the thesis' gains (k_c/Phi = 100 on roll and
@@ -200,6 +201,8 @@ def allocator_designs() -> list[Design]:
     designs = [Design("ASMCA", asmca_law, method) for method in ("wpi", "rpi", "wls")]
     designs.append(Design("ASMCA", asmca_law, "qp", {"solver": "osqp"}))
     designs.append(Design("ASMCA", asmca_law, "seqdesat"))
+    designs += [Design("ASMCA", asmca_law, "compiled", {"method": method})
+                for method in ("rpi", "wls")]
     return designs
 
 

@@ -91,8 +91,8 @@ class Design:
 
     @property
     def _alloc_label(self) -> str:
-        solver = self.allocator_options.get("solver")
-        return f"{self.allocator}-{solver}" if solver else str(self.allocator)
+        variant = self.allocator_options.get("solver") or self.allocator_options.get("method")
+        return f"{self.allocator}-{variant}" if variant else str(self.allocator)
 
 
 @dataclass(frozen=True)
