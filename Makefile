@@ -26,6 +26,7 @@ test-full: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/bench_compiled.py
 	$(PY) benchmarks/bench_alloc.py
+	$(PY) benchmarks/bench_codegen.py
 	$(PY) benchmarks/bench_study.py
 
 bench-alloc: $(STAMP)
