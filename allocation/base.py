@@ -144,22 +144,31 @@ class Allocator(ABC):
             return self._result(hold, None, 0, "invalid_input", start, *p.bounds(prev))
         lo, hi = self._pinned_bounds(prev)
         u0 = None if prev is None else np.minimum(np.maximum(prev, lo), hi)
+        # Inside a control loop nothing may escape: any solver error becomes a flagged
+        # fallback command.
         try:
             u, iterations, status = self._solve(v, lo, hi, u0)
-        except (np.linalg.LinAlgError, ValueError, ArithmeticError):
+        except Exception:
             u, iterations, status = None, 0, "solver_failed"
         if u is None or u.shape != (p.m,) or not math.isfinite(u.dot(self._ones_m)):
-            u, status = self._fallback(v, lo, hi), "solver_failed"
+            u, status = self._fallback(v, lo, hi, prev), "solver_failed"
         u = np.minimum(np.maximum(u, lo), hi)
         return self._result(u, v, iterations, status, start, lo, hi)
 
-    def _fallback(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """Command used when the solver fails: the redistributed pseudo-inverse."""
+    def _fallback(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                  prev: np.ndarray | None) -> np.ndarray:
+        """Command used when the solver fails: the redistributed pseudo-inverse, or the safe
+        hold command if that fails too."""
         from .pseudo_inverse import cascading_inverse
 
-        u, _ = cascading_inverse(self._B_eff, v, lo, hi, self.problem.Wv, self._Wu_eff,
-                                 self.problem.u_pref, fixed=lo == hi)
-        return u if math.isfinite(u.sum()) else self.problem.safe_command(None)
+        try:
+            u, _ = cascading_inverse(self._B_eff, v, lo, hi, self.problem.Wv, self._Wu_eff,
+                                     self.problem.u_pref, fixed=lo == hi)
+        except Exception:
+            u = None
+        if u is None or not math.isfinite(u.dot(self._ones_m)):
+            u = self.problem.safe_command(prev if prev is not None else self._last_u)
+        return u
 
     def _result(self, u: np.ndarray, v_d: np.ndarray | None, iterations: int, status: Status,
                 start: float, lo: np.ndarray, hi: np.ndarray) -> AllocationResult:

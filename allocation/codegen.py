@@ -34,6 +34,8 @@ from types import MappingProxyType
 import casadi as ca
 import numpy as np
 
+from models.results import atomic_write_text
+
 from .casadi_allocators import (
     ALLOCATION_METHODS,
     INPUT_DESCRIPTIONS,
@@ -165,10 +167,7 @@ def export_function(
 
 
 def _write(path: Path, text: str) -> Path:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-    return path
+    return atomic_write_text(path, text)
 
 
 def _shape(sp: ca.Sparsity) -> str:

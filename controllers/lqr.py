@@ -1,9 +1,8 @@
 """Linear quadratic regulators: a generic gain and the LQRCA virtual controller of Chapter 6.
 
-:func:`lqr_gain` solves the continuous algebraic Riccati equation for any stabilisable pair
-(the quadrotor designs of Chapters 3 and 4 use it too). :func:`lqrca_law` is the LQR with
-integral action that the thesis compares ASMCA with in Section 6.4 (LQRCA); the thesis refers
-to [21] for its gains, which it does not print.
+:func:`lqr_gain` solves the continuous algebraic Riccati equation for any stabilisable pair.
+:func:`lqrca_law` is the LQR with integral action that the thesis compares ASMCA with in
+Section 6.4 (LQRCA); the thesis refers to [21] for its gains, which it does not print.
 
 LQRCA design
 ------------

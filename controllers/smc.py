@@ -136,7 +136,7 @@ from dataclasses import asdict, dataclass
 import casadi as ca
 import numpy as np
 
-from models.dynamics import euler_rate_matrix
+from models.dynamics import ModelForm, euler_rates
 from models.trim import hover_trim, linearize_rigid_body
 from models.vehicle import Vehicle
 
@@ -255,11 +255,14 @@ class DesignModel:
         (6, m) effectiveness per unit normalised motor command.
     offset
         (6,) affine offset c, the gravity column ``(0, 0, -g, 0, 0, 0)`` at hover.
+    form
+        The vehicle's model form, which says whether its rate states are body or Euler rates.
     """
 
     A: np.ndarray
     B0: np.ndarray
     offset: np.ndarray
+    form: ModelForm = "full"
 
     @property
     def B0_pinv(self) -> np.ndarray:
@@ -315,6 +318,7 @@ def design_model(vehicle: Vehicle) -> DesignModel:
         A=lin.A[np.ix_(rows, cols)],
         B0=lin.B[rows] @ vehicle.effectiveness,
         offset=lin.affine_offset[rows],
+        form=vehicle.form,
     )
 
 
@@ -376,11 +380,10 @@ def _nominal_acceleration(
     return xdd_d - kc1 * e_dot - kc2 * e - ca.mtimes(ca.DM(model.A), x) - ca.DM(model.offset)
 
 
-def _measured(y: ca.SX) -> tuple[ca.SX, ca.SX]:
+def _measured(y: ca.SX, form: ModelForm) -> tuple[ca.SX, ca.SX]:
     """Design-model state x and its rate from the 12 rigid states (Euler rates via (2-3))."""
     euler = y[6:9]
-    euler_rate = ca.mtimes(euler_rate_matrix(euler), y[9:12])
-    return ca.vertcat(y[0:3], euler), ca.vertcat(y[3:6], euler_rate)
+    return ca.vertcat(y[0:3], euler), ca.vertcat(y[3:6], euler_rates(euler, y[9:12], form))
 
 
 def _attitude_from_position(
@@ -424,7 +427,7 @@ class _Surface:
 
 
 def _surface(y: ca.SX, r: ca.SX, model: DesignModel, loop: PositionLoop | None) -> _Surface:
-    x, x_dot = _measured(y)
+    x, x_dot = _measured(y, model.form)
     value, rate, accel = _references(y, r, model, loop)
     return _Surface(x=x, e=x - value, e_dot=x_dot - rate, xdd_d=accel, reference=value)
 

@@ -88,7 +88,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from models.dynamics import euler_rate_matrix
+from models.dynamics import euler_rates
 from models.references import CHANNELS
 from models.subsystems import channel_affine_function
 from models.vehicle import Vehicle
@@ -211,11 +211,8 @@ def channel_state(y: Symbolic, vehicle: Vehicle) -> Symbolic:
     measured rates themselves for the small-angle form.
     """
     euler = y[6:9]
-    rates = y[9:12]
-    euler_rates = rates if vehicle.form == "small_angle" else ca.mtimes(
-        euler_rate_matrix(euler), rates)
-    return ca.vertcat(y[2], y[5], euler[0], euler_rates[0], euler[1], euler_rates[1],
-                      euler[2], euler_rates[2])
+    rate = euler_rates(euler, y[9:12], vehicle.form)
+    return ca.vertcat(y[2], y[5], euler[0], rate[0], euler[1], rate[1], euler[2], rate[2])
 
 
 def tracking_errors(x: Symbolic, r: Symbolic) -> tuple[Symbolic, Symbolic, Symbolic]:

@@ -30,6 +30,7 @@ __all__ = [
     "ModelForm",
     "body_angular_acceleration",
     "euler_rate_matrix",
+    "euler_rates",
     "gyroscopic_torque",
     "motor_lag",
     "rigid_body_rhs",
@@ -84,6 +85,14 @@ def euler_rate_matrix(euler: Symbolic) -> Symbolic:
         ca.horzcat(0.0, cf, -sf),
         ca.horzcat(0.0, sf * sec, cf * sec),
     )
+
+
+def euler_rates(euler: Symbolic, rates: Symbolic, form: ModelForm = "full") -> Symbolic:
+    """Euler-angle rates from the rate states: ``T_B^I [p, q, r]`` of (2-3), (2-4) for the full
+    model; in the small-angle form of (5-1), (6-1) the rate states already are Euler rates."""
+    if form not in ("full", "small_angle"):
+        raise ValueError(f"form must be 'full' or 'small_angle', got {form!r}")
+    return ca.mtimes(euler_rate_matrix(euler), rates) if form == "full" else rates
 
 
 def translational_acceleration(
@@ -184,19 +193,17 @@ def rigid_body_rhs(
         ``"full"``: (2-4), (2-8), (2-10) with body rates. ``"small_angle"``: (5-1), (6-1), in
         which the Euler-angle rates replace the body rates (T_B^I = I).
     """
-    if form not in ("full", "small_angle"):
-        raise ValueError(f"form must be 'full' or 'small_angle', got {form!r}")
     velocity = state[3:6]
     euler = state[6:9]
     rates = state[9:12]
     mass, inertia = uncertain[0], uncertain[1:4]
-    euler_rates = ca.mtimes(euler_rate_matrix(euler), rates) if form == "full" else rates
+    euler_rate = euler_rates(euler, rates, form)
     accel = translational_acceleration(euler, nu[0], velocity, mass, disturbance[0:3], body)
     torque = (
         nu[1:4]
         + gyroscopic_torque(rates, residual_speed, body)
-        + rotational_drag_torque(euler_rates, body)
+        + rotational_drag_torque(euler_rate, body)
         + disturbance[3:6]
     )
     rate_dot = body_angular_acceleration(rates, torque, inertia)
-    return ca.vertcat(velocity, accel, euler_rates, rate_dot)
+    return ca.vertcat(velocity, accel, euler_rate, rate_dot)

@@ -93,8 +93,8 @@ class SimulationResult:
     uncertain
         (N, 4) true [m, I_xx, I_yy, I_zz].
     invalid_command
-        (N,) True where the controller or allocator produced a non-finite command and the
-        previous one was held instead.
+        (N,) True where the controller produced a non-finite or wrongly shaped command (the
+        previous one was held, or the allocator held its safe command).
     signals
         Whatever the controller and allocator expose (sliding variables, adaptive parameters,
         demanded and achieved virtual commands, solver status codes), each (N, ...).

@@ -210,7 +210,8 @@ def simulate(
     noise
         Measurement noise on the 12 rigid-body states.
     initial_state
-        Full initial state; hover trim at the reference's initial position if None.
+        Full initial state; if None, hover trim at the reference's initial position for the
+        health at t0 (or for the healthy vehicle if that cannot hover).
     metadata
         Extra JSON-able entries for the result's metadata (scenario names, seeds).
 
@@ -250,8 +251,13 @@ def simulate(
 
     if initial_state is None:
         start = tuple(ref[0, CHANNELS.index(c), 0] for c in ("x", "y", "z"))
-        x = hover_trim(vehicle, position=start, yaw=ref[0, CHANNELS.index("psi"), 0],
-                       uncertain=theta[0]).state
+        yaw = ref[0, CHANNELS.index("psi"), 0]
+        # Trim for the health at t0 (a fault already active), else for the healthy vehicle.
+        try:
+            x = hover_trim(vehicle, position=start, yaw=yaw, health=health[0],
+                           uncertain=theta[0]).state
+        except ValueError:
+            x = hover_trim(vehicle, position=start, yaw=yaw, uncertain=theta[0]).state
     else:
         x = np.asarray(initial_state, dtype=float).copy()
         if x.shape != (vehicle.n_states,):
@@ -279,6 +285,7 @@ def simulate(
     # a fraction of the cost of ndarray.sum() for these short vectors.
     ones_m, ones_x = np.ones(m), np.ones(nx)
     tells_controller = hasattr(controller, "set_health")
+    status_index = {name: i for i, name in enumerate(ALLOCATION_STATUSES)}
     controller.reset(float(t[0]), x[:12] + meas_noise[0], ref[0])
     completed, lost_at = True, None
     bar = tqdm(total=n, disable=not config.progress, desc="simulate", unit="step",
@@ -293,11 +300,15 @@ def simulate(
                 controller.set_health(reported[k])
         command, diagnostics = controller.step(float(t[k]), x[:12] + meas_noise[k], ref[k])
         if allocator is not None:
-            signals["v_demand"][k] = command
             res = allocator.allocate(command, u_prev)
+            # A bad demand is flagged; the allocator already holds a safe command, and the log
+            # records what it delivered so that no NaN reaches the metrics.
+            bad_demand = res.status == "invalid_input"
+            invalid[k] = bad_demand
+            signals["v_demand"][k] = res.v if bad_demand else command
             command = res.u
             signals["v_allocated"][k] = res.v
-            signals["alloc_status"][k] = ALLOCATION_STATUSES.index(res.status)
+            signals["alloc_status"][k] = status_index[res.status]
             signals["alloc_iterations"][k] = res.iterations
             signals["alloc_saturated"][k] = res.saturated
         command = np.asarray(command, dtype=float)

@@ -44,6 +44,7 @@ from models.vehicle import Vehicle, qball_x4
 
 from .comparison import Claim, Design, Scenario, run_comparison
 from .figures import plot_adaptive, plot_motor_commands, plot_sliding, plot_tracking
+from .metrics import chattering, rmse
 
 __all__ = ["run_ch3_case1", "run_ch3_case2", "run_ch3_case3"]
 
@@ -112,15 +113,9 @@ def _figures(scenario: Scenario, results: Mapping[str, SimulationResult],
 
 def _extra_metrics(fault_time: float):
     def metrics(result: SimulationResult) -> dict[str, Any]:
-        after = result.t >= fault_time
-        err = result.tracking_error("theta")[after]
-        u = result.command[after]
-        dt = float(np.median(np.diff(result.t)))
         return {
-            "rmse_theta_after_fault": float(np.sqrt(np.mean(err ** 2))) if err.size
-            else float("nan"),
-            "chattering_after_fault": float(np.mean(np.abs(np.diff(u, axis=0)))) / dt
-            if len(u) > 1 else float("nan"),
+            "rmse_theta_after_fault": rmse(result, "theta", t0=fault_time),
+            "chattering_after_fault": chattering(result, t0=fault_time),
             "lost_control_at_s": result.metadata["lost_control_at"],
         }
     return metrics

@@ -47,6 +47,7 @@ from models.vehicle import Vehicle, coaxial_octorotor_vehicle
 
 from .comparison import Claim, Design, Scenario, run_comparison
 from .figures import plot_adaptive, plot_motor_commands, plot_sliding, plot_tracking, plot_virtual
+from .metrics import rmse
 
 __all__ = ["run_ch6_allocators", "run_ch6_case1", "run_ch6_case2"]
 
@@ -114,8 +115,8 @@ def _figures(scenario: Scenario, results: Mapping[str, SimulationResult],
     return [
         plot_tracking(results, scenario.channels, out / "tracking.png", title=title,
                       fault_time=t_f),
-        plot_motor_commands(results, out / "motors_1_5.png", title=title, motors=(1, 5),
-                            fault_time=t_f),
+        plot_motor_commands(results, out / "motors_1_5.png", title=title,
+                            motors=scenario.motors, fault_time=t_f),
         plot_motor_commands(results, out / "motors_all.png", title=title, fault_time=t_f),
         plot_sliding(results, CHANNEL_LABELS, out / "sliding.png", title=title,
                      fault_time=t_f),
@@ -172,14 +173,12 @@ def _case2_claims() -> list[Claim]:
 
 def _extra_metrics(result: SimulationResult) -> dict[str, float]:
     """Columns beyond the common ones: post-fault pitch RMSE and motor 5's rise."""
-    after = result.t >= FAULT_TIME
-    before = (result.t >= FAULT_TIME - 2.0) & ~after
+    before = (result.t >= FAULT_TIME - 2.0) & (result.t < FAULT_TIME)
     late = result.t >= FAULT_TIME + 2.0
-    err = result.tracking_error("theta")[after]
     rise = float(np.mean(result.command[late, 4]) - np.mean(result.command[before, 4])) \
         if late.any() and before.any() else float("nan")
-    return {"rmse_theta_after_fault": float(np.sqrt(np.mean(err ** 2))) if err.size
-            else float("nan"), "motor5_rise": rise}
+    return {"rmse_theta_after_fault": rmse(result, "theta", t0=FAULT_TIME),
+            "motor5_rise": rise}
 
 
 def run_ch6_case1(out_dir: Path, quick: bool = False) -> list[Path]:

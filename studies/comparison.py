@@ -165,15 +165,12 @@ def run_comparison(
     if figures is not None:
         for scenario in scenarios:
             written += figures(scenario, results[scenario.name], out / scenario.name)
-    written += write_table(rows, out, "metrics")
     verdicts = [(claim.text, *claim.check(rows)) for claim in claims]
     verdicts = [(text, bool(holds), str(detail)) for text, holds, detail in verdicts]
-    if verdicts:
-        lines = ["\n## Thesis claims\n"]
-        for text, holds, detail in verdicts:
-            lines.append(f"- {'HOLDS' if holds else 'DOES NOT HOLD'}: {text} — {detail}")
-        md = out / "metrics.md"
-        atomic_write_text(md, md.read_text() + "\n".join(lines) + "\n")
+    lines = ["", "## Thesis claims", ""] if verdicts else []
+    lines += [f"- {'HOLDS' if holds else 'DOES NOT HOLD'}: {text} — {detail}"
+              for text, holds, detail in verdicts]
+    written += write_table(rows, out, "metrics", markdown_suffix="\n".join(lines))
     meta = {
         "study": study, "quick": quick, "control_rate": control_rate,
         "scenarios": [s.name for s in scenarios], "designs": [d.label for d in designs],

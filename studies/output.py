@@ -31,8 +31,10 @@ def format_markdown_table(rows: Sequence[Mapping[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_table(rows: Sequence[Mapping[str, Any]], directory: Path, stem: str) -> list[Path]:
-    """Write ``stem.csv`` and ``stem.md`` atomically; return their paths."""
+def write_table(rows: Sequence[Mapping[str, Any]], directory: Path, stem: str, *,
+                markdown_suffix: str = "") -> list[Path]:
+    """Write ``stem.csv`` and ``stem.md`` (the table, then ``markdown_suffix``) atomically;
+    return their paths."""
     buffer = io.StringIO()
     if rows:
         writer = csv.DictWriter(buffer, fieldnames=list(rows[0]), lineterminator="\n")
@@ -41,7 +43,8 @@ def write_table(rows: Sequence[Mapping[str, Any]], directory: Path, stem: str) -
                          for row in rows)
     return [
         atomic_write_text(directory / f"{stem}.csv", buffer.getvalue()),
-        atomic_write_text(directory / f"{stem}.md", format_markdown_table(rows)),
+        atomic_write_text(directory / f"{stem}.md", format_markdown_table(rows)
+                          + (markdown_suffix + "\n" if markdown_suffix else "")),
     ]
 
 

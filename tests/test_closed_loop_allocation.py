@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from doubles import FixedVirtual
 
-from allocation import AllocationProblem, make_allocator
+from allocation import AllocationProblem, WLSActiveSet, make_allocator
 from models.fault_information import PerfectInformation
 from models.faults import Failure, FaultSchedule
 from models.simulator import SimulationConfig, simulate
@@ -26,3 +26,43 @@ def test_motor_1_failure_is_redistributed_and_the_octorotor_keeps_hover_thrust(m
     # After the motor lag settles, the plant delivers what was demanded.
     np.testing.assert_allclose(result.signals["nu_achieved"][-1], trim.nu, atol=2e-3)
     assert result.signals["alloc_status"][late].max() == 0  # "optimal"
+
+
+class SometimesNaN(FixedVirtual):
+    """Demands NaN on every 10th step."""
+
+    def __init__(self, v):
+        super().__init__(v)
+        self.k = 0
+
+    def step(self, t, y, r):
+        self.k += 1
+        return (np.full(4, np.nan) if self.k % 10 == 0 else self.v), {}
+
+
+def test_non_finite_virtual_demand_is_flagged_and_keeps_the_log_finite():
+    from studies.metrics import virtual_error_rms
+
+    octo = coaxial_octorotor_vehicle()
+    trim = hover_trim(octo)
+    allocator = make_allocator("wls", AllocationProblem(octo.effectiveness, 0.0, 1.0))
+    result = simulate(octo, SometimesNaN(trim.nu), SimulationConfig(0.1), allocator=allocator,
+                      initial_state=trim.state)
+    assert result.invalid_command.sum() == 10
+    assert np.all(np.isfinite(result.signals["v_demand"]))
+    assert np.isfinite(virtual_error_rms(result))
+
+
+class Broken(WLSActiveSet):
+    """A WLS allocator whose solver raises something unexpected."""
+
+    def _solve(self, v, lo, hi, u0):
+        raise RuntimeError("solver crashed")
+
+
+def test_an_unexpected_solver_error_falls_back_instead_of_escaping():
+    B = coaxial_octorotor_vehicle().effectiveness
+    result = Broken(AllocationProblem(B, 0.0, 1.0)).allocate(np.array([16.66, 0, 0, 0]))
+    assert result.status == "solver_failed"
+    assert np.all((result.u >= 0) & (result.u <= 1))
+    np.testing.assert_allclose(result.v, [16.66, 0, 0, 0], atol=1e-9)
