@@ -286,6 +286,12 @@ def simulate(
     ones_m, ones_x = np.ones(m), np.ones(nx)
     tells_controller = hasattr(controller, "set_health")
     status_index = {name: i for i, name in enumerate(ALLOCATION_STATUSES)}
+    owned = frozenset(signals) | {"nu_achieved"}
+    noisy = noise is not None
+    if allocator is not None:
+        log_demand, log_allocated = signals["v_demand"], signals["v_allocated"]
+        log_status, log_iterations = signals["alloc_status"], signals["alloc_iterations"]
+        log_saturated = signals["alloc_saturated"]
     controller.reset(float(t[0]), x[:12] + meas_noise[0], ref[0])
     completed, lost_at = True, None
     bar = tqdm(total=n, disable=not config.progress, desc="simulate", unit="step",
@@ -298,19 +304,20 @@ def simulate(
                 allocator.set_health(reported[k])
             if tells_controller:
                 controller.set_health(reported[k])
-        command, diagnostics = controller.step(float(t[k]), x[:12] + meas_noise[k], ref[k])
+        measurement = x[:12] + meas_noise[k] if noisy else x[:12]
+        command, diagnostics = controller.step(float(t[k]), measurement, ref[k])
         if allocator is not None:
             res = allocator.allocate(command, u_prev)
             # A bad demand is flagged; the allocator already holds a safe command, and the log
             # records what it delivered so that no NaN reaches the metrics.
             bad_demand = res.status == "invalid_input"
             invalid[k] = bad_demand
-            signals["v_demand"][k] = res.v if bad_demand else command
+            log_demand[k] = res.v if bad_demand else command
             command = res.u
-            signals["v_allocated"][k] = res.v
-            signals["alloc_status"][k] = status_index[res.status]
-            signals["alloc_iterations"][k] = res.iterations
-            signals["alloc_saturated"][k] = res.saturated
+            log_allocated[k] = res.v
+            log_status[k] = status_index[res.status]
+            log_iterations[k] = res.iterations
+            log_saturated[k] = res.saturated
         command = np.asarray(command, dtype=float)
         if command.shape != (m,) or not math.isfinite(command.dot(ones_m)):
             # Inside the loop a bad command is flagged and the previous one held.
@@ -320,6 +327,8 @@ def simulate(
         u_apply = np.where(stuck_mask[k], stuck_value[k], command) if any_stuck[k] else command
         applied[k] = u_apply
         for key, value in diagnostics.items():
+            if key in owned:
+                continue  # the simulator's own record of that signal is authoritative
             if key not in signals:
                 value = np.asarray(value, dtype=float)
                 signals[key] = np.full((n, *value.shape), np.nan)
