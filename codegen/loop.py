@@ -26,6 +26,7 @@ import ctypes
 import hashlib
 import os
 import platform
+import re
 import shlex
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -46,6 +47,7 @@ __all__ = [
     "LoopLibrary",
     "compile_loop",
     "generate_loop_source",
+    "is_reentrant",
 ]
 
 _BASENAME = "rotorftc_loop"
@@ -252,9 +254,13 @@ class LoopLibrary:
         The loop's sizes.
     library_path
         The cached shared library.
+    reentrant
+        Runs on independent records may overlap in threads: every generated function keeps
+        its work in the driver's work vectors (its ``checkout`` hands out no static memory).
     """
 
-    def __init__(self, library_path: Path, layout: LoopLayout) -> None:
+    def __init__(self, library_path: Path, layout: LoopLayout, *, reentrant: bool = False
+                 ) -> None:
         # CDLL releases the GIL during the run: runs on independent records may use threads.
         lib = ctypes.CDLL(os.fspath(library_path))
         lib.rotorftc_loop_sizeof_io.argtypes = []
@@ -267,6 +273,7 @@ class LoopLibrary:
         lib.rotorftc_loop_run_many.restype = ctypes.c_int
         self._lib = lib
         self.layout = layout
+        self.reentrant = reentrant
         self.library_path = Path(library_path)
 
     def run(self, io: LoopIO) -> int:
@@ -276,6 +283,20 @@ class LoopLibrary:
     def run_many(self, ios: ctypes.Array) -> int:
         """Run independent records one after the other; the worst error code (0 if none)."""
         return int(self._lib.rotorftc_loop_run_many(ios, len(ios)))
+
+
+_CHECKOUT = re.compile(r"int (\w+)_checkout\(void\) \{(.*?)\n\}", re.S)
+
+
+def is_reentrant(source: str) -> bool:
+    """Whether the generated functions of ``source`` may run in several threads at once.
+
+    CasADi gives a function with per-call memory (a solver's, say) a static pool handed out by
+    ``<name>_checkout``; one without returns 0 and keeps everything in the caller's ``iw`` and
+    ``w``, which the driver allocates per call. Only the latter kind is reentrant.
+    """
+    bodies = [body.strip() for _, body in _CHECKOUT.findall(source)]
+    return all(body == "return 0;" for body in bodies)
 
 
 def address(array: np.ndarray | None, dtype: type, size: int | None = None) -> int | None:
@@ -333,6 +354,7 @@ def compile_loop(
         raise LoopBuildError(f"C compiler {compiler or os.environ.get('CC') or 'gcc/cc'!r} "
                              "not found")
     src, layout = generate_loop_source(controller, plant, allocator)
+    reentrant = is_reentrant(src)
     key = hashlib.sha256("\0".join(
         [src, shlex.join(cmd), shlex.join(cflags), casadi.__version__, platform.machine()]
     ).encode()).hexdigest()
@@ -341,11 +363,11 @@ def compile_loop(
     target = cache / f"loop_{stem[:80]}_{key[:24]}{_LIB_SUFFIX}"
     if target.exists() and _cached_entry_intact(target):
         try:
-            return LoopLibrary(target, layout)
+            return LoopLibrary(target, layout, reentrant=reentrant)
         except (OSError, LoopBuildError):
             pass  # unusable cache entry: rebuild it
     try:
         _build(src, cmd, cflags, target)
-        return LoopLibrary(target, layout)
+        return LoopLibrary(target, layout, reentrant=reentrant)
     except (OSError, RuntimeError) as exc:
         raise LoopBuildError(f"building the loop failed: {exc}") from exc

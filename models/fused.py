@@ -36,6 +36,7 @@ engine and says why in ``metadata["engine_note"]``.
 from __future__ import annotations
 
 from collections import OrderedDict
+from contextlib import nullcontext
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -53,7 +54,7 @@ if TYPE_CHECKING:
     from .simulator import Flown, SimulationConfig, Tabulated
     from .vehicle import Vehicle
 
-__all__ = ["NotFusable", "fly_fused", "fused_parts"]
+__all__ = ["FusedFlight", "NotFusable", "fly_fused", "fused_parts"]
 
 #: Steps per driver call when a progress bar is shown.
 _CHUNK = 2000
@@ -234,6 +235,242 @@ def _f64(array: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(array, dtype=float)
 
 
+class FusedFlight:
+    """One flight of the fused loop in three phases, so that a batch can run the C loops of
+    several flights at once (:func:`models.batch.simulate_batch`):
+
+    - construction (Python, touches the control system: ``start``, the allocator's
+      ``set_health`` per reported-health segment) fills the driver's record and the result
+      buffers;
+    - :meth:`advance` runs the compiled loop (ctypes releases the GIL, so flights on
+      independent records run in parallel threads); only the rare allocator fallback comes
+      back to Python, under ``lock``;
+    - :meth:`finish` (Python) packs the run into a :class:`~models.simulator.Flown`.
+
+    ``parts`` (:func:`fused_parts` of ``system``, computed once for the flights of a batch)
+    saves building the allocator's CasADi form again.
+
+    Raises
+    ------
+    NotFusable
+        If the system, the configuration or the initial state cannot be flown fused.
+    """
+
+    def __init__(self, vehicle: Vehicle, system: Any, config: SimulationConfig,
+                 run: Tabulated, loss: LossCriteria, *, parts: FusedParts | None = None
+                 ) -> None:
+        if run.n == 0:
+            raise NotFusable("the run has no control period")
+        if not config.compiled:
+            raise NotFusable("config.compiled is False (CasADi's virtual machine was asked for)")
+        if not np.all(np.isfinite(run.x0)):
+            raise NotFusable("the initial state is not finite")
+        if parts is None:
+            parts = fused_parts(system)
+        elif parts.controller is not getattr(system, "controller", None) or \
+                parts.allocator is not getattr(system, "allocator", None):
+            raise ValueError("parts are not those of this system")
+        plant_fn = vehicle.step(config.substeps)
+        lib = _library(parts, plant_fn, config.substeps)
+        layout = lib.layout
+        n, m, nx = run.n, vehicle.n_motors, vehicle.n_states
+        if (layout.nx, layout.m, layout.nr) != (nx, m, run.ref[0].size):
+            raise NotFusable(f"the loop's sizes ({layout}) do not fit the vehicle and reference")
+
+        t0 = float(run.t[0])
+        system.start(n, t0, run.x0[:12] + run.meas_noise[0], run.ref[0], m)
+        controller, allocator = parts.controller, parts.allocator
+        s0 = (np.asarray(controller.state, dtype=float) if layout.ns
+              else np.zeros(0))
+        if s0.shape != (layout.ns,):
+            raise NotFusable(f"the controller state has {s0.size} values, its law {layout.ns}")
+
+        keep: list[np.ndarray] = []  # buffers the record points into
+
+        def ptr(array: np.ndarray | None, dtype: type = np.float64) -> int | None:
+            if array is None:
+                return None
+            keep.append(array)
+            return address(array, dtype)
+
+        io = LoopIO()
+        x = run.x0.copy()
+        s = np.ascontiguousarray(s0, dtype=float).copy() if layout.ns else np.zeros(1)
+        u_prev = run.x0[12:].copy()
+        io.x, io.s, io.u_prev = ptr(x), ptr(s), ptr(u_prev)
+        io.t, io.ref = ptr(_f64(run.t)), ptr(_f64(run.ref))
+        io.noise = ptr(_f64(run.meas_noise)) if run.noisy else None
+        io.health, io.dist, io.theta = ptr(_f64(run.health)), ptr(_f64(run.dist)), \
+            ptr(_f64(run.theta))
+        io.stuck_mask = ptr(np.ascontiguousarray(run.stuck_mask, dtype=bool).view(np.uint8),
+                            np.uint8)
+        io.stuck_value = ptr(_f64(run.stuck_value))
+        io.ctrl_dt, io.plant_dt = parts.controller_dt, run.dt
+        io.has_ground = int(loss.ground is not None)
+        io.ground_level = loss.ground - GROUND_TOLERANCE if loss.ground is not None else 0.0
+        io.max_tilt = loss.max_tilt
+        io.max_pos = ptr(_f64(loss.max_position_error))
+        io.max_att = ptr(_f64(loss.max_attitude_error))
+
+        self.states = np.empty((n, nx))
+        self.commands = np.empty((n, m))
+        self.applied = np.empty((n, m))
+        self.invalid = np.zeros(n, dtype=bool)
+        self.diag = np.empty((n, max(layout.nd, 1)))
+        io.states, io.commands = ptr(self.states), ptr(self.commands)
+        io.applied = ptr(self.applied)
+        io.invalid = ptr(self.invalid.view(np.uint8), np.uint8)
+        io.diag = ptr(self.diag)
+
+        segments = None
+        log: dict[str, np.ndarray] = {}
+        self.override_u = np.zeros(m)
+        self.fb_v, self.fb_lo, self.fb_hi = np.zeros(max(layout.k, 1)), np.zeros(m), np.zeros(m)
+        io.override_k, io.override_u = -1, ptr(self.override_u)
+        io.fb_v, io.fb_lo, io.fb_hi = ptr(self.fb_v), ptr(self.fb_lo), ptr(self.fb_hi)
+        if allocator is not None:
+            problem = allocator.problem
+            segments = _segments(allocator, run)
+            io.segment = ptr(segments.segment, np.int32)
+            io.seg_health, io.seg_B = ptr(segments.health), ptr(segments.B)
+            io.seg_lo, io.seg_hi = ptr(segments.lo), ptr(segments.hi)
+            io.seg_working = ptr(segments.working, np.uint8)
+            io.seg_any_failed = ptr(segments.any_failed, np.uint8)
+            io.umin, io.umax = ptr(_f64(problem.umin)), ptr(_f64(problem.umax))
+            io.u_pref, io.at_limit = ptr(_f64(problem.u_pref)), ptr(_f64(allocator._at_limit))
+            io.rate_step = (ptr(_f64(problem.rate_limit * problem.dt))
+                            if problem.rate_limit is not None else None)
+            io.tol, io.exact = float(allocator.tol), int(bool(allocator.exact))
+            index = {status: i for i, status in enumerate(ALLOCATION_STATUSES)}
+            io.st_optimal = index[AllocationStatus.OPTIMAL]
+            io.st_saturated = index[AllocationStatus.SATURATED]
+            io.st_infeasible = index[AllocationStatus.INFEASIBLE_DEMAND]
+            io.st_failed = index[AllocationStatus.SOLVER_FAILED]
+            io.st_invalid = index[AllocationStatus.INVALID_INPUT]
+            k = layout.k
+            log = {"v_demand": np.zeros((n, k)), "v_allocated": np.zeros((n, k)),
+                   "alloc_status": np.zeros(n, dtype=np.int8),
+                   "alloc_iterations": np.zeros(n, dtype=np.int32),
+                   "alloc_saturated": np.zeros((n, m), dtype=bool)}
+            io.v_demand, io.v_alloc = ptr(log["v_demand"]), ptr(log["v_allocated"])
+            io.status = ptr(log["alloc_status"], np.int8)
+            io.iterations = ptr(log["alloc_iterations"], np.int32)
+            io.saturated = ptr(log["alloc_saturated"].view(np.uint8), np.uint8)
+
+        self._keep = keep
+        self._io, self._lib, self._parts, self._plant_fn = io, lib, parts, plant_fn
+        self._run, self._segments, self._log = run, segments, log
+        self._s, self._u_prev = s, u_prev
+        self._code = LoopCode.RANGE_DONE
+        self.fallbacks = 0
+
+    @property
+    def n(self) -> int:
+        """Control periods of the flight."""
+        return self._run.n
+
+    def advance(self, *, chunk: int | None = None, progress: Any = None,
+                lock: Any = None) -> None:
+        """Run the compiled loop to the end of the flight or its loss.
+
+        Parameters
+        ----------
+        chunk
+            Steps per driver call (None: all at once).
+        progress
+            A tqdm bar updated with the steps done, or None.
+        lock
+            Held while the allocator's Python fallback runs (the allocator is shared by the
+            flights of a batch); None: no lock.
+
+        Raises
+        ------
+        RuntimeError
+            If a generated function fails to evaluate or the driver returns an unknown code.
+        """
+        io, lib, n = self._io, self._lib, self._run.n
+        layout = lib.layout
+        allocator, segments = self._parts.allocator, self._segments
+        chunk = n if chunk is None else chunk
+        done = 0
+        k0, code = 0, LoopCode.RANGE_DONE
+        while k0 < n:
+            io.k0, io.k1 = k0, min(n, k0 + chunk)
+            code = lib.run(io)
+            io.override_k = -1
+            if progress is not None:
+                progress.update(io.end - done)
+                done = io.end
+            if code == LoopCode.RANGE_DONE:
+                k0 = io.end
+                continue
+            if code == LoopCode.FALLBACK:
+                # The allocator base class's fallback for a failed solve, at the segment's
+                # health.
+                step = int(io.stop_k)
+                with lock if lock is not None else nullcontext():
+                    allocator.set_health(segments.rows[segments.segment[step]])
+                    self.override_u[:] = allocator._fallback(
+                        self.fb_v[:layout.k].copy(), self.fb_lo.copy(), self.fb_hi.copy(),
+                        self._u_prev.copy())
+                io.override_k, io.override_iter = step, io.fb_iter
+                self.fallbacks += 1
+                k0 = step
+                continue
+            if code == LoopCode.EVAL_ERROR:
+                what = {1: self._parts.controller_fn.name(),
+                        3: self._plant_fn.name()}.get(io.fb_iter, "?")
+                raise RuntimeError(f"evaluation of {what} failed at step {io.stop_k}")
+            if code not in _LOSS_CODES:
+                raise RuntimeError(f"the fused loop stopped with code {code}")
+            break
+        self._code = code
+
+    def finish(self, *, leave_state: bool = True) -> Flown:
+        """The flight as the simulator's :class:`~models.simulator.Flown`.
+
+        ``leave_state``: leave the allocator and the controller as the stepwise engine leaves
+        them (the last health told, the last command, the controller's last state).
+        """
+        from .simulator import Flown
+
+        io, run, code = self._io, self._run, self._code
+        parts, segments = self._parts, self._segments
+        controller, allocator = parts.controller, parts.allocator
+        end = int(io.end)
+        completed, lost_at, reason = True, None, None
+        if code in _LOSS_CODES:
+            completed, reason = False, _LOSS_CODES[code]
+            stop = int(io.stop_k)
+            if code in (LoopCode.TILT, LoopCode.NON_FINITE):
+                lost_at = float(run.t[stop] + run.dt)
+            else:
+                lost_at = float(run.t[stop])
+
+        if leave_state:
+            if allocator is not None and end > 0:
+                allocator.set_health(segments.rows[segments.segment[end - 1]])
+                allocator._last_u = self.commands[end - 1].copy()
+            if self._lib.layout.ns and hasattr(controller, "_state"):
+                controller._state = self._s.copy()
+
+        signals = {key: value[:end] for key, value in self._log.items()}
+        owned = frozenset(ALLOCATION_SIGNALS if allocator is not None else ())
+        for key, sl in parts.diagnostics:
+            if key not in owned:
+                signals[key] = np.ascontiguousarray(self.diag[:end, sl])
+        notes: dict[str, Any] = {"engine_library": str(self._lib.library_path)}
+        text = list(parts.notes)
+        if self.fallbacks:
+            text.append(f"{self.fallbacks} allocation(s) fell back to the allocator's Python "
+                        "fallback (the generated solver failed)")
+        if text:
+            notes["engine_note"] = "; ".join(text)
+        return Flown(states=self.states, commands=self.commands, applied=self.applied,
+                     invalid=self.invalid, end=end, completed=completed, lost_at=lost_at,
+                     reason=reason, signals=signals, notes=notes)
+
+
 def fly_fused(vehicle: Vehicle, system: Any, config: SimulationConfig, run: Tabulated,
               loss: LossCriteria) -> Flown:
     """Fly ``run`` with the fused loop (the fused engine of :func:`~models.simulator.simulate`).
@@ -243,161 +480,12 @@ def fly_fused(vehicle: Vehicle, system: Any, config: SimulationConfig, run: Tabu
     NotFusable
         If the system, the configuration or the initial state cannot be flown fused.
     """
-    from .simulator import Flown
-
-    if run.n == 0:
-        raise NotFusable("the run has no control period")
-    if not config.compiled:
-        raise NotFusable("config.compiled is False (CasADi's virtual machine was asked for)")
-    if not np.all(np.isfinite(run.x0)):
-        raise NotFusable("the initial state is not finite")
-    parts = fused_parts(system)
-    plant_fn = vehicle.step(config.substeps)
-    lib = _library(parts, plant_fn, config.substeps)
-    layout = lib.layout
-    n, m, nx = run.n, vehicle.n_motors, vehicle.n_states
-    if (layout.nx, layout.m, layout.nr) != (nx, m, run.ref[0].size):
-        raise NotFusable(f"the loop's sizes ({layout}) do not fit the vehicle and reference")
-
-    t0 = float(run.t[0])
-    system.start(n, t0, run.x0[:12] + run.meas_noise[0], run.ref[0], m)
-    controller, allocator = parts.controller, parts.allocator
-    s0 = (np.asarray(controller.state, dtype=float) if layout.ns
-          else np.zeros(0))
-    if s0.shape != (layout.ns,):
-        raise NotFusable(f"the controller state has {s0.size} values, its law {layout.ns}")
-
-    keep: list[np.ndarray] = []  # buffers the record points into
-
-    def ptr(array: np.ndarray | None, dtype: type = np.float64) -> int | None:
-        if array is None:
-            return None
-        keep.append(array)
-        return address(array, dtype)
-
-    io = LoopIO()
-    x = run.x0.copy()
-    s = np.ascontiguousarray(s0, dtype=float).copy() if layout.ns else np.zeros(1)
-    u_prev = run.x0[12:].copy()
-    io.x, io.s, io.u_prev = ptr(x), ptr(s), ptr(u_prev)
-    io.t, io.ref = ptr(_f64(run.t)), ptr(_f64(run.ref))
-    io.noise = ptr(_f64(run.meas_noise)) if run.noisy else None
-    io.health, io.dist, io.theta = ptr(_f64(run.health)), ptr(_f64(run.dist)), \
-        ptr(_f64(run.theta))
-    io.stuck_mask = ptr(np.ascontiguousarray(run.stuck_mask, dtype=bool).view(np.uint8), np.uint8)
-    io.stuck_value = ptr(_f64(run.stuck_value))
-    io.ctrl_dt, io.plant_dt = parts.controller_dt, run.dt
-    io.has_ground = int(loss.ground is not None)
-    io.ground_level = loss.ground - GROUND_TOLERANCE if loss.ground is not None else 0.0
-    io.max_tilt = loss.max_tilt
-    io.max_pos = ptr(_f64(loss.max_position_error))
-    io.max_att = ptr(_f64(loss.max_attitude_error))
-
-    states = np.empty((n, nx))
-    commands = np.empty((n, m))
-    applied = np.empty((n, m))
-    invalid = np.zeros(n, dtype=bool)
-    diag = np.empty((n, max(layout.nd, 1)))
-    io.states, io.commands, io.applied = ptr(states), ptr(commands), ptr(applied)
-    io.invalid = ptr(invalid.view(np.uint8), np.uint8)
-    io.diag = ptr(diag)
-
-    segments = None
-    log: dict[str, np.ndarray] = {}
-    override_u = np.zeros(m)
-    fb_v, fb_lo, fb_hi = np.zeros(max(layout.k, 1)), np.zeros(m), np.zeros(m)
-    io.override_k, io.override_u = -1, ptr(override_u)
-    io.fb_v, io.fb_lo, io.fb_hi = ptr(fb_v), ptr(fb_lo), ptr(fb_hi)
-    if allocator is not None:
-        problem = allocator.problem
-        segments = _segments(allocator, run)
-        io.segment = ptr(segments.segment, np.int32)
-        io.seg_health, io.seg_B = ptr(segments.health), ptr(segments.B)
-        io.seg_lo, io.seg_hi = ptr(segments.lo), ptr(segments.hi)
-        io.seg_working = ptr(segments.working, np.uint8)
-        io.seg_any_failed = ptr(segments.any_failed, np.uint8)
-        io.umin, io.umax = ptr(_f64(problem.umin)), ptr(_f64(problem.umax))
-        io.u_pref, io.at_limit = ptr(_f64(problem.u_pref)), ptr(_f64(allocator._at_limit))
-        io.rate_step = (ptr(_f64(problem.rate_limit * problem.dt))
-                        if problem.rate_limit is not None else None)
-        io.tol, io.exact = float(allocator.tol), int(bool(allocator.exact))
-        index = {status: i for i, status in enumerate(ALLOCATION_STATUSES)}
-        io.st_optimal = index[AllocationStatus.OPTIMAL]
-        io.st_saturated = index[AllocationStatus.SATURATED]
-        io.st_infeasible = index[AllocationStatus.INFEASIBLE_DEMAND]
-        io.st_failed = index[AllocationStatus.SOLVER_FAILED]
-        io.st_invalid = index[AllocationStatus.INVALID_INPUT]
-        k = layout.k
-        log = {"v_demand": np.zeros((n, k)), "v_allocated": np.zeros((n, k)),
-               "alloc_status": np.zeros(n, dtype=np.int8),
-               "alloc_iterations": np.zeros(n, dtype=np.int32),
-               "alloc_saturated": np.zeros((n, m), dtype=bool)}
-        io.v_demand, io.v_alloc = ptr(log["v_demand"]), ptr(log["v_allocated"])
-        io.status = ptr(log["alloc_status"], np.int8)
-        io.iterations = ptr(log["alloc_iterations"], np.int32)
-        io.saturated = ptr(log["alloc_saturated"].view(np.uint8), np.uint8)
-
-    fallbacks = 0
-    chunk = _CHUNK if config.progress else n
-    bar = tqdm(total=n, disable=not config.progress, desc="simulate (fused)", unit="step",
-               mininterval=0.5)
-    k0, code = 0, LoopCode.RANGE_DONE
-    while k0 < n:
-        io.k0, io.k1 = k0, min(n, k0 + chunk)
-        code = lib.run(io)
-        io.override_k = -1
-        bar.update(io.end - bar.n)
-        if code == LoopCode.RANGE_DONE:
-            k0 = io.end
-            continue
-        if code == LoopCode.FALLBACK:
-            # The allocator base class's fallback for a failed solve, at the segment's health.
-            step = int(io.stop_k)
-            allocator.set_health(segments.rows[segments.segment[step]])
-            override_u[:] = allocator._fallback(fb_v[:layout.k].copy(), fb_lo.copy(),
-                                                fb_hi.copy(), u_prev.copy())
-            io.override_k, io.override_iter = step, io.fb_iter
-            fallbacks += 1
-            k0 = step
-            continue
-        if code == LoopCode.EVAL_ERROR:
-            what = {1: parts.controller_fn.name(), 3: plant_fn.name()}.get(io.fb_iter, "?")
-            raise RuntimeError(f"evaluation of {what} failed at step {io.stop_k}")
-        if code not in _LOSS_CODES:
-            raise RuntimeError(f"the fused loop stopped with code {code}")
-        break
-    bar.close()
-
-    end = int(io.end)
-    completed, lost_at, reason = True, None, None
-    if code in _LOSS_CODES:
-        completed, reason = False, _LOSS_CODES[code]
-        stop = int(io.stop_k)
-        if code in (LoopCode.TILT, LoopCode.NON_FINITE):
-            lost_at = float(run.t[stop] + run.dt)
-        else:
-            lost_at = float(run.t[stop])
-
-    # What the stepwise engine leaves behind: the allocator told the last health it saw, the
-    # controller in its last state.
-    if allocator is not None and end > 0:
-        allocator.set_health(segments.rows[segments.segment[end - 1]])
-        allocator._last_u = commands[end - 1].copy()
-    if layout.ns and hasattr(controller, "_state"):
-        controller._state = s.copy()
-
-    signals = {key: value[:end] for key, value in log.items()}
-    owned = frozenset(ALLOCATION_SIGNALS if allocator is not None else ())
-    for key, sl in parts.diagnostics:
-        if key not in owned:
-            signals[key] = np.ascontiguousarray(diag[:end, sl])
-    notes: dict[str, Any] = {"engine_library": str(lib.library_path)}
-    text = list(parts.notes)
-    if fallbacks:
-        text.append(f"{fallbacks} allocation(s) fell back to the allocator's Python fallback "
-                    "(the generated solver failed)")
-    if text:
-        notes["engine_note"] = "; ".join(text)
-    return Flown(states=states, commands=commands, applied=applied, invalid=invalid, end=end,
-                 completed=completed, lost_at=lost_at, reason=reason, signals=signals,
-                 notes=notes)
+    flight = FusedFlight(vehicle, system, config, run, loss)
+    bar = tqdm(total=flight.n, disable=not config.progress, desc="simulate (fused)",
+               unit="step", mininterval=0.5)
+    try:
+        flight.advance(chunk=_CHUNK if config.progress else None,
+                       progress=bar if config.progress else None)
+    finally:
+        bar.close()
+    return flight.finish()

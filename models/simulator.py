@@ -38,8 +38,10 @@ __all__ = [
     "Engine",
     "Flown",
     "OpenLoop",
+    "PreparedFlight",
     "SimulationConfig",
     "Tabulated",
+    "prepare_flight",
     "simulate",
 ]
 
@@ -211,6 +213,98 @@ def simulate(
     if engine not in ENGINES:
         raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
     system = as_control_system(system)
+    flight = prepare_flight(vehicle, config, reference=reference, faults=faults,
+                            information=information, disturbances=disturbances,
+                            parameters=parameters, noise=noise, initial_state=initial_state,
+                            loss=loss, metadata=metadata)
+    flown: Flown | None = None
+    engine_meta: dict[str, Any] = {"engine": "stepwise"}
+    if engine == "fused":
+        from .fused import NotFusable, fly_fused
+
+        try:
+            flown = fly_fused(vehicle, system, config, flight.run, flight.loss)
+        except NotFusable as exc:
+            warnings.warn(f"engine='fused' is not possible: {exc}; flying the stepwise engine",
+                          RuntimeWarning, stacklevel=2)
+            engine_meta["engine_note"] = f"fused engine not possible: {exc}"
+        else:
+            engine_meta = {"engine": "fused", **flown.notes}
+    if flown is None:
+        flown = _fly_stepwise(vehicle, system, config, flight.run, flight.loss)
+    return flight.result(vehicle, system, config, flown, engine_meta)
+
+
+@dataclass
+class PreparedFlight:
+    """One flight's conditions, checked and tabulated (:func:`prepare_flight`): what either
+    engine flies from, and what the result's metadata says of it."""
+
+    run: Tabulated
+    faults: FaultSchedule
+    information: HealthInformation
+    loss: LossCriteria
+    described: dict[str, Any]
+    metadata: dict[str, Any]
+
+    def result(self, vehicle: Vehicle, system: ControlSystem, config: SimulationConfig,
+               flown: Flown, engine_meta: Mapping[str, Any]) -> SimulationResult:
+        """The :class:`~models.results.SimulationResult` of ``flown`` (an engine's output)."""
+        run = self.run
+        end, health, states = flown.end, run.health, flown.states
+        signals = flown.signals
+        # Virtual control the motors really produced: true effectiveness and health, lagged
+        # state.
+        b = vehicle.effectiveness
+        signals["nu_achieved"] = np.einsum("ij,nj->ni", b, health[:end] * states[:end, 12:])
+
+        described = system.describe()
+        meta: dict[str, Any] = {
+            "vehicle": vehicle.describe(),
+            "config": asdict(config),
+            **({"controller": described.get("controller"),
+                "allocator": described.get("allocator"),
+                "allocation_statuses": described.get("allocation_statuses")}
+               if isinstance(described, dict) and "controller" in described
+               else {"system": described}),
+            **self.described,
+            "completed": flown.completed,
+            "lost_control_at": flown.lost_at,
+            "lost_control_reason": None if flown.reason is None else flown.reason.value,
+            **engine_meta,
+            "versions": package_versions(),
+        }
+        meta.update(self.metadata)
+        return SimulationResult(
+            t=run.t[:end], state=states[:end], command=flown.commands[:end],
+            applied=flown.applied[:end], health=health[:end],
+            reported_health=run.reported[:end], reference=run.ref[:end],
+            disturbance=run.dist[:end], uncertain=run.theta[:end],
+            invalid_command=flown.invalid[:end], signals=signals, metadata=meta,
+        )
+
+
+def prepare_flight(
+    vehicle: Vehicle,
+    config: SimulationConfig,
+    *,
+    reference: Reference | None = None,
+    faults: FaultSchedule | None = None,
+    information: HealthInformation | None = None,
+    disturbances: DisturbanceSet | None = None,
+    parameters: ParameterSchedule | None = None,
+    noise: MeasurementNoise | None = None,
+    initial_state: np.ndarray | None = None,
+    loss: LossCriteria | None = None,
+    metadata: Mapping[str, Any] | None = None,
+) -> PreparedFlight:
+    """Check and tabulate the conditions of one flight (the keywords of :func:`simulate`).
+
+    Raises
+    ------
+    ValueError
+        For a fault schedule of another motor count or an initial state of another size.
+    """
     loss = loss if loss is not None else LossCriteria()
     m = vehicle.n_motors
     faults = faults if faults is not None else FaultSchedule([], m)
@@ -221,37 +315,7 @@ def simulate(
     run = _tabulate(vehicle, config, reference=reference, faults=faults,
                     information=information, disturbances=disturbances, parameters=parameters,
                     noise=noise, initial_state=initial_state)
-
-    flown: Flown | None = None
-    engine_meta: dict[str, Any] = {"engine": "stepwise"}
-    if engine == "fused":
-        from .fused import NotFusable, fly_fused
-
-        try:
-            flown = fly_fused(vehicle, system, config, run, loss)
-        except NotFusable as exc:
-            warnings.warn(f"engine='fused' is not possible: {exc}; flying the stepwise engine",
-                          RuntimeWarning, stacklevel=2)
-            engine_meta["engine_note"] = f"fused engine not possible: {exc}"
-        else:
-            engine_meta = {"engine": "fused", **flown.notes}
-    if flown is None:
-        flown = _fly_stepwise(vehicle, system, config, run, loss)
-    end, t, health, states = flown.end, run.t, run.health, flown.states
-
-    signals = flown.signals
-    # Virtual control the motors really produced: true effectiveness and health, lagged state.
-    b = vehicle.effectiveness
-    signals["nu_achieved"] = np.einsum("ij,nj->ni", b, health[:end] * states[:end, 12:])
-
-    described = system.describe()
-    meta: dict[str, Any] = {
-        "vehicle": vehicle.describe(),
-        "config": asdict(config),
-        **({"controller": described.get("controller"), "allocator": described.get("allocator"),
-            "allocation_statuses": described.get("allocation_statuses")}
-           if isinstance(described, dict) and "controller" in described
-           else {"system": described}),
+    described = {
         "faults": faults.to_dict(),
         "information": information.to_dict(),
         "disturbances": _describe(disturbances),
@@ -259,19 +323,9 @@ def simulate(
         "noise": _describe(noise),
         "reference": _describe(reference),
         "loss_criteria": loss.to_dict(),
-        "completed": flown.completed,
-        "lost_control_at": flown.lost_at,
-        "lost_control_reason": None if flown.reason is None else flown.reason.value,
-        **engine_meta,
-        "versions": package_versions(),
     }
-    meta.update(metadata or {})
-    return SimulationResult(
-        t=t[:end], state=states[:end], command=flown.commands[:end],
-        applied=flown.applied[:end], health=health[:end], reported_health=run.reported[:end],
-        reference=run.ref[:end], disturbance=run.dist[:end], uncertain=run.theta[:end],
-        invalid_command=flown.invalid[:end], signals=signals, metadata=meta,
-    )
+    return PreparedFlight(run=run, faults=faults, information=information, loss=loss,
+                          described=described, metadata=dict(metadata or {}))
 
 
 @dataclass

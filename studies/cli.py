@@ -1,11 +1,13 @@
 """Command line of rotorftc: ``rotorftc demo``, ``rotorftc study list|run``,
-``rotorftc codegen allocation`` and ``rotorftc analyse boundary-layer`` (stability of a
+``rotorftc codegen allocation``, ``rotorftc campaign run`` (fault campaigns on Dask,
+``studies.campaign``) and ``rotorftc analyse boundary-layer`` (stability of a
 sliding-mode law inside its boundary layer with the motor lag, and the predicted limit cycle;
 ``controllers.analysis``)."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import signal
 import sys
@@ -179,10 +181,77 @@ def _parser() -> argparse.ArgumentParser:
                        help="the sampled loop the simulator flies (law and RK4 plant step)")
     layer.add_argument("--control-rate", default="1000",
                        help="control rate, Hz (sets the law's dt; default 1000)")
+    campaign = sub.add_parser("campaign", help="fault campaigns: thousands of flights on Dask")
+    campaign_sub = campaign.add_subparsers(dest="campaign_action", required=True)
+    crun = campaign_sub.add_parser(
+        "run", help="run (or resume) the campaign of a TOML spec: results.csv, campaign.json, "
+        "atlas figures")
+    crun.add_argument("spec", help="campaign spec (TOML; see studies.campaign_spec)")
+    crun.add_argument("--out", required=True, help="results directory (rerun to resume)")
+    crun.add_argument("--workers", default=None,
+                      help="local Dask worker processes (default: the machine's cores; 1: in "
+                      "this process, no cluster)")
+    crun.add_argument("--scheduler", default=None,
+                      help="address of an existing Dask scheduler, tcp://HOST:PORT (it must be "
+                      "a trusted cluster: Dask ships tasks and results by pickle)")
+    crun.add_argument("--engine", choices=("fused", "stepwise"), default="fused",
+                      help="fused: the whole loop as generated C (default)")
+    crun.add_argument("--dashboard", action="store_true",
+                      help="start the local cluster's dashboard on 127.0.0.1:8787")
     return parser
 
 
+def _campaign_request(args: argparse.Namespace) -> dict:
+    """The checked arguments of ``campaign run``, before any work."""
+    import os
+
+    from .campaign_spec import load_spec
+
+    spec = load_spec(args.spec)
+    if args.workers is None:
+        workers = os.cpu_count() or 1
+    else:
+        try:
+            workers = int(args.workers)
+        except ValueError:
+            workers = 0
+        if workers < 1:
+            raise CommandError(f"--workers must be a positive integer, got {args.workers!r}")
+    scheduler = args.scheduler
+    if scheduler is not None:
+        scheme, _, rest = scheduler.partition("://")
+        host, _, port = rest.rpartition(":")
+        if scheme not in ("tcp", "tls", "inproc", "ucx") or not host or not port.isdigit():
+            raise CommandError(f"--scheduler must be an address like tcp://HOST:PORT, got "
+                               f"{scheduler!r}")
+        if args.dashboard:
+            raise CommandError("--dashboard starts a local cluster's dashboard; it cannot be "
+                               "used with --scheduler")
+    out = output_directory(args.out)
+    return {"spec": spec, "out_dir": out, "workers": workers, "scheduler": scheduler,
+            "engine": args.engine, "dashboard": args.dashboard}
+
+
+def _campaign(request: dict) -> int:
+    from .campaign import run_campaign
+
+    spec = request["spec"]
+    print(f"campaign {spec.base}: {spec.n_points} points x {len(spec.designs)} designs = "
+          f"{spec.n_flights} flights")
+    result = run_campaign(**request)
+    summary = json.loads(result.summary.read_text())
+    rate = summary["flights_per_s"]
+    print(f"{result.flights} flights ({result.flown} flown now, "
+          f"{result.flights - result.flown} found finished) in {result.wall_s:.1f} s"
+          + (f", {rate:g} flights/s" if rate else "") + f" on {summary['where']}")
+    for path in (result.results, result.summary, *result.figures):
+        print(path)
+    return 0
+
+
 def _dispatch(args: argparse.Namespace) -> int:
+    if args.command == "campaign":
+        return _campaign(_campaign_request(args))
     if args.command == "analyse":
         return _analyse_boundary_layer(**_boundary_layer_request(args))
     if args.command == "demo":

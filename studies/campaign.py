@@ -1,0 +1,385 @@
+"""Fault campaigns: thousands of flights of a spec (:mod:`studies.campaign_spec`), in compiled
+batches, on Dask.
+
+:func:`run_campaign` cuts the spec's flights into chunks (one design, ``chunk_size`` points:
+:func:`studies.campaign_spec.chunks`), and runs each chunk as one task: the task builds the
+vehicle and the design's control system once, and flies its points as one
+:func:`models.batch.simulate_batch` (the whole loop as generated C) reducing each flight to
+its row of ``results.csv`` at once, so a worker holds one flight's time series at a time. The
+tasks go to
+
+- the calling process, for ``workers=1`` (no cluster: nothing to start);
+- a :class:`distributed.LocalCluster` of ``workers`` processes (one thread each) listening on
+  127.0.0.1 only, with no dashboard unless asked;
+- an existing Dask cluster, by its scheduler's address (``tcp://HOST:PORT``): what a user who
+  outgrows one machine points the same campaign at. Dask ships the task arguments (plain data:
+  the spec's TOML table, a design label, point indices) and the rows back by pickle, so the
+  cluster must be a trusted one.
+
+Every finished chunk is written atomically to ``DIR/chunks/<chunk>.csv``; a rerun of the same
+spec (and engine) into the same ``DIR`` skips the chunks it finds, so an interrupted campaign
+resumes, and the assembled ``results.csv`` is the same whatever the order or place the chunks
+ran in. ``campaign.json`` records the spec, versions, engine, workers, wall time and flights
+per second; the atlas figures show success and RMSE over the first axes.
+"""
+
+from __future__ import annotations
+
+import csv
+import functools
+import io
+import json
+import logging
+import math
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from codegen.files import atomic_write_text
+from controllers.base import CasadiController
+from models.batch import simulate_batch
+from models.faults import FaultSchedule
+from models.flight_control import FlightControlSystem
+from models.results import SimulationResult, package_versions
+from models.simulator import ENGINES, SimulationConfig
+
+from .campaign_spec import CampaignSpec, chunks, parse_spec
+from .metrics import loss_columns, rmse, virtual_error_rms
+
+__all__ = ["METRIC_COLUMNS", "CampaignResult", "flight_row", "run_campaign", "run_chunk"]
+
+#: The metric columns of ``results.csv`` after ``design`` and the axes.
+METRIC_COLUMNS: tuple[str, ...] = (
+    "completed", "lost_control_reason", "lost_control_at", "rmse_z", "rmse_phi", "rmse_theta",
+    "rmse_psi", "max_u", "virtual_error_rms",
+)
+#: Controller rate of campaign flights, Hz (that of the studies).
+CONTROL_RATE = 1000.0
+_DIGEST_FILE = "DIGEST"
+#: How long a cluster given by address may take to show a worker, s.
+WORKER_WAIT_S = 60.0
+
+
+@dataclass
+class CampaignResult:
+    """What :func:`run_campaign` did.
+
+    Attributes
+    ----------
+    results
+        ``results.csv``.
+    summary
+        ``campaign.json``.
+    figures
+        Atlas figures written.
+    flights
+        Flights in the campaign.
+    flown
+        Flights flown by this run (the rest were found finished).
+    wall_s
+        Wall time of this run, s (cluster start-up included).
+    """
+
+    results: Path
+    summary: Path
+    figures: list[Path] = field(default_factory=list)
+    flights: int = 0
+    flown: int = 0
+    wall_s: float = 0.0
+
+
+def flight_row(result: SimulationResult) -> dict[str, Any]:
+    """The metric columns (:data:`METRIC_COLUMNS`) of one flight.
+
+    RMSEs are over the whole flight (what was flown of a lost one); ``max_u`` is the largest
+    command the motors received (clipped to the actuator range); ``virtual_error_rms`` is NaN
+    for a law that commands the motors.
+    """
+    actuators = result.metadata.get("vehicle", {}).get("actuators", {})
+    lo, hi = actuators.get("u_min", -math.inf), actuators.get("u_max", math.inf)
+    loss = loss_columns(result)
+    return {
+        "completed": loss["completed"],
+        "lost_control_reason": loss["lost_control_reason"],
+        "lost_control_at": loss["lost_control_at_s"],
+        "rmse_z": rmse(result, "z"),
+        "rmse_phi": rmse(result, "phi"),
+        "rmse_theta": rmse(result, "theta"),
+        "rmse_psi": rmse(result, "psi"),
+        "max_u": float(np.max(np.clip(result.applied, lo, hi))),
+        "virtual_error_rms": virtual_error_rms(result),
+        "engine": result.metadata.get("engine", ""),
+    }
+
+
+@functools.lru_cache(maxsize=4)
+def _context(source_json: str, design: str) -> tuple[Any, ...]:
+    # A worker flies many chunks of one campaign: the spec is checked and the control system
+    # built (its CasADi forms, its compiled loop) once per process and design.
+    spec = parse_spec(json.loads(source_json))
+    scenario = spec.scenario()
+    vehicle = scenario.vehicle.build()
+    label = next(d for d in spec.design_objects() if d.label == design)
+    controller = CasadiController(label.build_law(vehicle), 1.0 / CONTROL_RATE)
+    system = FlightControlSystem(controller, label.build_allocator(vehicle))
+    config = SimulationConfig(duration=scenario.duration, control_rate=CONTROL_RATE)
+    return spec, spec.points(), scenario, vehicle, system, config
+
+
+def run_chunk(source: Mapping[str, Any], design: str, indices: Sequence[int], engine: str,
+              threads: int = 1) -> list[dict[str, Any]]:
+    """Fly one chunk: ``design`` at the spec's points ``indices``; one row per flight.
+
+    The task a worker runs (module-level and fed plain data, so Dask can ship it). Rows hold
+    ``point``, ``design``, the axes, the fault strings and :data:`METRIC_COLUMNS`.
+    """
+    _, points, scenario, vehicle, system, config = _context(
+        json.dumps(source, sort_keys=True), design)
+    reference = scenario.build_reference()
+    chosen = [points[i] for i in indices]
+    flights = [{"reference": reference,
+                "faults": FaultSchedule.from_text(point.faults, vehicle.n_motors),
+                "information": scenario.information, "loss": scenario.loss}
+               for point in chosen]
+    batch = simulate_batch(vehicle, system, config, flights, reduce=flight_row,
+                           threads=threads, engine=engine)
+    rows = []
+    for point, metrics in zip(chosen, batch.values, strict=True):
+        rows.append({"point": point.index, "design": design, **point.values,
+                     "faults": ";".join(point.faults), **metrics})
+    return rows
+
+
+def _columns(spec: CampaignSpec) -> list[str]:
+    return ["point", "design", *spec.axis_names, "faults", *METRIC_COLUMNS, "engine"]
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool | np.bool_):
+        return str(bool(value))
+    if isinstance(value, float | np.floating):
+        return repr(float(value))  # shortest exact form: a resumed run writes the same bytes
+    return str(value)
+
+
+def _csv_text(rows: Iterable[Mapping[str, Any]], columns: Sequence[str]) -> str:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(columns)
+    for row in rows:
+        writer.writerow([_cell(row.get(c)) for c in columns])
+    return buffer.getvalue()
+
+
+def _read_csv(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def _chunk_done(path: Path, columns: Sequence[str], expected: int) -> bool:
+    """A chunk file that is whole: the campaign's header and one row per flight."""
+    try:
+        with path.open(newline="") as handle:
+            reader = csv.reader(handle)
+            header = next(reader, None)
+            n = sum(1 for _ in reader)
+    except OSError:
+        return False
+    return header == list(columns) and n == expected
+
+
+Task = tuple[str, str, tuple[int, ...]]  # (chunk id, design, point indices)
+
+
+@dataclass
+class _Executor:
+    """Where chunks run: this process, a local cluster, or a cluster by address.
+
+    ``run(source, engine, tasks)`` yields ``(chunk id, rows)`` as chunks finish.
+    """
+
+    run: Callable[[Mapping[str, Any], str, Sequence[Task]],
+                  Iterable[tuple[str, list[dict[str, Any]]]]]
+    close: Callable[[], None]
+    description: str
+    workers: int  # workers seen (at the start, and at the end for a cluster by address)
+
+
+def _in_process() -> _Executor:
+    def run(source: Mapping[str, Any], engine: str, tasks: Sequence[Task]
+            ) -> Iterable[tuple[str, list[dict[str, Any]]]]:
+        for cid, design, indices in tasks:
+            yield cid, run_chunk(source, design, indices, engine)
+
+    return _Executor(run=run, close=lambda: None, description="in-process", workers=1)
+
+
+def _dask(workers: int, scheduler: str | None, dashboard: bool, tag: str) -> _Executor:
+    from distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise ValueError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+        description = f"dask scheduler {scheduler}"
+        try:
+            client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+        except TimeoutError:
+            client.close()
+            raise ValueError(f"the Dask scheduler at {scheduler} has no workers (none joined "
+                             f"within {WORKER_WAIT_S:g} s)") from None
+    else:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               host="127.0.0.1",
+                               dashboard_address="127.0.0.1:8787" if dashboard else None,
+                               silence_logs=logging.ERROR)
+        client = Client(cluster)
+        description = f"dask LocalCluster, {workers} worker processes on 127.0.0.1"
+        if dashboard:
+            description += f", dashboard {client.dashboard_link}"
+
+    def count() -> int:
+        return len(client.scheduler_info().get("workers", {}))
+
+    def run(source: Mapping[str, Any], engine: str, tasks: Sequence[Task]
+            ) -> Iterable[tuple[str, list[dict[str, Any]]]]:
+        # Keys name the campaign (spec digest and engine) and the chunk: a chunk resubmitted
+        # to a shared cluster is the same task.
+        futures = {client.submit(run_chunk, source, design, indices, engine,
+                                 key=f"rotorftc-{tag}-{cid}", pure=False, retries=1): cid
+                   for cid, design, indices in tasks}
+        for future in as_completed(futures):
+            yield futures[future], future.result()
+
+    def close() -> None:
+        executor.workers = max(executor.workers, count())
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+    executor = _Executor(run=run, close=close, description=description, workers=count())
+    return executor
+
+
+def run_campaign(spec: CampaignSpec, out_dir: str | Path, *, workers: int = 1,
+                 scheduler: str | None = None, engine: str = "fused",
+                 dashboard: bool = False, progress: bool = True,
+                 figures: bool = True) -> CampaignResult:
+    """Run (or resume) the campaign ``spec`` into ``out_dir``.
+
+    Parameters
+    ----------
+    spec
+        A checked spec (:func:`studies.campaign_spec.load_spec`).
+    out_dir
+        Results directory: ``results.csv``, ``campaign.json``, ``figures/``, ``chunks/``.
+    workers
+        Local worker processes (1: in this process, no cluster).
+    scheduler
+        Address of an existing Dask scheduler (``tcp://HOST:PORT``); overrides ``workers``.
+    engine
+        ``"fused"`` (generated-C loop; a design that cannot be fused flies stepwise, and its
+        rows say so in ``engine``) or ``"stepwise"``.
+    dashboard
+        Start the local cluster's dashboard (127.0.0.1:8787).
+    progress
+        Show a progress bar of finished flights.
+    figures
+        Write the atlas figures.
+
+    Raises
+    ------
+    ValueError
+        For an unknown engine, ``workers < 1``, or an ``out_dir`` holding the chunks of
+        another spec or engine (found before anything runs).
+    """
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    out = Path(out_dir)
+    chunk_dir = out / "chunks"
+    digest = f"{spec.digest()} {engine}\n"
+    stamp = chunk_dir / _DIGEST_FILE
+    if stamp.exists() and stamp.read_text() != digest:
+        raise ValueError(f"{chunk_dir} holds the chunks of another campaign (its spec or engine "
+                         "differ); choose another --out or remove that directory")
+    chunk_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(stamp, digest)
+
+    start = time.perf_counter()
+    points = spec.points()
+    columns = _columns(spec)
+    tasks = chunks(spec, points)
+    todo = [(cid, design, idx) for cid, design, idx in tasks
+            if not _chunk_done(chunk_dir / f"{cid}.csv", columns, len(idx))]
+    total = spec.n_flights
+    done_before = total - sum(len(idx) for _, _, idx in todo)
+    executor = None
+    if todo:  # connect (or start the cluster) first: an unreachable scheduler fails at once
+        executor = (_dask(workers, scheduler, dashboard, f"{spec.digest()[:16]}-{engine}")
+                    if scheduler is not None or workers > 1 else _in_process())
+    bar = tqdm(total=total, initial=done_before, disable=not progress, desc="campaign",
+               unit="flight", mininterval=0.5)
+    flown = 0
+    try:
+        if executor is not None:
+            for cid, rows in executor.run(dict(spec.source), engine, todo):
+                atomic_write_text(chunk_dir / f"{cid}.csv", _csv_text(rows, columns))
+                flown += len(rows)
+                bar.update(len(rows))
+    finally:
+        bar.close()
+        if executor is not None:
+            executor.close()
+    wall = time.perf_counter() - start
+
+    rows = _assemble(spec, tasks, chunk_dir)
+    results = atomic_write_text(out / "results.csv", _csv_text(rows, columns))
+    written: list[Path] = []
+    if figures:
+        from .campaign_figures import atlas_figures
+
+        written = atlas_figures(spec, rows, out / "figures")
+    engines = sorted({row["engine"] for row in rows})
+    summary = {
+        "spec": spec.source,
+        "spec_sha256": spec.digest(),
+        "engine": engine,
+        "engines_used": engines,
+        "where": executor.description if executor is not None else "nothing to run",
+        "workers": executor.workers if executor is not None else 0,
+        "flights": total,
+        "flown_this_run": flown,
+        "resumed_flights": done_before,
+        "chunks": len(tasks),
+        "chunk_size": spec.chunk_size,
+        "wall_time_s": round(wall, 3),
+        "flights_per_s": round(flown / wall, 3) if flown and wall > 0 else None,
+        "completed_fraction": (sum(r["completed"] == "True" for r in rows) / len(rows)
+                               if rows else None),
+        "versions": package_versions(),
+    }
+    path = atomic_write_text(out / "campaign.json", json.dumps(summary, indent=2) + "\n")
+    return CampaignResult(results=results, summary=path, figures=written, flights=total,
+                          flown=flown, wall_s=wall)
+
+
+def _assemble(spec: CampaignSpec, tasks: Sequence[Task],
+              chunk_dir: Path) -> list[dict[str, str]]:
+    """All rows, ordered by point, then by the spec's design order."""
+    order = {design: i for i, design in enumerate(spec.designs)}
+    rows = []
+    for cid, _, _ in tasks:
+        rows += _read_csv(chunk_dir / f"{cid}.csv")
+    rows.sort(key=lambda r: (int(r["point"]), order[r["design"]]))
+    return rows

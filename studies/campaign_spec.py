@@ -1,0 +1,427 @@
+"""Campaign specifications: which base scenario, which designs, which faults over which axes.
+
+A spec is a TOML file (read with the standard library's :mod:`tomllib`)::
+
+    base = "ch6-case2/info"       # study/scenario: vehicle, reference, duration, information
+    designs = ["ASMCA/wls", "ASMCA/wpi", "NSMCA/wls"]
+    faults = ["fail:motor=1,start=14", "loe:motor=5,loss={loss5},start={t5}"]
+    duration = 30.0               # optional override of the scenario's duration, s
+    chunk_size = 16               # optional: flights per task (default 16)
+    [axes]                        # full grid: every combination
+    loss5 = [0.0, 0.25, 0.5]
+    t5 = { start = 14.0, stop = 20.0, num = 4 }
+    [random]                      # optional Monte-Carlo draws
+    n = 1000
+    seed = 7
+    loss5 = { uniform = [0.0, 1.0] }
+
+``faults`` are :func:`models.faults.parse_fault` strings whose ``{name}`` placeholders are
+filled from the axes (motors 1-based, as everywhere a user writes them); without ``faults``
+the base scenario's own faults are flown. Grid axes are lists of values or ``{start, stop,
+num}`` ranges (``numpy.linspace``); random axes draw ``n`` values each from a
+``numpy.random.Generator`` seeded with ``seed``: ``{uniform = [lo, hi]}``, ``{integers = [lo,
+hi]}`` (both ends included) or ``{choice = [...]}``. With both, every grid point is flown with
+each of the ``n`` draws (the same draws at every grid point: common random numbers, so grid
+points differ only by their grid values). An axis may not be both.
+
+:func:`load_spec` checks everything a campaign could trip over later (the base, every design,
+every axis, every placeholder, and every fault string of every point, parsed against the
+vehicle's motor count) and raises one ``ValueError`` naming the problem, before anything runs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import string
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from models.faults import FaultSchedule
+
+from .designs import Design, parse_design
+from .scenario import Scenario
+
+__all__ = ["DEFAULT_CHUNK_SIZE", "MAX_POINTS", "CampaignSpec", "Point", "chunks", "fill",
+           "load_spec", "parse_spec", "placeholders", "resolve_base"]
+
+#: Flights per task when the spec does not say (a few seconds of compiled work per task).
+DEFAULT_CHUNK_SIZE = 16
+#: Largest number of points (grid x draws) a spec may ask for.
+MAX_POINTS = 1_000_000
+
+_KEYS = frozenset({"base", "designs", "faults", "duration", "chunk_size", "axes", "random"})
+_RANDOM_KINDS = ("uniform", "integers", "choice")
+
+
+@dataclass(frozen=True)
+class Point:
+    """One point of a campaign: its index, its axis values and its fault strings."""
+
+    index: int
+    values: Mapping[str, Any]
+    faults: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class CampaignSpec:
+    """A checked campaign specification (see the module docstring for the TOML form).
+
+    Attributes
+    ----------
+    base
+        ``"study/scenario"``.
+    designs
+        Design labels (``"ASMCA/wls"``).
+    faults
+        Fault templates (None: the base scenario's faults).
+    duration
+        Duration override, s (None: the scenario's).
+    chunk_size
+        Flights per task.
+    axes
+        Grid axes: name -> values.
+    random
+        Random axes: name -> ``{kind: arguments}``; ``n`` draws with ``seed``.
+    n_random, seed
+        Number of draws and their seed (``n_random`` 0: no random axes).
+    source
+        The spec as read (a plain dict), kept for ``campaign.json`` and the workers.
+    """
+
+    base: str
+    designs: tuple[str, ...]
+    faults: tuple[str, ...] | None
+    duration: float | None
+    chunk_size: int
+    axes: Mapping[str, tuple[Any, ...]]
+    random: Mapping[str, Mapping[str, Any]]
+    n_random: int
+    seed: int | None
+    source: Mapping[str, Any]
+
+    @property
+    def axis_names(self) -> tuple[str, ...]:
+        """Grid axes, then random axes: the axis columns of ``results.csv``."""
+        return (*self.axes, *self.random)
+
+    @property
+    def n_points(self) -> int:
+        """Grid points times draws."""
+        grid = math.prod(len(v) for v in self.axes.values())
+        return grid * (self.n_random if self.random else 1)
+
+    @property
+    def n_flights(self) -> int:
+        """Points times designs."""
+        return self.n_points * len(self.designs)
+
+    def digest(self) -> str:
+        """SHA-256 of the spec's canonical JSON: a results directory belongs to one spec."""
+        text = json.dumps(self.source, sort_keys=True, separators=(",", ":"), default=str)
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    def scenario(self) -> Scenario:
+        """The base scenario (with the duration override)."""
+        scenario = resolve_base(self.base)
+        if self.duration is not None:
+            scenario = scenario.variant(scenario.name, duration=self.duration)
+        return scenario
+
+    def design_objects(self) -> tuple[Design, ...]:
+        """The designs, parsed."""
+        return tuple(parse_design(label) for label in self.designs)
+
+    def points(self) -> list[Point]:
+        """Every point, in order: the grid in row-major order of the axes (the last axis
+        fastest), each grid point with the draws in order."""
+        grid_names = list(self.axes)
+        grid = list(itertools.product(*(self.axes[name] for name in grid_names)))
+        draws = self._draws()
+        templates = self.faults if self.faults is not None else self.scenario().faults
+        points = []
+        for values in grid:
+            for draw in draws:
+                merged = {**dict(zip(grid_names, values, strict=True)), **draw}
+                points.append(Point(len(points), merged,
+                                    tuple(fill(t, merged) for t in templates)))
+        return points
+
+    def _draws(self) -> list[dict[str, Any]]:
+        if not self.random:
+            return [{}]
+        rng = np.random.default_rng(self.seed)
+        columns = {}
+        for name, law in self.random.items():
+            (kind, args), = law.items()
+            if kind == "uniform":
+                columns[name] = [float(v) for v in rng.uniform(args[0], args[1], self.n_random)]
+            elif kind == "integers":
+                columns[name] = [int(v) for v in
+                                 rng.integers(args[0], args[1], self.n_random, endpoint=True)]
+            else:
+                picks = rng.integers(0, len(args), self.n_random)
+                columns[name] = [args[int(i)] for i in picks]
+        return [{name: columns[name][i] for name in self.random} for i in range(self.n_random)]
+
+
+def format_value(value: Any) -> str:
+    """An axis value as it goes into a fault string (shortest exact form of a float)."""
+    if isinstance(value, bool):
+        raise ValueError(f"axis values must be numbers or strings, got {value!r}")
+    if isinstance(value, float):
+        return repr(value) if value != int(value) or abs(value) >= 1e15 else f"{value:g}"
+    return str(value)
+
+
+def placeholders(template: str) -> list[str]:
+    """The ``{name}`` placeholders of a fault template, in order.
+
+    Raises
+    ------
+    ValueError
+        For a malformed template (an unmatched brace, a format spec or conversion).
+    """
+    try:
+        parsed = list(string.Formatter().parse(template))
+    except ValueError as exc:
+        raise ValueError(f"fault {template!r}: {exc}") from None
+    names = []
+    for _, name, spec, conversion in parsed:
+        if name is None:
+            continue
+        if not name.isidentifier() or spec or conversion:
+            raise ValueError(f"fault {template!r}: placeholder {{{name}}} must be a plain axis "
+                             "name")
+        names.append(name)
+    return names
+
+
+def fill(template: str, values: Mapping[str, Any]) -> str:
+    """``template`` with each ``{name}`` replaced by :func:`format_value` of its value."""
+    return template.format_map({name: format_value(values[name])
+                                for name in placeholders(template)})
+
+
+def resolve_base(base: str) -> Scenario:
+    """The scenario ``"study/scenario"`` names.
+
+    Raises
+    ------
+    ValueError
+        For a malformed base, an unknown study or a scenario the study does not have.
+    """
+    from .registry import get_study
+
+    if not isinstance(base, str) or base.count("/") != 1:
+        raise ValueError(f"base must be 'study/scenario', got {base!r}")
+    study_name, scenario_name = base.split("/")
+    try:
+        study = get_study(study_name)
+    except ValueError as exc:
+        raise ValueError(f"base {base!r}: {exc}") from None
+    for scenario in study.scenarios:
+        if scenario.name == scenario_name:
+            return scenario
+    names = ", ".join(s.name for s in study.scenarios) or "none"
+    raise ValueError(f"base {base!r}: study {study_name} has no scenario {scenario_name!r}; "
+                     f"its scenarios: {names}")
+
+
+def _grid_axis(name: str, value: Any) -> tuple[Any, ...]:
+    if isinstance(value, Mapping):
+        if set(value) != {"start", "stop", "num"}:
+            raise ValueError(f"axis {name}: a range needs exactly start, stop and num, got "
+                             f"{', '.join(value) or 'nothing'}")
+        num = value["num"]
+        if not isinstance(num, int) or isinstance(num, bool) or num < 1:
+            raise ValueError(f"axis {name}: num must be a positive integer, got {num!r}")
+        start, stop = (_number(name, value[k]) for k in ("start", "stop"))
+        return tuple(float(v) for v in np.linspace(start, stop, num))
+    if not isinstance(value, list):
+        raise ValueError(f"axis {name}: give a list of values or {{start, stop, num}}, got "
+                         f"{value!r}")
+    if not value:
+        raise ValueError(f"axis {name} is empty")
+    for item in value:
+        if isinstance(item, bool) or not isinstance(item, int | float | str):
+            raise ValueError(f"axis {name}: values must be numbers or strings, got {item!r}")
+        if isinstance(item, float) and not math.isfinite(item):
+            raise ValueError(f"axis {name}: values must be finite, got {item!r}")
+    if len(set(value)) != len(value):
+        raise ValueError(f"axis {name} repeats a value")
+    return tuple(value)
+
+
+def _number(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ValueError(f"axis {name}: expected a finite number, got {value!r}")
+    return float(value)
+
+
+def _random_axis(name: str, value: Any) -> dict[str, Any]:
+    if not isinstance(value, Mapping) or len(value) != 1 or next(iter(value)) not in _RANDOM_KINDS:
+        raise ValueError(f"random axis {name}: give one of "
+                         f"{', '.join(f'{{{k} = [...]}}' for k in _RANDOM_KINDS)}, got {value!r}")
+    (kind, args), = value.items()
+    if not isinstance(args, list) or not args:
+        raise ValueError(f"random axis {name}: {kind} needs a non-empty list")
+    if kind in ("uniform", "integers"):
+        if len(args) != 2:
+            raise ValueError(f"random axis {name}: {kind} needs [low, high], got {args!r}")
+        low, high = (_number(name, a) for a in args)
+        if kind == "integers" and not all(isinstance(a, int) for a in args):
+            raise ValueError(f"random axis {name}: integers needs integer bounds, got {args!r}")
+        if not low < high and not (kind == "integers" and low == high):
+            raise ValueError(f"random axis {name}: low must be below high, got {args!r}")
+        return {kind: [int(a) for a in args] if kind == "integers" else [low, high]}
+    return {kind: list(_grid_axis(name, args))}
+
+
+def _positive_int(key: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{key} must be a positive integer, got {value!r}")
+    return value
+
+
+def parse_spec(source: Mapping[str, Any]) -> CampaignSpec:
+    """A checked :class:`CampaignSpec` from the TOML table ``source``.
+
+    Raises
+    ------
+    ValueError
+        Naming the first problem: an unknown key, base, design, axis or placeholder, an empty
+        axis, a bad range or draw, a fault string that does not parse at some point.
+    """
+    unknown = sorted(set(source) - _KEYS)
+    if unknown:
+        raise ValueError(f"unknown key(s) {', '.join(unknown)}; known: {', '.join(sorted(_KEYS))}")
+    for key in ("base", "designs"):
+        if key not in source:
+            raise ValueError(f"the spec needs {key!r}")
+    scenario = resolve_base(source["base"])
+    designs = source["designs"]
+    if isinstance(designs, str) or not isinstance(designs, list) or not designs:
+        raise ValueError(f"designs must be a non-empty list of design labels, got {designs!r}")
+    if len(set(designs)) != len(designs):
+        raise ValueError("designs repeats a design")
+    for label in designs:
+        if not isinstance(label, str):
+            raise ValueError(f"designs must be strings, got {label!r}")
+        try:
+            parse_design(label)
+        except ValueError as exc:
+            raise ValueError(f"design {label!r}: {exc}") from None
+    faults = source.get("faults")
+    if faults is not None and (isinstance(faults, str) or not isinstance(faults, list)
+                               or not all(isinstance(f, str) for f in faults)):
+        raise ValueError(f"faults must be a list of fault strings, got {faults!r}")
+    duration = source.get("duration")
+    if duration is not None:
+        if isinstance(duration, bool) or not isinstance(duration, int | float) or \
+                not math.isfinite(duration) or duration <= 0:
+            raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
+        duration = float(duration)
+    chunk_size = _positive_int("chunk_size", source.get("chunk_size", DEFAULT_CHUNK_SIZE))
+
+    axes_table = source.get("axes", {})
+    if not isinstance(axes_table, Mapping):
+        raise ValueError("[axes] must be a table")
+    axes = {name: _grid_axis(name, value) for name, value in axes_table.items()}
+    random_table = dict(source.get("random", {}))
+    if not isinstance(source.get("random", {}), Mapping):
+        raise ValueError("[random] must be a table")
+    n_random, seed = 0, None
+    random: dict[str, dict[str, Any]] = {}
+    if random_table:
+        if "n" not in random_table or "seed" not in random_table:
+            raise ValueError("[random] needs n (draws) and seed")
+        n_random = _positive_int("random.n", random_table.pop("n"))
+        seed = random_table.pop("seed")
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ValueError(f"random.seed must be a non-negative integer, got {seed!r}")
+        if not random_table:
+            raise ValueError("[random] draws no axis")
+        random = {name: _random_axis(name, value) for name, value in random_table.items()}
+    both = sorted(set(axes) & set(random))
+    if both:
+        raise ValueError(f"axis {both[0]} is both a grid and a random axis")
+
+    templates = tuple(faults) if faults is not None else scenario.faults
+    used = {name for t in templates for name in placeholders(t)}
+    names = set(axes) | set(random)
+    undefined = sorted(used - names)
+    if undefined:
+        raise ValueError(f"placeholder {{{undefined[0]}}} is not an axis; axes: "
+                         f"{', '.join(sorted(names)) or 'none'}")
+    unused = sorted(names - used)
+    if unused:
+        raise ValueError(f"axis {unused[0]} is not used by any fault")
+
+    spec = CampaignSpec(base=source["base"], designs=tuple(designs),
+                        faults=tuple(faults) if faults is not None else None,
+                        duration=duration, chunk_size=chunk_size, axes=axes, random=random,
+                        n_random=n_random, seed=seed, source=_plain(source))
+    if spec.n_points > MAX_POINTS:
+        raise ValueError(f"the spec asks for {spec.n_points} points, more than {MAX_POINTS}")
+    n_motors = scenario.vehicle.build().n_motors
+    for point in spec.points():
+        for text in point.faults:
+            try:
+                FaultSchedule.from_text((text,), n_motors)
+            except ValueError as exc:
+                shown = ", ".join(f"{k}={format_value(v)}" for k, v in point.values.items())
+                raise ValueError(f"fault {text!r} (point {shown or point.index}): {exc}") from None
+    return spec
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value
+
+
+def load_spec(path: str | Path) -> CampaignSpec:
+    """Read and check the TOML spec at ``path``.
+
+    Raises
+    ------
+    ValueError
+        For a missing or unreadable file, invalid TOML, or any problem :func:`parse_spec`
+        finds.
+    """
+    path = Path(path).expanduser()
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ValueError(f"cannot read campaign spec {str(path)!r}: "
+                         f"{exc.strerror or exc}") from None
+    try:
+        source = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"campaign spec {str(path)!r} is not valid TOML: {exc}") from None
+    try:
+        return parse_spec(source)
+    except ValueError as exc:
+        raise ValueError(f"campaign spec {str(path)!r}: {exc}") from None
+
+
+def chunks(spec: CampaignSpec, points: Sequence[Point]) -> list[tuple[str, str, tuple[int, ...]]]:
+    """The tasks of a campaign: ``(chunk id, design, point indices)``, deterministic in the
+    spec alone (so a resumed run finds its finished chunks whatever the worker count)."""
+    out = []
+    size = spec.chunk_size
+    for d, design in enumerate(spec.designs):
+        for c, start in enumerate(range(0, len(points), size)):
+            indices = tuple(p.index for p in points[start:start + size])
+            out.append((f"d{d:02d}-c{c:05d}", design, indices))
+    return out
