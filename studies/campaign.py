@@ -117,13 +117,14 @@ def flight_row(result: SimulationResult) -> dict[str, Any]:
     }
 
 
-@functools.lru_cache(maxsize=4)
-def _context(source_json: str, design: str) -> tuple[Any, ...]:
+@functools.lru_cache(maxsize=8)
+def _context(source_json: str, design: str, plant: tuple[tuple[str, Any], ...]
+             ) -> tuple[Any, ...]:
     # A worker flies many chunks of one campaign: the spec is checked and the control system
-    # built (its CasADi forms, its compiled loop) once per process and design.
+    # built (its CasADi forms, its compiled loop) once per process, design and plant.
     spec = parse_spec(json.loads(source_json))
     scenario = spec.scenario()
-    vehicle = scenario.vehicle.build()
+    vehicle = spec.plant_for(dict(plant)).build() if plant else scenario.vehicle.build()
     label = next(d for d in spec.design_objects() if d.label == design)
     controller = CasadiController(label.build_law(vehicle), 1.0 / CONTROL_RATE)
     system = FlightControlSystem(controller, label.build_allocator(vehicle))
@@ -135,24 +136,30 @@ def run_chunk(source: Mapping[str, Any], design: str, indices: Sequence[int], en
               threads: int = 1) -> list[dict[str, Any]]:
     """Fly one chunk: ``design`` at the spec's points ``indices``; one row per flight.
 
-    The task a worker runs (module-level and fed plain data, so Dask can ship it). Rows hold
-    ``point``, ``design``, the axes, the fault strings and :data:`METRIC_COLUMNS`.
+    The task a worker runs (module-level and fed plain data, so Dask can ship it). Points of
+    one plant fly as one batch. Rows hold ``point``, ``design``, the axes, the fault strings
+    and :data:`METRIC_COLUMNS`.
     """
-    _, points, scenario, vehicle, system, config = _context(
-        json.dumps(source, sort_keys=True), design)
-    reference = scenario.build_reference()
-    chosen = [points[i] for i in indices]
-    flights = [{"reference": reference,
-                "faults": FaultSchedule.from_text(point.faults, vehicle.n_motors),
-                "information": scenario.information, "loss": scenario.loss}
-               for point in chosen]
-    batch = simulate_batch(vehicle, system, config, flights, reduce=flight_row,
-                           threads=threads, engine=engine)
-    rows = []
-    for point, metrics in zip(chosen, batch.values, strict=True):
-        rows.append({"point": point.index, "design": design, **point.values,
-                     "faults": ";".join(point.faults), **metrics})
-    return rows
+    text = json.dumps(source, sort_keys=True)
+    points = _context(text, design, ())[1]
+    groups: dict[tuple[tuple[str, Any], ...], list[int]] = {}
+    for i in indices:
+        groups.setdefault(tuple(sorted(points[i].plant.items())), []).append(i)
+    rows: dict[int, dict[str, Any]] = {}
+    for plant, members in groups.items():
+        _, _, scenario, vehicle, system, config = _context(text, design, plant)
+        reference = scenario.build_reference()
+        chosen = [points[i] for i in members]
+        flights = [{"reference": reference,
+                    "faults": FaultSchedule.from_text(point.faults, vehicle.n_motors),
+                    "information": scenario.information, "loss": scenario.loss}
+                   for point in chosen]
+        batch = simulate_batch(vehicle, system, config, flights, reduce=flight_row,
+                               threads=threads, engine=engine)
+        for point, metrics in zip(chosen, batch.values, strict=True):
+            rows[point.index] = {"point": point.index, "design": design, **point.values,
+                                 "faults": ";".join(point.faults), **metrics}
+    return [rows[i] for i in indices]
 
 
 def _columns(spec: CampaignSpec) -> list[str]:

@@ -24,6 +24,15 @@ hi]}`` (both ends included) or ``{choice = [...]}``. With both, every grid point
 each of the ``n`` draws (the same draws at every grid point: common random numbers, so grid
 points differ only by their grid values). An axis may not be both.
 
+Two optional keys go beyond faults:
+
+- ``unordered = [["a", "b"]]``: grid axes whose order does not matter (the two motors of a
+  double failure): only points with ``a <= b`` are flown (``a == b`` is then the single
+  failure);
+- ``[plant]``: the base scenario's plant with ``bandwidth``, ``u_max``, ``max_thrust`` or
+  ``calibration`` changed, each a value or an ``"{axis}"`` placeholder (``max_thrust =
+  "{thrust}"``: the per-motor thrust limit as an axis).
+
 :func:`load_spec` checks everything a campaign could trip over later (the base, every design,
 every axis, every placeholder, and every fault string of every point, parsed against the
 vehicle's motor count) and raises one ``ValueError`` naming the problem, before anything runs.
@@ -38,7 +47,7 @@ import math
 import string
 import tomllib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -57,17 +66,22 @@ DEFAULT_CHUNK_SIZE = 16
 #: Largest number of points (grid x draws) a spec may ask for.
 MAX_POINTS = 1_000_000
 
-_KEYS = frozenset({"base", "designs", "faults", "duration", "chunk_size", "axes", "random"})
+_KEYS = frozenset({"base", "designs", "faults", "duration", "chunk_size", "axes", "random",
+                   "unordered", "plant"})
+#: The plant settings a spec may change (fields of :class:`studies.scenario.Plant`).
+PLANT_KEYS: tuple[str, ...] = ("bandwidth", "u_max", "max_thrust", "calibration")
 _RANDOM_KINDS = ("uniform", "integers", "choice")
 
 
 @dataclass(frozen=True)
 class Point:
-    """One point of a campaign: its index, its axis values and its fault strings."""
+    """One point of a campaign: its index, its axis values, its fault strings and its plant
+    changes (``{}``: the base scenario's plant)."""
 
     index: int
     values: Mapping[str, Any]
     faults: tuple[str, ...]
+    plant: Mapping[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -92,6 +106,10 @@ class CampaignSpec:
         Random axes: name -> ``{kind: arguments}``; ``n`` draws with ``seed``.
     n_random, seed
         Number of draws and their seed (``n_random`` 0: no random axes).
+    unordered
+        Groups of grid axes flown only in non-decreasing order.
+    plant
+        Plant changes: key -> value or ``"{axis}"`` placeholder.
     source
         The spec as read (a plain dict), kept for ``campaign.json`` and the workers.
     """
@@ -106,6 +124,8 @@ class CampaignSpec:
     n_random: int
     seed: int | None
     source: Mapping[str, Any]
+    unordered: tuple[tuple[str, ...], ...] = ()
+    plant: Mapping[str, Any] = field(default_factory=dict)
 
     @property
     def axis_names(self) -> tuple[str, ...]:
@@ -114,14 +134,37 @@ class CampaignSpec:
 
     @property
     def n_points(self) -> int:
-        """Grid points times draws."""
-        grid = math.prod(len(v) for v in self.axes.values())
+        """Grid points (in order where ``unordered`` says) times draws."""
+        if self.unordered:
+            grid = sum(1 for _ in self._grid())
+        else:
+            grid = math.prod(len(v) for v in self.axes.values())
         return grid * (self.n_random if self.random else 1)
 
     @property
     def n_flights(self) -> int:
         """Points times designs."""
         return self.n_points * len(self.designs)
+
+    def _grid(self) -> list[tuple[Any, ...]]:
+        names = list(self.axes)
+        groups = [[names.index(a) for a in group] for group in self.unordered]
+        return [values for values in itertools.product(*(self.axes[n] for n in names))
+                if all(all(values[g[i]] <= values[g[i + 1]] for i in range(len(g) - 1))
+                       for g in groups)]
+
+    def plant_for(self, changes: Mapping[str, Any]) -> Any:
+        """The base scenario's :class:`~studies.scenario.Plant` with a point's ``plant``
+        changes (:attr:`Point.plant`)."""
+        base = resolve_base(self.base).vehicle
+        changes = dict(changes)
+        if not changes:
+            return base
+        if "max_thrust" in changes:
+            changes.setdefault("calibration", None)
+        elif "calibration" in changes:
+            changes.setdefault("max_thrust", None)
+        return replace(base, **changes)
 
     def digest(self) -> str:
         """SHA-256 of the spec's canonical JSON: a results directory belongs to one spec."""
@@ -143,15 +186,16 @@ class CampaignSpec:
         """Every point, in order: the grid in row-major order of the axes (the last axis
         fastest), each grid point with the draws in order."""
         grid_names = list(self.axes)
-        grid = list(itertools.product(*(self.axes[name] for name in grid_names)))
         draws = self._draws()
         templates = self.faults if self.faults is not None else self.scenario().faults
         points = []
-        for values in grid:
+        for values in self._grid():
             for draw in draws:
                 merged = {**dict(zip(grid_names, values, strict=True)), **draw}
+                plant = {key: (merged[placeholders(v)[0]] if isinstance(v, str)
+                               and placeholders(v) else v) for key, v in self.plant.items()}
                 points.append(Point(len(points), merged,
-                                    tuple(fill(t, merged) for t in templates)))
+                                    tuple(fill(t, merged) for t in templates), plant))
         return points
 
     def _draws(self) -> list[dict[str, Any]]:
@@ -354,8 +398,12 @@ def parse_spec(source: Mapping[str, Any]) -> CampaignSpec:
     if both:
         raise ValueError(f"axis {both[0]} is both a grid and a random axis")
 
+    unordered = _unordered(source.get("unordered", []), axes)
+    plant = _plant_table(source.get("plant", {}))
+
     templates = tuple(faults) if faults is not None else scenario.faults
     used = {name for t in templates for name in placeholders(t)}
+    used |= {placeholders(v)[0] for v in plant.values() if isinstance(v, str) and placeholders(v)}
     names = set(axes) | set(random)
     undefined = sorted(used - names)
     if undefined:
@@ -368,11 +416,22 @@ def parse_spec(source: Mapping[str, Any]) -> CampaignSpec:
     spec = CampaignSpec(base=source["base"], designs=tuple(designs),
                         faults=tuple(faults) if faults is not None else None,
                         duration=duration, chunk_size=chunk_size, axes=axes, random=random,
-                        n_random=n_random, seed=seed, source=_plain(source))
+                        n_random=n_random, seed=seed, source=_plain(source),
+                        unordered=unordered, plant=plant)
     if spec.n_points > MAX_POINTS:
         raise ValueError(f"the spec asks for {spec.n_points} points, more than {MAX_POINTS}")
     n_motors = scenario.vehicle.build().n_motors
-    for point in spec.points():
+    points = spec.points()
+    if not points:
+        raise ValueError("the spec has no point (unordered leaves none)")
+    plants = {tuple(sorted(p.plant.items())): p for p in points}
+    for point in plants.values():
+        try:
+            spec.plant_for(point.plant).build()
+        except (TypeError, ValueError) as exc:
+            shown = ", ".join(f"{k}={format_value(v)}" for k, v in point.plant.items())
+            raise ValueError(f"plant {shown}: {exc}") from None
+    for point in points:
         for text in point.faults:
             try:
                 FaultSchedule.from_text((text,), n_motors)
@@ -380,6 +439,39 @@ def parse_spec(source: Mapping[str, Any]) -> CampaignSpec:
                 shown = ", ".join(f"{k}={format_value(v)}" for k, v in point.values.items())
                 raise ValueError(f"fault {text!r} (point {shown or point.index}): {exc}") from None
     return spec
+
+
+def _unordered(value: Any, axes: Mapping[str, tuple[Any, ...]]) -> tuple[tuple[str, ...], ...]:
+    if not isinstance(value, list) or not all(isinstance(g, list) for g in value):
+        raise ValueError(f"unordered must be a list of lists of grid axes, got {value!r}")
+    groups = []
+    for group in value:
+        if len(group) < 2:
+            raise ValueError(f"unordered group {group!r} needs at least two axes")
+        for name in group:
+            if name not in axes:
+                raise ValueError(f"unordered names {name!r}, which is not a grid axis")
+        kinds = {type(v) for name in group for v in axes[name]}
+        if not (kinds <= {int, float} or kinds == {str}):
+            raise ValueError(f"unordered group {group!r} mixes numbers and strings")
+        groups.append(tuple(group))
+    return tuple(groups)
+
+
+def _plant_table(value: Any) -> dict[str, Any]:
+    if not isinstance(value, Mapping):
+        raise ValueError("[plant] must be a table")
+    unknown = sorted(set(value) - set(PLANT_KEYS))
+    if unknown:
+        raise ValueError(f"[plant]: unknown key(s) {', '.join(unknown)}; known: "
+                         f"{', '.join(PLANT_KEYS)}")
+    if "max_thrust" in value and "calibration" in value:
+        raise ValueError("[plant]: give max_thrust or calibration, not both")
+    for key, item in value.items():
+        if isinstance(item, str) and placeholders(item) and item != f"{{{placeholders(item)[0]}}}":
+            raise ValueError(f"[plant] {key}: a placeholder must be the whole value, got "
+                             f"{item!r}")
+    return dict(value)
 
 
 def _plain(value: Any) -> Any:

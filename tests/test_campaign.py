@@ -84,6 +84,31 @@ def test_the_base_scenarios_faults_are_flown_when_the_spec_gives_none():
     assert [p.faults for p in spec.points()] == [CASE2[0].faults]
 
 
+def test_unordered_axes_fly_each_pair_once_with_the_diagonal():
+    spec = parse_spec({"base": "ch6-case1/step-0", "designs": ["ASMCA/wpi"],
+                       "faults": ["fail:motor={a},start=1", "fail:motor={b},start=1"],
+                       "axes": {"a": [1, 2, 3], "b": [1, 2, 3]}, "unordered": [["a", "b"]]})
+    pairs = [(p.values["a"], p.values["b"]) for p in spec.points()]
+    assert pairs == [(1, 1), (1, 2), (1, 3), (2, 2), (2, 3), (3, 3)] and spec.n_points == 6
+
+
+def test_a_plant_axis_changes_the_thrust_limit_per_point(tmp_path):
+    source = {"base": "ch3-case2/lag100", "designs": ["ASMC"],
+              "faults": ["loe:motor=1,loss={loss},start=0.5"], "duration": 1.0,
+              "plant": {"max_thrust": "{thrust}"},
+              "axes": {"loss": [0.5], "thrust": [6.0, 10.0]}}
+    spec = parse_spec(source)
+    assert [spec.plant_for(p.plant).thrust_limit for p in spec.points()] == [6.0, 10.0]
+    result = run_campaign(spec, tmp_path, progress=False, figures=False)
+    rows = result.results.read_text().splitlines()[1:]
+    max_u = [float(r.split(",")[-3]) for r in rows]
+    assert len(rows) == 2 and max_u[0] > max_u[1]  # less thrust per motor: higher commands
+    with pytest.raises(ValueError, match="plant max_thrust=-1: max_thrust -1 must be positive"):
+        parse_spec({**source, "axes": {"loss": [0.5], "thrust": [-1.0]}})
+    with pytest.raises(ValueError, match=r"\[plant\]: unknown key\(s\) mass"):
+        parse_spec({**source, "plant": {"mass": 2.0}})
+
+
 @pytest.mark.parametrize(("change", "message"), [
     ({"base": "ch9/x"}, "unknown study 'ch9'"),
     ({"base": "ch6-case2/nope"}, "no scenario 'nope'; its scenarios: info, limits"),
