@@ -30,6 +30,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_study.py
 	$(PY) benchmarks/bench_loop.py
 	$(PY) benchmarks/bench_fused.py
+	$(PY) benchmarks/bench_campaign.py
 
 bench-alloc: $(STAMP)
 	$(PY) benchmarks/bench_alloc.py

@@ -1,0 +1,278 @@
+"""Fault-tolerance atlases: campaigns over fault sets, checked against the attainability
+analysis.
+
+``atlas-octorotor`` flies the coaxial octorotor of Chapter 6 (ch6-case1's fault-free base:
+lift to 0.5 m, pitch steps (6-39), 100 rad/s motors, full fault information) through every
+single and double motor failure at 14 s (each pair once, :mod:`studies.campaign_spec`'s
+``unordered``) and motor 1's failure with a 25/50/75 % loss on each other motor, for each
+allocator (wpi, rpi, wls and the QP as generated C, ``compiled-qp``) and each controller
+(ASMCA, NSMCA, LQRCA). ``atlas-qball`` flies the Qball-X4 of ch3-case2 (pitch steps, 100 rad/s
+motors) with a 0-80 % loss on motor 1 at 14 s against the per-motor thrust limit (6-10 N: the
+thrust-margin question), for NSMC, ASMC and the Chapter 4 laws when the registry has them.
+
+For each fault set the attainability analysis
+(:func:`allocation.attainability.check_vehicle_hover`: hover thrust with a moment margin about
+every axis inside the faulty vehicle's attainable set) predicts "attainable" or not; the
+simulations say whether any design completed the flight (the loss criteria of the scenario:
+ground, tilt, height and roll/pitch envelope; yaw is free), and whether one also tracked the
+reference (attitude RMSEs below :data:`ATTITUDE_TRACKED`, height RMSE below
+:data:`HEIGHT_TRACKED`): a vehicle can survive a fault set whose hover has no moment margin,
+sagging and tilting inside the envelope. ``agreement.md`` gives the agreement table and
+every disagreement with its reason, from the numbers.
+
+Quick mode (tests) flies a few fault sets, two designs and 16 s flights in this process;
+the full atlas runs on a local Dask cluster of one worker per core.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from allocation.attainability import check_vehicle_hover
+from codegen.files import atomic_write_text
+from controllers.registry import LAWS
+from models.faults import FaultSchedule
+from models.results import package_versions
+
+from .campaign import run_campaign
+from .campaign_spec import CampaignSpec, parse_spec
+from .output import format_markdown_table, write_table
+from .study import Study
+
+__all__ = ["ATLAS_OCTOROTOR", "ATLAS_QBALL", "ATLAS_STUDIES", "ATTITUDE_TRACKED",
+           "HEIGHT_TRACKED", "agreement_rows", "run_atlas", "tracked"]
+
+#: A completed flight "tracked" if its roll, pitch and yaw RMSEs stay below this, rad (3 deg) ...
+ATTITUDE_TRACKED = math.radians(3.0)
+#: ... and its height RMSE below this, m.
+HEIGHT_TRACKED = 0.1
+#: Moment margin the analysis demands about each axis, N m (that of check_vehicle_hover).
+MARGIN = 0.05
+
+OCTO_ALLOCATORS = ("wpi", "rpi", "wls", "compiled-qp")
+OCTO_LAWS = ("ASMCA", "NSMCA", "LQRCA")
+QBALL_LAWS = ("NSMC", "ASMC", "cASMC", "ASMC4", "AFSMC")
+
+
+@dataclass(frozen=True)
+class AtlasPart:
+    """One campaign of an atlas: a name and its spec (full and quick)."""
+
+    name: str
+    full: Mapping[str, Any]
+    quick: Mapping[str, Any]
+
+    def spec(self, quick: bool) -> CampaignSpec:
+        """The checked spec."""
+        return parse_spec(self.quick if quick else self.full)
+
+
+def _octorotor_parts() -> tuple[AtlasPart, ...]:
+    designs = [f"{law}/{alloc}" for law in OCTO_LAWS for alloc in OCTO_ALLOCATORS]
+    quick_designs = ["ASMCA/wls", "NSMCA/wpi"]
+    base = {"base": "ch6-case1/step-0", "chunk_size": 12}
+    pairs = {**base, "designs": designs,
+             "faults": ["fail:motor={a},start=14", "fail:motor={b},start=14"],
+             "axes": {"a": list(range(1, 9)), "b": list(range(1, 9))},
+             "unordered": [["a", "b"]]}
+    losses = {**base, "designs": designs,
+              "faults": ["fail:motor=1,start=14", "loe:motor={b},loss={loss},start=14"],
+              "axes": {"b": list(range(2, 9)), "loss": [0.25, 0.5, 0.75]}}
+    quick = {"designs": quick_designs, "duration": 16.0, "chunk_size": 4}
+    return (
+        AtlasPart("failures", pairs, {**pairs, **quick,
+                                      "axes": {"a": [1, 2, 5], "b": [1, 2, 5]}}),
+        AtlasPart("loss-grid", losses, {**losses, **quick,
+                                        "axes": {"b": [2, 5], "loss": [0.5]}}),
+    )
+
+
+def _qball_parts() -> tuple[AtlasPart, ...]:
+    laws = [law for law in QBALL_LAWS if law in LAWS]
+    spec = {"base": "ch3-case2/lag100", "designs": laws, "chunk_size": 9,
+            "faults": ["loe:motor=1,loss={loss},start=14"],
+            "plant": {"max_thrust": "{thrust}"},
+            "axes": {"loss": [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8],
+                     "thrust": [6.0, 7.0, 8.0, 9.0, 10.0]}}
+    quick = {**spec, "designs": laws[:2], "duration": 16.0, "chunk_size": 4,
+             "axes": {"loss": [0.0, 0.5], "thrust": [6.0, 8.0]}}
+    return (AtlasPart("loss-thrust", spec, quick),)
+
+
+def _fault_key(row: Mapping[str, str]) -> tuple[str, str]:
+    plant = ",".join(f"{k}={row[k]}" for k in ("thrust",) if k in row)
+    return row["faults"], plant
+
+
+def agreement_rows(spec: CampaignSpec, rows: Sequence[Mapping[str, str]]
+                   ) -> list[dict[str, Any]]:
+    """One row per fault set (and plant) of a campaign: the analysis' prediction, what the
+    designs did, whether the two agree, and why not.
+
+    ``attainable`` is :func:`~allocation.attainability.check_vehicle_hover` (margin
+    :data:`MARGIN` N m about each axis) on the health after every fault of the set;
+    ``completed`` counts the designs that finished the flight; ``tracked`` those that also
+    tracked the reference (:func:`tracked`).
+    """
+    points = {p.index: p for p in spec.points()}
+    groups: dict[int, list[Mapping[str, str]]] = {}
+    for row in rows:
+        groups.setdefault(int(row["point"]), []).append(row)
+    out = []
+    for index, members in groups.items():
+        point = points[index]
+        vehicle = spec.plant_for(point.plant).build()
+        faults = FaultSchedule.from_text(point.faults, vehicle.n_motors)
+        health = faults.health(np.array([1e9]))[0]
+        check = check_vehicle_hover(vehicle, health=health, margin=MARGIN)
+        bare = check_vehicle_hover(vehicle, health=health, margin=0.0)
+        done = [r for r in members if r["completed"] == "True"]
+        held = [r for r in done if tracked(r)]
+        agree = bool(check.possible) == bool(done)
+        out.append({
+            "point": index, **point.values,
+            "health": " ".join(f"{h:.2f}" for h in health),
+            "attainable": bool(check.possible),
+            "attainable_no_margin": bool(bare.possible),
+            "completed": f"{len(done)}/{len(members)}",
+            "tracked": f"{len(held)}/{len(members)}",
+            "agrees": agree,
+            "agrees_tracked": bool(check.possible) == bool(held),
+            "reason": "" if agree else _reason(check, bare, members, done),
+        })
+    return out
+
+
+def tracked(row: Mapping[str, str]) -> bool:
+    """A completed flight that tracked: attitude RMSEs below :data:`ATTITUDE_TRACKED`, height
+    RMSE below :data:`HEIGHT_TRACKED`."""
+    return (row["completed"] == "True"
+            and all(float(row[f"rmse_{c}"]) < ATTITUDE_TRACKED for c in ("phi", "theta", "psi"))
+            and float(row["rmse_z"]) < HEIGHT_TRACKED)
+
+
+def _reason(check: Any, bare: Any, members: Sequence[Mapping[str, str]],
+            done: Sequence[Mapping[str, str]]) -> str:
+    """Why prediction and simulation disagree, from the numbers only."""
+    if check.possible:
+        losses = "; ".join(f"{r['design']} {r['lost_control_reason']} at "
+                           f"{float(r['lost_control_at']):.2f} s" for r in members)
+        return f"attainable by the analysis, but every design was lost: {losses}"
+    best = min(done, key=lambda r: float(r["rmse_psi"]))
+    why = "; ".join(check.reasons) if check.reasons else "no margin"
+    margin = ("hover is attainable without the margin" if bare.possible
+              else "hover is not attainable even without the margin")
+    n_tracked = sum(tracked(r) for r in done)
+    return (f"not attainable by the analysis ({why}; {margin}), yet {len(done)} of "
+            f"{len(members)} designs completed ({n_tracked} tracked); the one with the lowest "
+            f"yaw RMSE, {best['design']}: yaw {float(best['rmse_psi']):.3g} rad, pitch "
+            f"{float(best['rmse_theta']):.3g} rad, height {float(best['rmse_z']):.3g} m RMSE, "
+            f"largest command {float(best['max_u']):.3g}")
+
+
+def _read(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def _design_summary(spec: CampaignSpec, rows: Sequence[Mapping[str, str]]
+                    ) -> list[dict[str, Any]]:
+    out = []
+    for design in spec.designs:
+        mine = [r for r in rows if r["design"] == design]
+        done = [r for r in mine if r["completed"] == "True"]
+        rmse = [float(r["rmse_theta"]) for r in done]
+        out.append({"design": design, "flights": len(mine),
+                    "completed": len(done),
+                    "tracked": sum(tracked(r) for r in done),
+                    "median_rmse_theta_completed": float(np.median(rmse)) if rmse else math.nan})
+    return out
+
+
+def run_atlas(study: Study, out_dir: Path, quick: bool = False) -> list[Path]:
+    """Run every part of an atlas (a campaign each), then the agreement tables.
+
+    Writes ``<part>/results.csv``, ``<part>/campaign.json``, ``<part>/figures/`` and
+    ``<part>/agreement.csv`` per part, and ``designs.csv`` and ``metrics.md`` (per-design
+    success, the agreement summary with every disagreement, the agreement tables).
+    """
+    out = Path(out_dir) / study.name
+    parts = ATLAS_PARTS[study.name]
+    workers = 1 if quick else (os.cpu_count() or 1)
+    written: list[Path] = []
+    agreement: list[tuple[str, list[dict[str, Any]]]] = []
+    designs: list[dict[str, Any]] = []
+    lines = []
+    if quick:
+        lines.append("> Quick run (`--quick`): a few fault sets, two designs, 16 s flights; "
+                     "these are not the atlas' results.\n")
+    for part in parts:
+        spec = part.spec(quick)
+        result = run_campaign(spec, out / part.name, workers=workers)
+        written += [result.results, result.summary, *result.figures]
+        rows = _read(result.results)
+        table = agreement_rows(spec, rows)
+        written += write_table(table, out / part.name, "agreement")
+        agreement.append((part.name, table))
+        designs += [{"part": part.name, **row} for row in _design_summary(spec, rows)]
+        summary = json.loads(result.summary.read_text())
+        agree = sum(r["agrees"] for r in table)
+        agree_tracked = sum(r["agrees_tracked"] for r in table)
+        lines += [f"## {part.name}: {spec.n_points} fault sets x {len(spec.designs)} designs",
+                  "", f"{summary['flights']} flights of {spec.scenario().duration:g} s "
+                  f"({summary['where']}, {summary['wall_time_s']:g} s this run).", "",
+                  f"Analysis against simulation: agrees on {agree} of {len(table)} fault sets "
+                  f"(attainable <=> some design completed); on {agree_tracked} of "
+                  f"{len(table)} when a design must also track (attitude RMSEs < "
+                  f"{math.degrees(ATTITUDE_TRACKED):g} deg, height RMSE < {HEIGHT_TRACKED:g} m).",
+                  ""]
+        disagreements = [r for r in table if not r["agrees"]]
+        if disagreements:
+            lines += ["Disagreements:", ""]
+            lines += [f"- point {r['point']} (health {r['health']}): {r['reason']}"
+                      for r in disagreements]
+            lines.append("")
+    written += write_table(designs, out, "designs")
+    text = "\n".join(lines) + "\n## Designs\n\n" + format_markdown_table(designs)
+    for name, table in agreement:
+        shown = [{k: v for k, v in row.items() if k != "reason"} for row in table]
+        text += f"\n## Agreement: {name}\n\n" + format_markdown_table(shown)
+    written.append(atomic_write_text(out / "metrics.md", text))
+    meta = {"study": study.name, "description": study.description, "quick": quick,
+            "parts": [p.name for p in parts], "workers": workers,
+            "attitude_tracked_rad": ATTITUDE_TRACKED, "height_tracked_m": HEIGHT_TRACKED,
+            "margin_Nm": MARGIN, "versions": package_versions()}
+    written.append(atomic_write_text(out / "run.json", json.dumps(meta, indent=2) + "\n"))
+    return written
+
+
+ATLAS_PARTS: Mapping[str, tuple[AtlasPart, ...]] = {
+    "atlas-octorotor": _octorotor_parts(),
+    "atlas-qball": _qball_parts(),
+}
+
+ATLAS_OCTOROTOR = Study(
+    "atlas-octorotor",
+    "coaxial octorotor (100 rad/s motors, pitch steps): every single and double motor failure "
+    "at 14 s and motor 1's failure with a 25-75 % loss on each other motor, for ASMCA, NSMCA "
+    "and LQRCA with wpi, rpi, wls and compiled-qp; fault campaigns on Dask, checked against "
+    "the attainability analysis",
+    runner=run_atlas,
+)
+ATLAS_QBALL = Study(
+    "atlas-qball",
+    "Qball-X4 (100 rad/s motors, pitch steps): 0-80 % loss on motor 1 at 14 s against the "
+    "per-motor thrust limit (6-10 N), for NSMC, ASMC and the Chapter 4 laws present; checked "
+    "against the attainability analysis",
+    runner=run_atlas,
+)
+ATLAS_STUDIES = (ATLAS_OCTOROTOR, ATLAS_QBALL)
