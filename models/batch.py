@@ -134,7 +134,8 @@ def simulate_batch(
         try:
             parts = fused_parts(system)
             fly = partial(FusedFlight, parts=parts)
-            first = _prepare_fused(fly, vehicle, system, config, flights[0])
+            samples: dict = {}  # the sampled reference, shared by flights that share it
+            first = _prepare_fused(fly, vehicle, system, config, flights[0], samples)
         except NotFusable as exc:
             note = f"fused engine not possible: {exc}; flown stepwise"
             warnings.warn(note, RuntimeWarning, stacklevel=2)
@@ -145,7 +146,7 @@ def simulate_batch(
             note = "the generated loop is not reentrant (static solver memory): one thread"
             threads = 1
         values = _fused(fly, vehicle, system, config, flights, first, keep, threads,
-                        progress)
+                        progress, samples)
         return BatchResult(values, "fused", threads, note)
     return _stepwise(vehicle, system, config, flights, keep, progress, None)
 
@@ -155,20 +156,21 @@ def _identity(result: SimulationResult) -> SimulationResult:
 
 
 def _prepare_fused(cls: Any, vehicle: Vehicle, system: ControlSystem,
-                   config: SimulationConfig, flight: Mapping[str, Any]) -> tuple[Any, Any]:
-    prepared = prepare_flight(vehicle, config, **flight)
+                   config: SimulationConfig, flight: Mapping[str, Any],
+                   samples: dict | None = None) -> tuple[Any, Any]:
+    prepared = prepare_flight(vehicle, config, samples=samples, **flight)
     return prepared, cls(vehicle, system, config, prepared.run, prepared.loss)
 
 
 def _fused(cls: Any, vehicle: Vehicle, system: ControlSystem, config: SimulationConfig,
            flights: Sequence[Mapping[str, Any]], first: tuple[Any, Any], keep: Callable,
-           threads: int, progress: Any) -> list:
+           threads: int, progress: Any, samples: dict) -> list:
     lock = threading.Lock()
 
     def fly(index: int) -> Any:
         with lock:  # the shared control system is prepared in Python, one flight at a time
             prepared, flown = first if index == 0 else _prepare_fused(
-                cls, vehicle, system, config, flights[index])
+                cls, vehicle, system, config, flights[index], samples)
         flown.advance(lock=lock)
         with lock:
             done = flown.finish(leave_state=False)
@@ -191,8 +193,9 @@ def _stepwise(vehicle: Vehicle, system: ControlSystem, config: SimulationConfig,
               note: str | None) -> BatchResult:
     values = []
     meta = {"engine": "stepwise", **({"engine_note": note} if note else {})}
+    samples: dict = {}
     for flight in flights:
-        prepared = prepare_flight(vehicle, config, **flight)
+        prepared = prepare_flight(vehicle, config, samples=samples, **flight)
         flown = _fly_stepwise(vehicle, system, config, prepared.run, prepared.loss)
         values.append(keep(prepared.result(vehicle, system, config, flown, meta)))
         if progress is not None:

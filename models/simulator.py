@@ -297,8 +297,12 @@ def prepare_flight(
     initial_state: np.ndarray | None = None,
     loss: LossCriteria | None = None,
     metadata: Mapping[str, Any] | None = None,
+    samples: dict[int, tuple[Any, np.ndarray]] | None = None,
 ) -> PreparedFlight:
     """Check and tabulate the conditions of one flight (the keywords of :func:`simulate`).
+
+    ``samples`` (a dict the caller keeps across the flights of a batch) memoises the sampled
+    reference per reference object, so flights that share a reference sample it once.
 
     Raises
     ------
@@ -312,9 +316,16 @@ def prepare_flight(
         raise ValueError(f"fault schedule is for {faults.n_motors} motors, vehicle has {m}")
     information = information if information is not None else PerfectInformation()
     reference = reference if reference is not None else Reference()
+    table = None
+    if samples is not None:
+        hit = samples.get(id(reference))
+        if hit is not None and hit[0] is reference and hit[1].shape[0] == config.n_steps:
+            table = hit[1]
     run = _tabulate(vehicle, config, reference=reference, faults=faults,
                     information=information, disturbances=disturbances, parameters=parameters,
-                    noise=noise, initial_state=initial_state)
+                    noise=noise, initial_state=initial_state, reference_table=table)
+    if samples is not None and table is None:
+        samples[id(reference)] = (reference, run.ref)
     described = {
         "faults": faults.to_dict(),
         "information": information.to_dict(),
@@ -374,11 +385,13 @@ class Flown:
 def _tabulate(vehicle: Vehicle, config: SimulationConfig, *, reference: Reference,
               faults: FaultSchedule, information: HealthInformation,
               disturbances: DisturbanceSet | None, parameters: ParameterSchedule | None,
-              noise: MeasurementNoise | None, initial_state: np.ndarray | None) -> Tabulated:
-    """Everything that depends on time only, tabulated once, and the initial state."""
+              noise: MeasurementNoise | None, initial_state: np.ndarray | None,
+              reference_table: np.ndarray | None = None) -> Tabulated:
+    """Everything that depends on time only, tabulated once, and the initial state
+    (``reference_table``: the reference already sampled on this grid)."""
     t = config.time_grid()
     n = t.size
-    ref = reference.sample(t)
+    ref = reference.sample(t) if reference_table is None else reference_table
     health = faults.health(t)
     stuck_mask, stuck_value = faults.stuck(t)
     any_stuck = stuck_mask.any(axis=1)
