@@ -81,36 +81,31 @@ def _octorotor_parts() -> tuple[AtlasPart, ...]:
     quick_designs = ["ASMCA/wls", "NSMCA/wpi"]
     base = {"base": "ch6-case1/step-0", "chunk_size": 12}
     pairs = {**base, "designs": designs,
-             "faults": ["fail:motor={a},start=14", "fail:motor={b},start=14"],
-             "axes": {"a": list(range(1, 9)), "b": list(range(1, 9))},
-             "unordered": [["a", "b"]]}
+             "faults": ["fail:motor={motor_a},start=14", "fail:motor={motor_b},start=14"],
+             "axes": {"motor_a": list(range(1, 9)), "motor_b": list(range(1, 9))},
+             "unordered": [["motor_a", "motor_b"]]}
     losses = {**base, "designs": designs,
-              "faults": ["fail:motor=1,start=14", "loe:motor={b},loss={loss},start=14"],
-              "axes": {"b": list(range(2, 9)), "loss": [0.25, 0.5, 0.75]}}
+              "faults": ["fail:motor=1,start=14", "loe:motor={motor},loss={loss},start=14"],
+              "axes": {"motor": list(range(2, 9)), "loss": [0.25, 0.5, 0.75]}}
     quick = {"designs": quick_designs, "duration": 16.0, "chunk_size": 4}
     return (
         AtlasPart("failures", pairs, {**pairs, **quick,
-                                      "axes": {"a": [1, 2, 5], "b": [1, 2, 5]}}),
+                                      "axes": {"motor_a": [1, 2, 5], "motor_b": [1, 2, 5]}}),
         AtlasPart("loss-grid", losses, {**losses, **quick,
-                                        "axes": {"b": [2, 5], "loss": [0.5]}}),
+                                        "axes": {"motor": [2, 5], "loss": [0.5]}}),
     )
 
 
 def _qball_parts() -> tuple[AtlasPart, ...]:
     laws = [law for law in QBALL_LAWS if law in LAWS]
     spec = {"base": "ch3-case2/lag100", "designs": laws, "chunk_size": 9,
-            "faults": ["loe:motor=1,loss={loss},start=14"],
-            "plant": {"max_thrust": "{thrust}"},
-            "axes": {"loss": [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8],
-                     "thrust": [6.0, 7.0, 8.0, 9.0, 10.0]}}
+            "faults": ["loe:motor=1,loss={loss_1},start=14"],
+            "plant": {"max_thrust": "{thrust_N}"},
+            "axes": {"loss_1": [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8],
+                     "thrust_N": [6.0, 7.0, 8.0, 9.0, 10.0]}}
     quick = {**spec, "designs": laws[:2], "duration": 16.0, "chunk_size": 4,
-             "axes": {"loss": [0.0, 0.5], "thrust": [6.0, 8.0]}}
+             "axes": {"loss_1": [0.0, 0.5], "thrust_N": [6.0, 8.0]}}
     return (AtlasPart("loss-thrust", spec, quick),)
-
-
-def _fault_key(row: Mapping[str, str]) -> tuple[str, str]:
-    plant = ",".join(f"{k}={row[k]}" for k in ("thrust",) if k in row)
-    return row["faults"], plant
 
 
 def agreement_rows(spec: CampaignSpec, rows: Sequence[Mapping[str, str]]

@@ -33,17 +33,19 @@ def test_a_quick_atlas_writes_campaigns_and_an_agreement_table(name, tmp_path):
 
 def test_the_octorotor_atlas_covers_every_single_and_double_failure_once():
     failures = ATLAS_PARTS["atlas-octorotor"][0].spec(False)
-    sets = {frozenset((p.values["a"], p.values["b"])) for p in failures.points()}
+    sets = {frozenset((p.values["motor_a"], p.values["motor_b"])) for p in failures.points()}
     assert len(sets) == failures.n_points == 8 + 28
     assert len(failures.designs) == 12
 
 
 def test_the_prediction_uses_the_health_after_every_fault_of_the_set():
     spec = parse_spec({"base": "ch6-case1/step-0", "designs": ["ASMCA/wpi"],
-                       "faults": ["fail:motor={a},start=14", "fail:motor={b},start=14"],
-                       "axes": {"a": [1], "b": [5]}})
+                       "faults": ["fail:motor={motor_a},start=14",
+                                  "fail:motor={motor_b},start=14"],
+                       "axes": {"motor_a": [1], "motor_b": [5]}})
     # The coaxial pair 1 and 5 (one arm, both rotors): no pitch moment one way.
-    row = {"point": "0", "design": "ASMCA/wpi", "a": "1", "b": "5", "completed": "False",
+    row = {"point": "0", "design": "ASMCA/wpi", "motor_a": "1", "motor_b": "5",
+           "completed": "False",
            "lost_control_reason": "tilt", "lost_control_at": "15.0", "rmse_psi": "0.1",
            "rmse_theta": "1.0", "rmse_z": "0.1", "max_u": "1.0", "faults": ""}
     (result,) = agreement_rows(spec, [row])
