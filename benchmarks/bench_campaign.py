@@ -5,12 +5,15 @@ only) with a seeded random loss on motor 5 (0-100 %) and onset time (14-20 s): t
 of ``rotorftc campaign run``, measured end to end (spec check, Dask start-up, flights, chunk
 files, results.csv, figures) with 1 worker (in this process) and 2 local Dask workers, in one
 run. Also ``models.batch.simulate_batch`` alone on 32 of those flights with 1 and 2 threads
-(the compiled loops of one process in parallel). Prints flights per second and the ratios.
+(the compiled loops of one process in parallel), and the peak memory of an in-process campaign
+of 100 flights and then of all ``N`` (results streamed to disk per chunk: it should stay flat).
+Prints flights per second and the ratios.
 Run with ``make bench`` or ``python benchmarks/bench_campaign.py [N]``.
 """
 
 from __future__ import annotations
 
+import resource
 import sys
 import tempfile
 import time
@@ -70,12 +73,17 @@ def main() -> None:
     b1, b2 = batch(1), batch(2)
     print(f"simulate_batch, 32 flights of 30 s: 1 thread {32 / b1:.1f} flights/s, 2 threads "
           f"{32 / b2:.1f} flights/s (x{b1 / b2:.2f})")
+    campaign(min(100, n), 1)
+    small = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     one = campaign(n, 1)
+    large = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     two = campaign(n, 2)
     print(f"campaign of {n} flights of 30 s (ASMCA/wls, 1 kHz):")
     print(f"  1 worker (in-process): {one:.1f} s wall, {n / one:.1f} flights/s")
     print(f"  2 Dask workers:        {two:.1f} s wall, {n / two:.1f} flights/s "
           f"(x{one / two:.2f}; Dask start-up included)")
+    print(f"  peak memory of this process: {small:.0f} MB after {min(100, n)} flights, "
+          f"{large:.0f} MB after {n} more")
     per_1000 = two * 1000 / n
     verdict = "met" if per_1000 <= 120 else "NOT met"
     print(f"  target: 1,000 flights in at most 120 s -> {verdict} ({per_1000:.0f} s per 1,000 "

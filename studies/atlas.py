@@ -162,16 +162,28 @@ def _reason(check: Any, bare: Any, members: Sequence[Mapping[str, str]],
         losses = "; ".join(f"{r['design']} {r['lost_control_reason']} at "
                            f"{float(r['lost_control_at']):.2f} s" for r in members)
         return f"attainable by the analysis, but every design was lost: {losses}"
-    best = min(done, key=lambda r: float(r["rmse_psi"]))
+    def worst_axis(row: Mapping[str, str]) -> float:
+        return max(float(row[f"rmse_{c}"]) for c in ("phi", "theta", "psi"))
+
+    best = min(done, key=worst_axis)
     why = "; ".join(check.reasons) if check.reasons else "no margin"
     margin = ("hover is attainable without the margin" if bare.possible
               else "hover is not attainable even without the margin")
     n_tracked = sum(tracked(r) for r in done)
-    return (f"not attainable by the analysis ({why}; {margin}), yet {len(done)} of "
-            f"{len(members)} designs completed ({n_tracked} tracked); the one with the lowest "
-            f"yaw RMSE, {best['design']}: yaw {float(best['rmse_psi']):.3g} rad, pitch "
-            f"{float(best['rmse_theta']):.3g} rad, height {float(best['rmse_z']):.3g} m RMSE, "
-            f"largest command {float(best['max_u']):.3g}")
+
+    def shown(row: Mapping[str, str]) -> str:
+        deg = {c: math.degrees(float(row[f"rmse_{c}"])) for c in ("phi", "theta", "psi")}
+        return (f"{row['design']} (RMSE roll {deg['phi']:.3g}, pitch {deg['theta']:.3g}, yaw "
+                f"{deg['psi']:.3g} deg, height {float(row['rmse_z']):.3g} m, largest command "
+                f"{float(row['max_u']):.3g})")
+
+    tilt = min(done, key=lambda r: max(float(r["rmse_phi"]), float(r["rmse_theta"])))
+    text = (f"not attainable by the analysis ({why}; {margin}), yet {len(done)} of "
+            f"{len(members)} designs completed ({n_tracked} tracked); the best attitude: "
+            f"{shown(best)}")
+    if tilt is not best:
+        text += f"; the best roll and pitch: {shown(tilt)}"
+    return text
 
 
 def _read(path: Path) -> list[dict[str, str]]:
