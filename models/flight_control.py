@@ -1,8 +1,9 @@
 """The flight-control system: what maps measurements to motor commands.
 
 A :class:`FlightControlSystem` composes a control law, the allocator that turns its virtual
-control into motor commands (when the law outputs one) and, later, a fault estimator, behind
-the one interface the simulator uses (:class:`ControlSystem`). It keeps the allocation log, so
+control into motor commands (when the law outputs one) and a fault estimator (when there is
+one: fault diagnosis as the third stage), behind the one interface the simulator uses
+(:class:`ControlSystem`). It keeps the allocation log, so
 the simulator only steps it, tells it what is known of actuator health, and stores what it
 reports. The parts are duck-typed protocols, so this module imports nothing from the layers
 above (``controllers`` and ``allocation`` provide the parts).
@@ -26,6 +27,7 @@ __all__ = [
     "AllocatorLike",
     "ControlSystem",
     "Controller",
+    "Estimator",
     "FlightControlSystem",
     "as_control_system",
 ]
@@ -74,6 +76,29 @@ class AllocatorLike(Protocol):
         ...
 
 
+class Estimator(Protocol):
+    """Fault diagnosis: estimates the actuator health from what the control system sees.
+
+    Per control period it gets the measurement, the reference and the previous motor command
+    (what was applied, as far as the control system knows) and returns the estimated health
+    ``l_hat`` (m,) in [0, 1] (1 healthy) and its diagnostics (logged like a controller's).
+    """
+
+    def reset(self, t0: float, measurement: np.ndarray, reference: np.ndarray,
+              n_motors: int) -> None:
+        """Start a run."""
+        ...
+
+    def step(self, t: float, measurement: np.ndarray, reference: np.ndarray,
+             u_prev: np.ndarray) -> tuple[np.ndarray, Mapping[str, Any]]:
+        """One control period: the health estimate and diagnostics."""
+        ...
+
+
+#: What a flight-control system with an estimator logs of it: the health it told its parts.
+ESTIMATE_SIGNAL = "health_estimate"
+
+
 @runtime_checkable
 class ControlSystem(Protocol):
     """What the simulator flies: measurements and references in, motor commands out.
@@ -114,7 +139,8 @@ def _describe(obj: Any) -> Any:
 
 
 class FlightControlSystem:
-    """A control law and, for a virtual-output law, its allocator, as one control system.
+    """A control law, its allocator (for a virtual-output law) and a fault estimator, as one
+    control system.
 
     Parameters
     ----------
@@ -123,6 +149,11 @@ class FlightControlSystem:
     allocator
         Required when ``controller.output == "virtual"``; must be None for a law that outputs
         motor commands.
+    estimator
+        Fault diagnosis (see :class:`Estimator`), or None. With one, the health the parts are
+        told each period is the elementwise minimum of what the simulator reports (the fault
+        information: nothing with ``NoInformation``) and the estimate, and it is logged as
+        ``health_estimate``.
 
     Notes
     -----
@@ -133,7 +164,8 @@ class FlightControlSystem:
     are this object's own record and win over controller diagnostics of the same names.
     """
 
-    def __init__(self, controller: Controller, allocator: AllocatorLike | None = None) -> None:
+    def __init__(self, controller: Controller, allocator: AllocatorLike | None = None,
+                 estimator: Estimator | None = None) -> None:
         output = getattr(controller, "output", None)
         if output not in ("motor", "virtual"):
             raise ValueError(f"controller.output must be 'motor' or 'virtual', got {output!r}")
@@ -141,11 +173,19 @@ class FlightControlSystem:
             raise ValueError("the controller outputs a virtual control: give an allocator")
         if output == "motor" and allocator is not None:
             raise ValueError("the controller outputs motor commands: it takes no allocator")
+        if estimator is not None and not all(callable(getattr(estimator, name, None))
+                                             for name in ("reset", "step")):
+            raise ValueError("the estimator needs reset() and step() (models.flight_control."
+                             "Estimator)")
         self.controller = controller
         self.allocator = allocator
+        self.estimator = estimator
         self._tells_controller = hasattr(controller, "set_health")
+        self._reported: np.ndarray | None = None
+        self._told: np.ndarray | None = None
         self._signals: dict[str, np.ndarray] = {}
-        self._owned = frozenset(ALLOCATION_SIGNALS if allocator is not None else ())
+        self._owned = frozenset((ALLOCATION_SIGNALS if allocator is not None else ())
+                                + ((ESTIMATE_SIGNAL,) if estimator is not None else ()))
         self._n = 0
 
     def start(self, n_steps: int, t0: float, measurement: np.ndarray, reference: np.ndarray,
@@ -165,9 +205,22 @@ class FlightControlSystem:
             (self._log_demand, self._log_allocated, self._log_status, self._log_iterations,
              self._log_saturated) = (self._signals[key] for key in ALLOCATION_SIGNALS)
         self.controller.reset(t0, measurement, reference)
+        if self.estimator is not None:
+            m = int(n_motors)
+            self._signals[ESTIMATE_SIGNAL] = np.ones((self._n, m))
+            self._reported = np.ones(m)
+            self._told = np.ones(m)
+            self.estimator.reset(t0, measurement, reference, m)
 
     def set_health(self, l_c: np.ndarray) -> None:
-        """Tell the allocator and (if it listens) the controller the actuator health."""
+        """Tell the allocator and (if it listens) the controller the actuator health (with an
+        estimator: what is reported, combined with the estimate at the next step)."""
+        if self.estimator is not None:
+            self._reported = np.asarray(l_c, dtype=float).copy()
+            return
+        self._tell(l_c)
+
+    def _tell(self, l_c: np.ndarray) -> None:
         if self.allocator is not None:
             self.allocator.set_health(l_c)
         if self._tells_controller:
@@ -176,6 +229,8 @@ class FlightControlSystem:
     def step(self, k: int, t: float, measurement: np.ndarray, reference: np.ndarray,
              u_prev: np.ndarray) -> tuple[np.ndarray, bool]:
         """One control period: the motor command and whether the demand was valid."""
+        if self.estimator is not None:
+            self._estimate(k, t, measurement, reference, u_prev)
         command, diagnostics = self.controller.step(t, measurement, reference)
         valid = True
         if self.allocator is not None:
@@ -190,6 +245,20 @@ class FlightControlSystem:
         if diagnostics:
             self._record(k, diagnostics)
         return command, valid
+
+    def _estimate(self, k: int, t: float, measurement: np.ndarray, reference: np.ndarray,
+                  u_prev: np.ndarray) -> None:
+        l_hat, diagnostics = self.estimator.step(t, measurement, reference, u_prev)
+        l_hat = np.asarray(l_hat, dtype=float)
+        if l_hat.shape != self._told.shape or not np.all(np.isfinite(l_hat)):
+            l_hat = self._told  # a bad estimate is not believed: keep what was told
+        told = np.minimum(self._reported, np.clip(l_hat, 0.0, 1.0))
+        if not np.array_equal(told, self._told):
+            self._told = told
+            self._tell(told)
+        self._signals[ESTIMATE_SIGNAL][k] = told
+        if diagnostics:
+            self._record(k, diagnostics)
 
     def _record(self, k: int, diagnostics: Mapping[str, Any]) -> None:
         signals, owned = self._signals, self._owned
@@ -208,9 +277,13 @@ class FlightControlSystem:
 
     def describe(self) -> dict[str, Any]:
         """JSON-able description: the controller and the allocator."""
-        return {"controller": _describe(self.controller), "allocator": _describe(self.allocator),
-                "allocation_statuses": list(ALLOCATION_STATUSES)
-                if self.allocator is not None else None}
+        described = {"controller": _describe(self.controller),
+                     "allocator": _describe(self.allocator),
+                     "allocation_statuses": list(ALLOCATION_STATUSES)
+                     if self.allocator is not None else None}
+        if self.estimator is not None:
+            described["estimator"] = _describe(self.estimator)
+        return described
 
 
 def as_control_system(system: ControlSystem | Controller) -> ControlSystem:

@@ -158,6 +158,8 @@ def fused_parts(system: Any) -> FusedParts:
         raise NotFusable(f"the control system ({type(system).__name__}) is not a "
                          "models.flight_control.FlightControlSystem")
     controller, allocator = system.controller, system.allocator
+    if getattr(system, "estimator", None) is not None:
+        raise NotFusable("the system has a fault estimator, which the fused loop does not run")
     if hasattr(controller, "set_health"):
         raise NotFusable("the controller is told the health through Python (set_health)")
     ctrl_fn, ctrl_dt, ctrl_key, diagnostics, notes = _controller_function(controller)

@@ -264,7 +264,8 @@ class PreparedFlight:
             "config": asdict(config),
             **({"controller": described.get("controller"),
                 "allocator": described.get("allocator"),
-                "allocation_statuses": described.get("allocation_statuses")}
+                "allocation_statuses": described.get("allocation_statuses"),
+                **({"estimator": described["estimator"]} if "estimator" in described else {})}
                if isinstance(described, dict) and "controller" in described
                else {"system": described}),
             **self.described,
