@@ -16,6 +16,7 @@ from typing import Any, Literal
 from models.vehicle import Vehicle
 
 from .base import ControllerLaw
+from .ch4_smc import afsmc_law, asmc4_law, casmc_law
 from .lqr import lqrca_law
 from .smc import asmc_law, nsmc_law
 from .smc_allocation import asmca_law, nsmca_law
@@ -70,6 +71,20 @@ LAWS: Mapping[str, LawSpec] = MappingProxyType({
         LawSpec("LQRCA", lqrca_law, "virtual",
                 "LQR with integral action for allocation (Section 6.4); options Q, R, "
                 "bandwidth"),
+        LawSpec("cASMC", casmc_law, "motor",
+                "the compared adaptive SMC of [39] (Section 4.6): (4-27) with an adaptive "
+                "switching gain only; options gains, adapt_on, observer, observer_gains, "
+                "position_loop"),
+        LawSpec("ASMC4", asmc4_law, "motor",
+                "proposed adaptive integral SMC of Chapter 4, (4-30) to (4-33), fixed boundary "
+                "layer; options gains, observer, observer_gains, position_loop"),
+        LawSpec("AFSMC", afsmc_law, "motor",
+                "proposed adaptive fuzzy SMC: ASMC4 with the fuzzy boundary layer (4-34), "
+                "Table 4.2; options gains, fuzzy, observer, observer_gains, position_loop"),
+        LawSpec("ASMC4-DOB", partial(asmc4_law, observer=True), "motor",
+                "ASMC4 with the nonlinear disturbance observer, (4-39) to (4-44)"),
+        LawSpec("AFSMC-DOB", partial(afsmc_law, observer=True), "motor",
+                "AFSMC with the nonlinear disturbance observer, (4-39) to (4-44)"),
     )
 })
 

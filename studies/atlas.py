@@ -209,8 +209,9 @@ def run_atlas(study: Study, out_dir: Path, quick: bool = False) -> list[Path]:
     """Run every part of an atlas (a campaign each), then the agreement tables.
 
     Writes ``<part>/results.csv``, ``<part>/campaign.json``, ``<part>/figures/`` and
-    ``<part>/agreement.csv`` per part, and ``designs.csv`` and ``metrics.md`` (per-design
-    success, the agreement summary with every disagreement, the agreement tables).
+    ``<part>/agreement.csv`` per part, and ``metrics.csv`` (per part and design: flights,
+    completed, tracked, median pitch RMSE) and ``metrics.md`` (that table, the agreement
+    summary with every disagreement, the agreement tables).
     """
     out = Path(out_dir) / study.name
     parts = ATLAS_PARTS[study.name]
@@ -248,7 +249,7 @@ def run_atlas(study: Study, out_dir: Path, quick: bool = False) -> list[Path]:
             lines += [f"- point {r['point']} (health {r['health']}): {r['reason']}"
                       for r in disagreements]
             lines.append("")
-    written += write_table(designs, out, "designs")
+    written.append(write_table(designs, out, "metrics")[0])  # metrics.md follows
     text = "\n".join(lines) + "\n## Designs\n\n" + format_markdown_table(designs)
     for name, table in agreement:
         shown = [{k: v for k, v in row.items() if k != "reason"} for row in table]

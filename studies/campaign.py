@@ -150,9 +150,14 @@ def run_chunk(source: Mapping[str, Any], design: str, indices: Sequence[int], en
         _, _, scenario, vehicle, system, config = _context(text, design, plant)
         reference = scenario.build_reference()
         chosen = [points[i] for i in members]
+        # Everything of the base scenario but its faults: disturbances, payload events and
+        # parametric uncertainty fly in every flight of the campaign.
+        disturbances = scenario.disturbance_set()
+        parameters = scenario.parameter_schedule(vehicle)
         flights = [{"reference": reference,
                     "faults": FaultSchedule.from_text(point.faults, vehicle.n_motors),
-                    "information": scenario.information, "loss": scenario.loss}
+                    "information": scenario.information, "loss": scenario.loss,
+                    "disturbances": disturbances, "parameters": parameters}
                    for point in chosen]
         batch = simulate_batch(vehicle, system, config, flights, reduce=flight_row,
                                threads=threads, engine=engine)

@@ -37,11 +37,16 @@ class Design:
         that commands the motors.
     law_options
         Keyword options of the law's factory (``position_loop`` of the Ch3 circle).
+    name
+        The thesis' name of the design, shown in the ``controller`` column, the figure legends
+        and usable in claims (``"compared-ASMC"`` for the law ``cASMC``); None: the law's name
+        in the column and the label in the figures.
     """
 
     law: str
     allocator: str | None = None
     law_options: Mapping[str, Any] = field(default_factory=dict)
+    name: str | None = None
 
     def __post_init__(self) -> None:
         output = get_law(self.law).output
@@ -58,6 +63,16 @@ class Design:
     def label(self) -> str:
         """``"ASMCA/wls"``, or the law's name for a motor-output law."""
         return self.law if self.allocator is None else f"{self.law}/{self.allocator}"
+
+    @property
+    def shown(self) -> str:
+        """How figures name the design: its ``name``, else its label."""
+        return self.name if self.name is not None else self.label
+
+    @property
+    def controller(self) -> str:
+        """The ``controller`` column of the metrics table: its ``name``, else the law's."""
+        return self.name if self.name is not None else self.law
 
     @property
     def allocator_label(self) -> str:
@@ -77,20 +92,22 @@ class Design:
                               AllocationProblem(vehicle.effectiveness, a.u_min, a.u_max))
 
 
-def parse_design(label: str, **law_options: Any) -> Design:
+def parse_design(label: str, *, name: str | None = None, **law_options: Any) -> Design:
     """The design a label names: ``"ASMCA/wls"`` or ``"NSMC"``.
 
     Parameters
     ----------
     label
         ``law`` or ``law/allocator``.
+    name
+        The thesis' name of the design (:attr:`Design.name`), if it differs from the law's.
     **law_options
         Options of the law's factory.
     """
     law, slash, allocator = label.partition("/")
     if slash and not allocator:
         raise ValueError(f"design {label!r}: empty allocator after '/'")
-    return Design(law, allocator if slash else None, dict(law_options))
+    return Design(law, allocator if slash else None, dict(law_options), name)
 
 
 def designs(*labels: str, **law_options: Any) -> tuple[Design, ...]:

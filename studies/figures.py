@@ -3,12 +3,13 @@ the boundary layer, adaptive parameters, demanded against achieved virtual comma
 
 Each function takes labelled results (``{label: SimulationResult}``) of one scenario and writes
 one PNG atomically; a :class:`FigureSet` is the set a comparison study draws for every scenario,
-declared once per family of laws (:data:`CH3_FIGURES`, :data:`CH6_FIGURES`).
+declared once per family of laws (:data:`CH3_FIGURES`, :data:`CH6_FIGURES`, :data:`CH4_FIGURES`),
+plus the figures it draws once per study (the fuzzy surface of Fig. 4.11).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -30,11 +31,17 @@ if TYPE_CHECKING:
 
 __all__ = [
     "CH3_FIGURES",
+    "CH4_FIGURES",
     "CH6_FIGURES",
     "FigureSet",
+    "SignalFigure",
+    "SurfaceFigure",
     "plot_adaptive",
+    "plot_health_estimates",
     "plot_motor_commands",
+    "plot_observer",
     "plot_sliding",
+    "plot_surface",
     "plot_tracking",
     "plot_virtual",
 ]
@@ -177,7 +184,8 @@ def plot_sliding(results: Mapping[str, SimulationResult], labels: Sequence[str],
 def plot_adaptive(results: Mapping[str, SimulationResult], key: str, labels: Sequence[str],
                   path: Path, *, title: str, fault_time: float | None = None) -> Path:
     """Adaptive parameters ``signals[key]`` (one column per label, with its unit) of the
-    designs that have them."""
+    designs that have them; a one-entry signal (one value shared by every channel, as a
+    common boundary layer) is drawn in every panel."""
     usable = {k: r for k, r in results.items() if key in r.signals}
     styles = _styles(usable)
     fig, axes = plt.subplots(len(labels), 1, figsize=(10, 2.4 * len(labels)), squeeze=False,
@@ -186,9 +194,81 @@ def plot_adaptive(results: Mapping[str, SimulationResult], key: str, labels: Seq
         ax = axes[i, 0]
         for label, result in usable.items():
             st = styles[label]
-            ax.plot(result.t, result.signals[key][:, i], color=st.color, ls=st.ls, lw=1.0,
-                    label=st.label)
+            signal = result.signals[key].reshape(result.t.size, -1)
+            ax.plot(result.t, signal[:, min(i, signal.shape[1] - 1)], color=st.color,
+                    ls=st.ls, lw=1.0, label=st.label)
         ax.set_ylabel(name, fontsize=8)
+        _mark(ax, fault_time)
+    return _finish(fig, axes[:, 0], path, title)
+
+
+def plot_observer(results: Mapping[str, SimulationResult], key: str, axis: int, path: Path, *,
+                  title: str, label: str, fault_time: float | None = None) -> Path:
+    """The disturbance observer's estimate ``signals[key][:, axis]`` of the designs that have
+    one, against the true disturbance of the run as an angular acceleration (Fig. 4.10)."""
+    from .metrics import disturbance_acceleration
+
+    usable = {k: r for k, r in results.items() if key in r.signals}
+    styles = _styles(usable)
+    fig, ax = plt.subplots(1, 1, figsize=(10, 3.6))
+    if results:
+        longest = max(results.values(), key=lambda r: r.t.size)
+        ax.plot(longest.t, disturbance_acceleration(longest, axis), "k--", lw=1.0,
+                label="true disturbance")
+    for name, result in usable.items():
+        st = styles[name]
+        estimate = result.signals[key].reshape(result.t.size, -1)[:, axis]
+        ax.plot(result.t, estimate, color=st.color, ls=st.ls, lw=1.0, label=f"{st.label} estimate")
+    ax.set_ylabel(label, fontsize=8)
+    _mark(ax, fault_time)
+    return _finish(fig, [ax], path, title)
+
+
+def plot_surface(x: np.ndarray, y: np.ndarray, z: np.ndarray, path: Path, *, title: str,
+                 xlabel: str, ylabel: str, zlabel: str) -> Path:
+    """A surface ``z[i, j] = f(x[j], y[i])`` over a grid, as the fuzzy surface of Fig. 4.11,
+    with its contour map beside it."""
+    fig = plt.figure(figsize=(12, 4.8))
+    grid_x, grid_y = np.meshgrid(x, y)
+    ax3 = fig.add_subplot(1, 2, 1, projection="3d")
+    ax3.plot_surface(grid_x, grid_y, z, cmap="viridis", linewidth=0, antialiased=True)
+    ax3.set_xlabel(xlabel, fontsize=8)
+    ax3.set_ylabel(ylabel, fontsize=8)
+    ax3.set_zlabel(zlabel, fontsize=8)
+    ax2 = fig.add_subplot(1, 2, 2)
+    lo, hi = float(np.min(z)), float(np.max(z))
+    levels = np.linspace(lo, hi, 21) if hi > lo else np.array([lo - 0.5, lo + 0.5])
+    contour = ax2.contourf(grid_x, grid_y, z, levels=levels, cmap="viridis")
+    fig.colorbar(contour, ax=ax2, label=zlabel)
+    ax2.set_xlabel(xlabel, fontsize=8)
+    ax2.set_ylabel(ylabel, fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_health_estimates(t: np.ndarray, truth: np.ndarray,
+                          estimates: Mapping[str, tuple[np.ndarray, np.ndarray]], path: Path, *,
+                          title: str, motors: Sequence[int] | None = None,
+                          fault_time: float | None = None, alarm: float | None = 0.9) -> Path:
+    """True against estimated effectiveness, one panel per actuator (Figs. 5.5 to 5.7).
+
+    ``truth`` is (N, m) over ``t``; ``estimates`` maps a label to ``(t, estimate (N', m))``.
+    ``motors`` (1-based) selects the panels (all by default); ``alarm`` draws the level below
+    which a healthy motor's estimate is a false alarm.
+    """
+    m = truth.shape[1]
+    chosen = list(motors) if motors is not None else list(range(1, m + 1))
+    fig, axes = plt.subplots(len(chosen), 1, figsize=(10, 2.3 * len(chosen)), squeeze=False,
+                             sharex=True)
+    for ax, motor in zip(axes[:, 0], chosen, strict=True):
+        ax.plot(t, truth[:, motor - 1], "k--", lw=1.2, label="true")
+        for j, (label, (t_est, estimate)) in enumerate(estimates.items()):
+            ax.plot(t_est, estimate[:, motor - 1], color=f"C{j}", lw=0.9, label=label)
+        if alarm is not None:
+            ax.axhline(alarm, color="0.6", lw=0.7, ls=":", label=f"alarm {alarm:g}")
+        ax.set_ylabel(f"actuator #{motor}\neffectiveness l_c", fontsize=8)
+        ax.set_ylim(-0.05, 1.1)
         _mark(ax, fault_time)
     return _finish(fig, axes[:, 0], path, title)
 
@@ -251,6 +331,41 @@ def _save(fig: plt.Figure, path: Path) -> Path:
 
 
 @dataclass(frozen=True)
+class SignalFigure:
+    """A figure of one diagnostic signal over time, for the designs that log it.
+
+    Parameters
+    ----------
+    stem
+        File name without ``.png``.
+    key
+        The signal (a diagnostic of the law, e.g. ``"Phi"``).
+    labels
+        Names of the entries drawn, with their units (entry i in panel i).
+    observer_axis
+        If set, the signal is a disturbance estimate on this body axis (0 roll, 1 pitch,
+        2 yaw), drawn in one panel against the true disturbance (:func:`plot_observer`).
+    """
+
+    stem: str
+    key: str
+    labels: tuple[str, ...]
+    observer_axis: int | None = None
+
+    def draw(self, results: Mapping[str, SimulationResult], out: Path, *, title: str,
+             fault_time: float | None) -> list[Path]:
+        """The figure, or nothing when no design logs the signal."""
+        if not any(self.key in r.signals for r in results.values()):
+            return []
+        path = out / f"{self.stem}.png"
+        if self.observer_axis is not None:
+            return [plot_observer(results, self.key, self.observer_axis, path, title=title,
+                                  label=self.labels[0], fault_time=fault_time)]
+        return [plot_adaptive(results, self.key, self.labels, path, title=title,
+                              fault_time=fault_time)]
+
+
+@dataclass(frozen=True)
 class FigureSet:
     """The figures of one scenario of a comparison study, as in the thesis.
 
@@ -271,6 +386,12 @@ class FigureSet:
         Also plot the virtual control (designs with an allocator).
     title
         Title used when a scenario has no description.
+    signals
+        Further signals drawn per scenario (:class:`SignalFigure`), each only when a design
+        logs it.
+    once
+        Figures drawn once per study, not per scenario: ``figure(out) -> paths`` with ``out``
+        the study's folder (the fuzzy surface of Fig. 4.11).
     """
 
     sliding_labels: tuple[str, ...]
@@ -279,6 +400,12 @@ class FigureSet:
     adaptive_labels: tuple[str, ...]
     virtual: bool = False
     title: str = ""
+    signals: tuple[SignalFigure, ...] = ()
+    once: tuple[Callable[[Path], list[Path]], ...] = ()
+
+    def draw_once(self, out: Path) -> list[Path]:
+        """Write the study-level figures into ``out``; return their paths."""
+        return [path for figure in self.once for path in figure(out)]
 
     def draw(self, scenario: Scenario, results: Mapping[str, SimulationResult],
              out: Path) -> list[Path]:
@@ -302,6 +429,8 @@ class FigureSet:
         if self.virtual:
             written.append(plot_virtual(results, out / "virtual.png", title=title,
                                         fault_time=t_f))
+        for signal in self.signals:
+            written += signal.draw(results, out, title=title, fault_time=t_f)
         return written
 
 
@@ -312,6 +441,73 @@ CH3_FIGURES = FigureSet(
     layer_key="Phi", adaptive_key="adaptive_parameter",
     adaptive_labels=("B+ estimate, motor 1 on theta (s^2/rad)",),
     title="Chapter 3",
+)
+
+@dataclass(frozen=True)
+class SurfaceFigure:
+    """A study-level figure (for :attr:`FigureSet.once`): ``function(x, y) -> z`` evaluated
+    over a grid and drawn by :func:`plot_surface` (the fuzzy surface of Fig. 4.11).
+
+    Parameters
+    ----------
+    stem
+        File name without ``.png``.
+    function
+        ``function(x, y) -> z`` for scalar inputs.
+    x, y
+        ``(low, high)`` of each input.
+    xlabel, ylabel, zlabel
+        Axis names with their units.
+    title
+        Figure title.
+    points
+        Grid points per input.
+    """
+
+    stem: str
+    function: Callable[[float, float], float]
+    x: tuple[float, float]
+    y: tuple[float, float]
+    xlabel: str
+    ylabel: str
+    zlabel: str
+    title: str
+    points: int = 41
+
+    def grid(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(x, y, z)`` with ``z[i, j] = function(x[j], y[i])``."""
+        x = np.linspace(*self.x, self.points)
+        y = np.linspace(*self.y, self.points)
+        z = np.array([[float(self.function(float(a), float(b))) for a in x] for b in y])
+        return x, y, z
+
+    def __call__(self, out: Path) -> list[Path]:
+        """Write ``out/<stem>.png``."""
+        x, y, z = self.grid()
+        return [plot_surface(x, y, z, out / f"{self.stem}.png", title=self.title,
+                             xlabel=self.xlabel, ylabel=self.ylabel, zlabel=self.zlabel)]
+
+
+#: Chapter 4 laws (cASMC, ASMC4, AFSMC and the observer forms), channels roll, pitch, yaw and
+#: height: the sliding variables with their boundary layer ``Phi``, the adaptive ``Psi_hat``
+#: (inertia and mass: Figs. 4.7, 4.19), and over time ``Gamma_hat``, the compared ASMC's
+#: switching gain ``K_hat``, the boundary-layer thickness (Fig. 4.20) and the observer's pitch
+#: estimate against the true d (Fig. 4.10).
+CH4_FIGURES = FigureSet(
+    sliding_labels=("roll (rad/s)", "pitch (rad/s)", "yaw (rad/s)", "height (m/s)"),
+    layer_key="Phi", adaptive_key="Psi_hat",
+    adaptive_labels=("Psi_hat roll (kg m^2)", "Psi_hat pitch (kg m^2)", "Psi_hat yaw (kg m^2)",
+                     "Psi_hat height: mass (kg)"),
+    title="Chapter 4",
+    signals=(
+        SignalFigure("boundary_layer", "Phi", ("Phi roll (rad/s)", "Phi pitch (rad/s)",
+                                               "Phi yaw (rad/s)", "Phi height (m/s)")),
+        SignalFigure("gamma_hat", "Gamma_hat", ("Gamma_hat roll (N m)", "Gamma_hat pitch (N m)",
+                                                "Gamma_hat yaw (N m)", "Gamma_hat height (N)")),
+        SignalFigure("k_hat", "K_hat", ("K_hat roll (rad/s^2)", "K_hat pitch (rad/s^2)",
+                                        "K_hat yaw (rad/s^2)", "K_hat height (m/s^2)")),
+        SignalFigure("d_hat", "d_hat", ("pitch disturbance d (rad/s^2)",), observer_axis=1),
+    ),
 )
 
 #: Chapter 6 laws (ASMCA, NSMCA, LQRCA): four channels, ``Upsilon_hat`` and the virtual control.

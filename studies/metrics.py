@@ -17,13 +17,26 @@ if TYPE_CHECKING:
     from .scenario import Scenario
 
 __all__ = [
+    "ESTIMATION_METRICS",
     "UNITS",
     "AfterFaultChattering",
     "AfterFaultRMSE",
     "Column",
     "CommandRise",
+    "EstimationColumn",
+    "EstimationCriteria",
     "FinalYawRate",
+    "MotorPeak",
+    "ObserverError",
+    "ParameterEstimateError",
+    "SignalMean",
+    "SteadyOffset",
+    "ThesisValue",
+    "TrackingRMSE",
+    "WindowPeakError",
     "chattering",
+    "disturbance_acceleration",
+    "estimation_metrics",
     "identical_runs",
     "loss_columns",
     "recovery_time",
@@ -122,6 +135,12 @@ UNITS: dict[str, str] = {
     "lost_control_reason": "", "rmse_theta_after_fault": "rad", "rmse_z_after_fault": "m",
     "rmse_phi_after_fault": "rad", "rmse_psi_after_fault": "rad",
     "chattering_after_fault": "1/s", "yaw_rate_final": "rad/s",
+    # Chapter 4 (studies.ch4)
+    "e_rmse": "deg", "thesis_e_rmse": "as printed", "thesis_max_u": "1",
+    "theta_offset": "rad", "d_hat_theta": "rad/s^2",
+    "d_hat_error": "rad/s^2", "peak_z_error_pickup": "m", "peak_z_error_fault": "m",
+    "peak_z_error_drop": "m", "rmse_theta_fault_phase": "rad", "mass_error_loaded": "1",
+    "mass_error_unloaded": "1", "peak_theta_error_disturbance": "rad",
 }
 
 
@@ -261,3 +280,370 @@ class CommandRise:
             return math.nan
         column = result.command[:, self.motor - 1]
         return float(np.mean(column[late]) - np.mean(column[before]))
+
+
+# --------------------------------------------------------------------------------------------
+# Chapter 4 columns (studies.ch4)
+# --------------------------------------------------------------------------------------------
+
+
+def _completed(result: SimulationResult) -> bool:
+    return bool(result.metadata.get("completed", True))
+
+
+@dataclass(frozen=True)
+class TrackingRMSE:
+    """``name``: the (4-48) RMSE of ``channel`` over ``[start, end]`` (the whole run by
+    default), in degrees for an angle if ``degrees`` (Table 4.4's ``e_RMSE``); over the part
+    flown for a lost run (see ``completed``)."""
+
+    name: str
+    channel: str = "theta"
+    start: float | None = None
+    end: float | None = None
+    degrees: bool = False
+
+    def __call__(self, result: SimulationResult, scenario: Scenario) -> float:
+        """The RMSE over the window (NaN where the run has no sample in it)."""
+        value = rmse(result, self.channel, self.start, self.end)
+        return float(np.degrees(value)) if self.degrees else value
+
+
+@dataclass(frozen=True)
+class MotorPeak:
+    """``name`` (default ``max_u<motor>``): the largest command ``motor`` (1-based) received,
+    clipped to the actuator range as the ESC does (Table 4.4's "Max Control Input" is that of
+    actuator #1). Named ``max_u``, it replaces the common all-motor column."""
+
+    motor: int
+    column: str | None = None
+
+    @property
+    def name(self) -> str:
+        """Column header."""
+        return self.column if self.column is not None else f"max_u{self.motor}"
+
+    def __call__(self, result: SimulationResult, scenario: Scenario) -> float:
+        """The peak applied command of the motor."""
+        actuators = result.metadata.get("vehicle", {}).get("actuators", {})
+        lo, hi = actuators.get("u_min", -math.inf), actuators.get("u_max", math.inf)
+        return float(np.max(np.clip(result.applied[:, self.motor - 1], lo, hi)))
+
+
+@dataclass(frozen=True)
+class ThesisValue:
+    """``name``: the thesis' own number for a run, keyed by ``(scenario, design label)``
+    (NaN where the thesis has none), printed beside the simulated one."""
+
+    name: str
+    values: Mapping[tuple[str, str], float]
+
+    def __call__(self, result: SimulationResult, scenario: Scenario) -> float:
+        """The thesis' value of this scenario and design."""
+        return float(self.values.get((scenario.name, result.metadata.get("design", "")),
+                                     math.nan))
+
+
+@dataclass(frozen=True)
+class WindowPeakError:
+    """``name``: the largest absolute tracking error of ``channel`` in ``[start, end)`` (an
+    event's transient: a payload pick-up, a fault, a drop); NaN where the run has no sample in
+    the window (lost before it, or a quick run that ends earlier)."""
+
+    name: str
+    channel: str
+    start: float
+    end: float
+
+    def __call__(self, result: SimulationResult, scenario: Scenario) -> float:
+        """The peak error in the window."""
+        mask = (result.t >= self.start) & (result.t < self.end)
+        if not mask.any():
+            return math.nan
+        return float(np.max(np.abs(result.tracking_error(self.channel)[mask])))
+
+
+@dataclass(frozen=True)
+class SteadyOffset:
+    """``name``: the absolute mean tracking error of ``channel`` over the last ``window``
+    seconds (the steady offset a constant disturbance leaves), in the channel's unit; NaN for
+    a lost run."""
+
+    name: str
+    channel: str = "theta"
+    window: float = 5.0
+
+    def __call__(self, result: SimulationResult, scenario: Scenario) -> float:
+        """``|mean error|`` over the last window."""
+        if not _completed(result) or result.t.size == 0:
+            return math.nan
+        late = result.t >= result.t[-1] - self.window
+        return float(abs(np.mean(result.tracking_error(self.channel)[late])))
+
+
+def disturbance_acceleration(result: SimulationResult, axis: int) -> np.ndarray:
+    """The external disturbance of a run as the angular acceleration ``d`` of (4-12) on body
+    axis ``axis`` (0 roll, 1 pitch, 2 yaw): the applied torque over the true inertia, rad/s^2,
+    shape (N,)."""
+    return result.disturbance[:, 3 + axis] / result.uncertain[:, 1 + axis]
+
+
+@dataclass(frozen=True)
+class SignalMean:
+    """``name``: the mean of entry ``index`` of the law's diagnostic ``key`` over the last
+    ``window`` seconds (e.g. the observer's pitch estimate ``d_hat``); NaN for a design without
+    it or a lost run."""
+
+    name: str
+    key: str
+    index: int = 0
+    window: float = 5.0
+
+    def __call__(self, result: SimulationResult, scenario: Scenario) -> float:
+        """The late mean of the signal."""
+        signal = result.signals.get(self.key)
+        if signal is None or not _completed(result) or result.t.size == 0:
+            return math.nan
+        late = result.t >= result.t[-1] - self.window
+        return float(np.mean(signal.reshape(result.t.size, -1)[late, self.index]))
+
+
+@dataclass(frozen=True)
+class ObserverError:
+    """``name``: ``|mean(d_hat - d)|`` on body axis ``axis`` over the last ``window`` seconds,
+    the disturbance observer's estimate (diagnostic ``key``, rad/s^2) against the true
+    disturbance of the run (:func:`disturbance_acceleration`); NaN for a design without an
+    observer or a lost run."""
+
+    name: str
+    key: str = "d_hat"
+    axis: int = 1
+    window: float = 5.0
+
+    def __call__(self, result: SimulationResult, scenario: Scenario) -> float:
+        """The late mean estimation error."""
+        signal = result.signals.get(self.key)
+        if signal is None or not _completed(result) or result.t.size == 0:
+            return math.nan
+        late = result.t >= result.t[-1] - self.window
+        estimate = signal.reshape(result.t.size, -1)[late, self.axis]
+        return float(abs(np.mean(estimate - disturbance_acceleration(result, self.axis)[late])))
+
+
+#: Columns of ``SimulationResult.uncertain``: the true parameters of the run.
+_PARAMETERS: tuple[str, ...] = ("mass", "I_xx", "I_yy", "I_zz")
+
+
+@dataclass(frozen=True)
+class ParameterEstimateError:
+    """``name``: ``|mean(estimate) - mean(true)| / mean(true)`` over ``[start, end)``, the
+    relative error of a law's estimate of a true parameter of the run (entry ``index`` of the
+    diagnostic ``key`` against ``parameter`` of ``mass``, ``I_xx``, ``I_yy``, ``I_zz``; the
+    total mass of Fig. 4.7 is ``Psi_hat`` entry 3 of the Chapter 4 laws). NaN for a design
+    without it or a run with no sample in the window."""
+
+    name: str
+    key: str
+    index: int
+    parameter: str
+    start: float
+    end: float
+
+    def __post_init__(self) -> None:
+        if self.parameter not in _PARAMETERS:
+            raise ValueError(f"parameter {self.parameter!r} unknown; known: "
+                             f"{', '.join(_PARAMETERS)}")
+
+    def __call__(self, result: SimulationResult, scenario: Scenario) -> float:
+        """The relative error of the window means."""
+        signal = result.signals.get(self.key)
+        mask = (result.t >= self.start) & (result.t < self.end)
+        if signal is None or not mask.any():
+            return math.nan
+        estimate = signal.reshape(result.t.size, -1)[mask, self.index]
+        truth = result.uncertain[mask, _PARAMETERS.index(self.parameter)]
+        return float(abs(np.mean(estimate) - np.mean(truth)) / np.mean(truth))
+
+
+# --------------------------------------------------------------------------------------------
+# Chapter 5 columns: fault estimation (studies.ch5, studies.fdd_commands)
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class EstimationCriteria:
+    """How an estimate of the actuator health is judged (Chapter 5; ``docs/theory.md``).
+
+    Parameters
+    ----------
+    settle
+        Seconds after each change of a motor's fault state (onset, recovery) that its estimate
+        is given to settle ("within a few seconds"): excluded from ``rmse_after_settle``, from
+        the false-alarm check after a recovery and from ``min_when_healthy``. 3 s.
+    band
+        ``|estimate - truth|`` within which an estimate has settled (0.1).
+    alarm
+        The estimate's alarm level: a motor is declared faulty when its estimate drops below it
+        ("healthy motors stay above 0.9"). 0.9.
+    persistence
+        An alarm counts when the estimate stays below ``alarm`` this long, s (0.1).
+    hold
+        An estimate has settled only if it then stays within ``band`` at least this long, s
+        (0.5; a run that ends sooner has not shown that it settled).
+    """
+
+    settle: float = 3.0
+    band: float = 0.1
+    alarm: float = 0.9
+    persistence: float = 0.1
+    hold: float = 0.5
+
+    def to_dict(self) -> dict[str, float]:
+        """JSON-able description."""
+        return {"settle": self.settle, "band": self.band, "alarm": self.alarm,
+                "persistence": self.persistence, "hold": self.hold}
+
+
+#: The names :func:`estimation_metrics` gives per motor, with their units.
+ESTIMATION_METRICS: Mapping[str, str] = {
+    "rmse_after_settle": "1", "max_error_after_settle": "1", "settling_time_s": "s",
+    "detection_delay_s": "s", "false_alarm": "", "min_when_healthy": "1",
+}
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """``(start, stop)`` index ranges of the True runs of ``mask``."""
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True))
+
+
+def estimation_metrics(t: np.ndarray, truth: np.ndarray, estimate: np.ndarray,
+                       criteria: EstimationCriteria | None = None) -> dict[str, dict[str, Any]]:
+    """Per motor: how well ``estimate`` follows the true health ``truth``.
+
+    Parameters
+    ----------
+    t
+        (N,) sample times, s.
+    truth, estimate
+        (N, m) true and estimated health (1 healthy).
+    criteria
+        Settling window, band, alarm level and persistence (:class:`EstimationCriteria`).
+
+    Returns
+    -------
+    dict
+        ``{"1": {...}, ..., "m": {...}}`` with, per motor (units in :data:`ESTIMATION_METRICS`):
+
+        - ``rmse_after_settle``: RMSE of ``estimate - truth`` outside the ``settle`` seconds
+          after each change of the motor's fault state (NaN if nothing is left);
+        - ``max_error_after_settle``: the largest ``|estimate - truth|`` there;
+        - ``settling_time_s``: the largest, over the motor's fault onsets, time from the onset
+          after which the error stays within ``band`` until the fault state changes again, for
+          at least ``hold`` seconds (NaN for a motor without a fault, or if it never settles);
+        - ``detection_delay_s``: the largest, over the onsets, delay between the truth and the
+          estimate first falling below ``alarm`` after the onset (0 if the estimate does so
+          first; NaN without an onset or if the truth never falls below ``alarm``, or if the
+          estimate never does);
+        - ``false_alarm``: whether the estimate stays below ``alarm`` for at least
+          ``persistence`` seconds while the motor is healthy (outside ``settle`` seconds after
+          a recovery);
+        - ``min_when_healthy``: the lowest estimate over those healthy samples (NaN if none).
+    """
+    c = criteria if criteria is not None else EstimationCriteria()
+    t = np.asarray(t, dtype=float)
+    truth = np.asarray(truth, dtype=float).reshape(t.size, -1)
+    estimate = np.asarray(estimate, dtype=float).reshape(t.size, -1)
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    out: dict[str, dict[str, Any]] = {}
+    for j in range(truth.shape[1]):
+        true_j, est_j = truth[:, j], estimate[:, j]
+        faulty = true_j < 1.0 - 1e-9
+        changes = np.flatnonzero(np.diff(faulty.astype(np.int8)) != 0) + 1
+        settling = np.zeros(t.size, dtype=bool)
+        for k in changes:
+            settling |= (t >= t[k]) & (t < t[k] + c.settle)
+        error = est_j - true_j
+        kept = ~settling
+        onsets = [int(k) for k in changes if faulty[k]]
+        if faulty[0]:
+            onsets.insert(0, 0)
+        bounds = [*changes.tolist(), t.size]
+        settle_times, delays = [], []
+        for k in onsets:
+            stop = next(b for b in bounds if b > k)
+            outside = np.flatnonzero(np.abs(error[k:stop]) > c.band)
+            settled_at = k if outside.size == 0 else k + outside[-1] + 1
+            if settled_at >= stop or t[stop - 1] - t[settled_at] < c.hold - 0.5 * dt:
+                settle_times.append(math.nan)  # not shown to stay within the band
+            else:
+                settle_times.append(float(t[settled_at] - t[k]))
+            true_cross = np.flatnonzero(true_j[k:stop] < c.alarm)
+            est_cross = np.flatnonzero(est_j[k:stop] < c.alarm)
+            if true_cross.size == 0 or est_cross.size == 0:
+                delays.append(math.nan)
+            else:
+                delays.append(max(0.0, float(t[k + est_cross[0]] - t[k + true_cross[0]])))
+        healthy = ~faulty & kept
+        low = healthy & (est_j < c.alarm)
+        need = max(1, round(c.persistence / dt))
+        false_alarm = any(stop - start >= need for start, stop in _runs(low))
+        out[str(j + 1)] = {
+            "rmse_after_settle": float(np.sqrt(np.mean(error[kept] ** 2))) if kept.any()
+            else math.nan,
+            "max_error_after_settle": float(np.max(np.abs(error[kept]))) if kept.any()
+            else math.nan,
+            "settling_time_s": _worst_time(settle_times),
+            "detection_delay_s": _worst_time(delays),
+            "false_alarm": bool(false_alarm),
+            "min_when_healthy": float(np.min(est_j[healthy])) if healthy.any() else math.nan,
+        }
+    return out
+
+
+def _worst_time(values: list[float]) -> float:
+    """The largest of ``values``, NaN if there are none or any is NaN (never settled)."""
+    if not values or any(math.isnan(v) for v in values):
+        return math.nan
+    return max(values)
+
+
+@dataclass(frozen=True)
+class EstimationColumn:
+    """``name``: one of :func:`estimation_metrics` for one motor, from a logged estimate.
+
+    Parameters
+    ----------
+    name
+        Column header.
+    key
+        The signal holding the estimate, (N, m): ``"health_estimate"`` (what a flight-control
+        system with an estimator told its parts) by default.
+    motor
+        1-based motor number.
+    metric
+        A key of :data:`ESTIMATION_METRICS`.
+    criteria
+        :class:`EstimationCriteria`.
+
+    NaN (``false_alarm``: None) for a run without the signal.
+    """
+
+    name: str
+    motor: int
+    metric: str
+    key: str = "health_estimate"
+    criteria: EstimationCriteria = EstimationCriteria()
+
+    def __post_init__(self) -> None:
+        if self.metric not in ESTIMATION_METRICS:
+            raise ValueError(f"metric {self.metric!r} unknown; known: "
+                             f"{', '.join(ESTIMATION_METRICS)}")
+
+    def __call__(self, result: SimulationResult, scenario: Scenario) -> Any:
+        """The metric of the run's logged estimate."""
+        signal = result.signals.get(self.key)
+        if signal is None or result.t.size == 0:
+            return None if self.metric == "false_alarm" else math.nan
+        metrics = estimation_metrics(result.t, result.health, signal, self.criteria)
+        return metrics[str(self.motor)][self.metric]

@@ -81,6 +81,7 @@ def run_design(scenario: Scenario, design: Design, *, quick: bool = False,
         SimulationConfig(duration=scenario.duration_for(quick), control_rate=control_rate),
         reference=scenario.build_reference(), faults=scenario.fault_schedule(vehicle.n_motors),
         information=scenario.information, loss=scenario.loss,
+        disturbances=scenario.disturbance_set(), parameters=scenario.parameter_schedule(vehicle),
         metadata={"scenario": scenario.name, "design": design.label, "quick": quick},
         engine=engine,
     )
@@ -95,7 +96,7 @@ def metrics_row(study: Study, scenario: Scenario, design: Design,
     for column in study.columns:
         values[column.name] = column(result, scenario)
     values.update(loss_columns(result))
-    return Row(scenario.name, design.label, design.law, design.allocator_label, values)
+    return Row(scenario.name, design.shown, design.controller, design.allocator_label, values)
 
 
 def identical_notes(study: Study, results: Mapping[str, Mapping[str, SimulationResult]]
@@ -136,13 +137,14 @@ def run_comparison(study: Study, out_dir: Path, *, quick: bool = False,
     for scenario, design in tqdm(jobs, desc=study.name, unit="run"):
         result = run_design(scenario, design, quick=quick, control_rate=study.control_rate,
                             engine=engine)
-        results[scenario.name][design.label] = result
+        results[scenario.name][design.shown] = result
         written += list(result.save(out / scenario.name / design.label.replace("/", "_")))
         rows.append(metrics_row(study, scenario, design, result))
     table = MetricsTable(tuple(rows))
     if study.figures is not None:
         for scenario in study.scenarios:
             written += study.figures.draw(scenario, results[scenario.name], out / scenario.name)
+        written += study.figures.draw_once(out)
     verdicts = [(claim.text, claim.evaluate(table)) for claim in study.claims]
     notes = identical_notes(study, results)
     lines = ["", "## Identical designs", "", *notes] if notes else []

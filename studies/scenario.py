@@ -2,7 +2,8 @@
 
 A :class:`Scenario` holds only values: a :class:`Plant` (vehicle kind and actuator settings), a
 reference named in :data:`studies.timelines.REFERENCES` (or a reference factory), faults as
-``models.faults.parse_fault`` strings, the fault information, durations, and what the metrics
+``models.faults.parse_fault`` strings, the fault information, external disturbances, payload
+events and parametric uncertainty (:mod:`models.disturbances`), durations, and what the metrics
 and figures look at. :meth:`Scenario.variant` derives a sibling scenario, so a sweep is a
 comprehension over one base scenario.
 """
@@ -14,6 +15,14 @@ from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 from typing import Any
 
+from models.disturbances import (
+    DisturbanceSet,
+    ParameterSchedule,
+    ParametricUncertainty,
+    PayloadEvent,
+    StepDisturbance,
+    Wind,
+)
 from models.fault_information import HealthInformation, PerfectInformation
 from models.faults import FaultSchedule, parse_fault
 from models.loss import LossCriteria
@@ -121,6 +130,14 @@ class Scenario:
         When the flight counts as lost (ground plane, tilt, error envelope); see
         :class:`models.loss.LossCriteria`. The thesis' attitude-only scenarios leave x and y
         free.
+    disturbances
+        External disturbances (:class:`models.disturbances.StepDisturbance`,
+        :class:`~models.disturbances.Wind`), summed; empty for none.
+    payload
+        Payload pick-ups and drops (:class:`models.disturbances.PayloadEvent`).
+    uncertainty
+        True mass and inertia over the nominal ones the laws are designed with
+        (:class:`models.disturbances.ParametricUncertainty`); None for none.
     """
 
     name: str
@@ -137,12 +154,26 @@ class Scenario:
     motors: tuple[int, ...] = (1,)
     description: str = ""
     loss: LossCriteria = field(default_factory=LossCriteria)
+    disturbances: tuple[StepDisturbance | Wind, ...] = ()
+    payload: tuple[PayloadEvent, ...] = ()
+    uncertainty: ParametricUncertainty | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.faults, str):
             raise ValueError(f"scenario {self.name}: faults must be a tuple of fault strings, "
                              f"got the single string {self.faults!r}")
         object.__setattr__(self, "faults", tuple(self.faults))
+        object.__setattr__(self, "disturbances", tuple(self.disturbances))
+        object.__setattr__(self, "payload", tuple(self.payload))
+        DisturbanceSet(self.disturbances)  # each item must be a disturbance
+        bad = [e for e in self.payload if not isinstance(e, PayloadEvent)]
+        if bad:
+            raise ValueError(f"scenario {self.name}: payload entries must be PayloadEvent, "
+                             f"got {bad!r}")
+        if self.uncertainty is not None and not isinstance(self.uncertainty,
+                                                           ParametricUncertainty):
+            raise ValueError(f"scenario {self.name}: uncertainty must be a "
+                             f"ParametricUncertainty, got {self.uncertainty!r}")
         object.__setattr__(self, "channels", tuple(self.channels))
         object.__setattr__(self, "motors", tuple(self.motors))
         for text in self.faults:
@@ -167,6 +198,18 @@ class Scenario:
         """The faults as a schedule for an ``n_motors`` vehicle."""
         return FaultSchedule.from_text(self.faults, n_motors)
 
+    def disturbance_set(self) -> DisturbanceSet | None:
+        """The disturbances as one set for the simulator (None without any)."""
+        return DisturbanceSet(self.disturbances) if self.disturbances else None
+
+    def parameter_schedule(self, vehicle: Vehicle) -> ParameterSchedule | None:
+        """True mass and inertia of ``vehicle`` over time: the payload events and the
+        uncertainty over its nominal body (None without either: the nominal values)."""
+        if not self.payload and self.uncertainty is None:
+            return None
+        return ParameterSchedule(vehicle.body.mass, vehicle.body.inertia, self.payload,
+                                 self.uncertainty)
+
     def duration_for(self, quick: bool) -> float:
         """The shortened length if ``quick``, else the full one, s."""
         return self.quick_duration if quick else self.duration
@@ -180,7 +223,12 @@ class Scenario:
                                                "u_max": self.vehicle.u_max},
                 "reference": reference, "faults": list(self.faults),
                 "information": _describe_information(self.information),
-                "fault_time": self.fault_time, "description": self.description}
+                "fault_time": self.fault_time, "description": self.description,
+                **({"disturbances": [d.to_dict() for d in self.disturbances]}
+                   if self.disturbances else {}),
+                **({"payload": [e.to_dict() for e in self.payload]} if self.payload else {}),
+                **({"uncertainty": self.uncertainty.to_dict()}
+                   if self.uncertainty is not None else {})}
 
 
 def _describe_information(information: HealthInformation) -> Any:

@@ -68,9 +68,11 @@ class Study:
                              "(or give a runner)")
         _unique(self.name, "scenario", [s.name for s in self.scenarios])
         _unique(self.name, "design", [d.label for d in designs])
+        _unique(self.name, "design name", [d.shown for d in designs])
         _unique(self.name, "column", [c.name for c in self.columns])
         scenario_names = {s.name for s in self.scenarios}
-        design_names = {d.label for d in designs} | {d.law for d in designs}
+        design_names = {d.label for d in designs} | {d.law for d in designs} \
+            | {d.name for d in designs if d.name is not None}
         for claim in self.claims:
             scenarios, names = claim.names()
             unknown = sorted(scenarios - scenario_names) + sorted(names - design_names)

@@ -22,11 +22,14 @@ from models.references import (
 
 __all__ = [
     "CH3_CIRCLE_TIMELINE",
+    "CH4_FLIGHT_TIMELINE",
     "CH4_MISSION_TIMELINE",
     "REFERENCES",
     "ch3_circle_reference",
     "ch3_pitch_reference",
+    "ch4_flight_reference",
     "ch4_payload_mission",
+    "ch4_payload_reference",
     "ch6_reference",
     "reference_named",
 ]
@@ -153,11 +156,47 @@ def ch4_payload_mission(
     return Reference(z=z, theta=theta), events
 
 
+def ch4_payload_reference() -> Reference:
+    """The z and theta commands of :func:`ch4_payload_mission` at its defaults (its payload
+    events go in the scenario's ``payload``)."""
+    return ch4_payload_mission()[0]
+
+
+#: Timeline of :func:`ch4_flight_reference`, s.
+CH4_FLIGHT_TIMELINE: Mapping[str, float] = MappingProxyType(
+    {
+        "first_step": 6.0,
+        "fault_start": 25.0,
+        "fault_end": 60.0,
+        "last_step": 61.0,
+        "end": 70.0,
+    }
+)
+
+
+def ch4_flight_reference(amplitude_deg: float = 5.0) -> Reference:
+    """Pitch tracking of the flight tests of Section 4.6 (Table 4.3: a loss on motor 1 from
+    25 s to 60 s), flown here in simulation.
+
+    The thesis plots pitch tracking (Figs. 4.13, 4.16) without giving the command. Chosen here
+    (:data:`CH4_FLIGHT_TIMELINE`): three back-to-back copies of the pitch sequence of (3-41)
+    shifted by 1 s, theta* = +5, 0, -5, 0 deg at 6, 11, 16, 21 s, again at 26 ... 41 s and at
+    46 ... 61 s; hover otherwise (height, roll, yaw 0). The 25 s fault onset thus falls 4 s
+    after a return to 0 and 1 s before a +5 deg step, as the 14 s faults of Chapters 3 and 6
+    fall in their sequence; the fault ends 1 s before the last return to 0, and the test runs
+    to 70 s, the window of the (4-48) RMSE.
+    """
+    return Reference(theta=pitch_prefilter_steps(
+        amplitude_deg, offset=CH4_FLIGHT_TIMELINE["first_step"] - 5.0, repeats=3))
+
+
 #: The references a scenario can name: the thesis timelines at their default parameters.
 REFERENCES: Mapping[str, Callable[[], Reference]] = MappingProxyType({
     "ch3-pitch": ch3_pitch_reference,
     "ch3-circle": ch3_circle_reference,
     "ch6": ch6_reference,
+    "ch4-payload": ch4_payload_reference,
+    "ch4-flight": ch4_flight_reference,
 })
 
 

@@ -3,7 +3,8 @@
     python tests/regenerate_baseline.py ch6-allocators [--kind quick|full]
 
 Runs the study, stores its ``metrics.csv``, full-precision ``metrics_precise.csv`` and
-``claims.json`` under ``tests/data/baseline_<kind>/<study>/`` and prints which rows changed, for
+``claims.json`` and the ``versions.json`` it was made with under
+``tests/data/baseline_<kind>/<study>/`` and prints which rows changed, for
 the changelog in ``tests/data/README.md`` (every regeneration must be listed there, with why).
 """
 
@@ -20,7 +21,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from study_baseline import DATA, precise_rows, read_rows
+from study_baseline import DATA, environment, precise_rows, read_rows
 
 import studies
 
@@ -50,6 +51,7 @@ def main(argv: list[str] | None = None) -> int:
             claims = json.loads((out / args.name / "run.json").read_text())["claims"]
             (stored / "claims.json").write_text(json.dumps(
                 [{"text": c["text"], "holds": c["holds"]} for c in claims], indent=2) + "\n")
+    (stored / "versions.json").write_text(json.dumps(environment(), indent=2) + "\n")
     new = read_rows(stored / "metrics.csv")
     for before, after in zip(old, new, strict=False):
         if before != after:

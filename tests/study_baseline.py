@@ -3,7 +3,16 @@
 ``tests/data/baseline_<kind>/<study>/`` holds, from a run made before the studies became data:
 ``metrics.csv`` (the study's own table, numbers at 4 significant digits), ``metrics_precise.csv``
 (the same metrics at full precision, computed by the pre-change code from the pre-change
-time series) and ``claims.json`` (each claim's text and verdict).
+time series), ``claims.json`` (each claim's text and verdict) and ``versions.json`` (the Python
+and package versions it was made with).
+
+The runs are deterministic, so in the environment that made a baseline every number must match
+to :data:`REL_TOL`. Another CasADi, numpy or SciPy changes the last digits of a trajectory
+(generated code, BLAS, root finding), and in the boundary-layer limit cycles of the 15 rad/s
+plants those differences grow to percents (ch3-case1's roll RMSE moved 2.2 % between casadi
+releases): no tolerance separates that from a regression. ``make venv`` installs the locked
+versions (``requirements-lock.txt``) the baselines were made with; in another environment the
+comparison is skipped, saying which versions differ.
 """
 
 from __future__ import annotations
@@ -13,7 +22,9 @@ import json
 import math
 from pathlib import Path
 
-from models.results import SimulationResult
+import pytest
+
+from models.results import SimulationResult, package_versions
 from studies import get_study
 from studies.runner import metrics_row
 
@@ -34,6 +45,31 @@ def _number(text: str) -> float | None:
         return float(text)
     except ValueError:
         return None
+
+
+def environment() -> dict[str, str]:
+    """The versions a study's numbers depend on (those of the run record, less rotorftc's)."""
+    return {k: v for k, v in package_versions().items() if k != "rotorftc"}
+
+
+def stored_environment(stored: Path) -> dict[str, str] | None:
+    """The versions a baseline was made with (None: not recorded)."""
+    path = stored / "versions.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def skip_unless_same_environment(stored: Path) -> None:
+    """Skip the comparison (naming the differing versions) unless this environment is the one
+    that made the baseline in ``stored``."""
+    made, here = stored_environment(stored), environment()
+    if made == here:
+        return
+    if made is None:
+        pytest.skip(f"{stored.name}: the baseline records no versions; regenerate it")
+    differ = ", ".join(f"{k} {made.get(k)} (here {here.get(k)})" for k in sorted(here)
+                       if made.get(k) != here.get(k))
+    pytest.skip(f"{stored.name}: the baseline was made with {differ}; `make venv` installs "
+                "the locked versions")
 
 
 def compare_rows(actual: list[dict[str, str]], expected: list[dict[str, str]]) -> float:
@@ -76,6 +112,7 @@ def assert_matches_baseline(out: Path, name: str, kind: str = "quick") -> float:
     """Assert that study ``name``, run into ``out``, reproduces the stored baseline; return the
     largest relative difference of any number."""
     stored = DATA / f"baseline_{kind}" / name
+    skip_unless_same_environment(stored)
     worst = compare_rows(read_rows(out / name / "metrics.csv"), read_rows(stored / "metrics.csv"))
     if (stored / "metrics_precise.csv").exists():
         worst = max(worst, compare_rows(precise_rows(out, name),

@@ -339,12 +339,13 @@ def test_every_registry_law_with_a_boundary_layer_is_analysable():
         assert has_layer == (name.lower() in BOUNDARY_LAYER_LAWS), name
     assert boundary_layer_law("ASMCA") is boundary_layer_law("asmca")
     with pytest.raises(ValueError, match=r"not a law of controllers\.registry"):
-        BoundaryLayerLaw("AFSMC", lambda v, s: None, ("z",), (2,), "qball_x4")
+        BoundaryLayerLaw("FSMC", lambda v, s: None, ("z",), (2,), "qball_x4")
 
 
 @pytest.mark.parametrize(("name", "bandwidth", "message"), [
-    ("afsmc", 15.0, "unknown controller 'afsmc'; the controllers with a boundary layer are "
-                    "asmc, asmca, asmcv, nsmc, nsmca, nsmcv"),
+    ("fsmc", 15.0, "unknown controller 'fsmc'; the controllers with a boundary layer are "
+                   "afsmc, afsmc-dob, asmc, asmc4, asmc4-dob, asmca, asmcv, casmc, nsmc, nsmca, "
+                   "nsmcv"),
     ("lqrca", 15.0, "controller 'lqrca' has no boundary layer"),
     ("asmc", 0.0, "bandwidth 0 must be positive"),
     ("asmc", -15.0, "must be positive"),
@@ -383,12 +384,12 @@ def test_cli_without_drag_reproduces_the_closed_form_and_defaults_to_the_octorot
 
 
 @pytest.mark.parametrize(("arguments", "message"), [
-    (["--controller", "afsmc", "--bandwidth", "15"],
-     "rotorftc: unknown controller 'afsmc'; the controllers with a boundary layer are asmc, "
-     "asmca, asmcv, nsmc, nsmca, nsmcv\n"),
+    (["--controller", "fsmc", "--bandwidth", "15"],
+     "rotorftc: unknown controller 'fsmc'; the controllers with a boundary layer are afsmc, "
+     "afsmc-dob, asmc, asmc4, asmc4-dob, asmca, asmcv, casmc, nsmc, nsmca, nsmcv\n"),
     (["--controller", "lqrca", "--bandwidth", "15"],
-     "rotorftc: controller 'lqrca' has no boundary layer; the controllers with one are asmc, "
-     "asmca, asmcv, nsmc, nsmca, nsmcv\n"),
+     "rotorftc: controller 'lqrca' has no boundary layer; the controllers with one are afsmc, "
+     "afsmc-dob, asmc, asmc4, asmc4-dob, asmca, asmcv, casmc, nsmc, nsmca, nsmcv\n"),
     (["--controller", "asmc", "--bandwidth", "0"],
      "rotorftc: --bandwidth must be a positive finite number (rad/s), got '0'\n"),
     (["--controller", "asmc", "--bandwidth", "-15"],

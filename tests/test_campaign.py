@@ -109,6 +109,24 @@ def test_a_plant_axis_changes_the_thrust_limit_per_point(tmp_path):
         parse_spec({**source, "plant": {"mass": 2.0}})
 
 
+def test_a_campaign_flies_the_base_scenarios_disturbance_and_payload(tmp_path):
+    from studies.campaign import run_chunk
+    from studies.campaign_spec import resolve_base
+    from studies.runner import run_design
+
+    base = "ch4-disturbance/lag100"
+    scenario = resolve_base(base)
+    assert scenario.disturbance_set() is not None
+    source = {"base": base, "designs": ["ASMC4"], "duration": 12.0,
+              "faults": ["loe:motor=1,loss={loss},start=11"], "axes": {"loss": [0.0]}}
+    (row,) = run_chunk(source, "ASMC4", [0], "stepwise")
+    alone = run_design(scenario.variant(scenario.name, duration=12.0,
+                                        faults=("loe:motor=1,loss=0,start=11",)),
+                       parse_design("ASMC4"))
+    assert row["rmse_theta"] == pytest.approx(
+        float(np.sqrt(np.mean(alone.tracking_error("theta") ** 2))), rel=1e-12)
+
+
 @pytest.mark.parametrize(("change", "message"), [
     ({"base": "ch9/x"}, "unknown study 'ch9'"),
     ({"base": "ch6-case2/nope"}, "no scenario 'nope'; its scenarios: info, limits"),

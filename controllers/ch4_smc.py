@@ -1,0 +1,596 @@
+"""Adaptive integral sliding-mode laws of Chapter 4: ASMC4, AFSMC and the compared ASMC (cASMC).
+
+All three act on the attitude in the affine form (4-2) to (4-11), ``x1 = (phi, theta, psi)``,
+``x2 = (p, q, r)``, ``x1'' = F + H nu_m + d`` with ``H = h1 h2``, plus the height ``z`` (which
+Section 4.5 flies and the Qball-X4 needs thrust for), and command the four motors through the
+pseudo-inverse of the effectiveness ``u = E^+ nu``, ``nu = (U_z, U_phi, U_theta, U_psi)``.
+
+Channels, in the order of every per-channel diagnostic and gain: :data:`CHANNELS`
+``("phi", "theta", "psi", "z")`` (the attitude x1 of (4-14), then the height).
+
+Per channel, with ``e = q - q_d`` (4-14):
+
+* sliding variable (4-19), gain names as in Chapters 3 and 6 (see "Gain pairing" in
+  ``docs/theory.md``): ``sigma = e' + kc1 e + kc2 int e - kc1 e(t0) - e'(t0)``, so that
+  ``sigma' = e'' + kc1 e' + kc2 e``;
+* bracket of (4-30): ``w = q_d'' - kc1 e' - kc2 e - kc3 sat(sigma / Phi)`` (``- h1 d_hat`` with
+  the observer, (4-43)); the regressor is ``rho = w`` for the attitude and ``rho = w + g`` for
+  the height, whose gravity is known;
+* proposed control (4-30): ``tau = -Gamma_hat + Psi_hat h1^-1 rho`` (attitude, N m) and
+  ``U_z = (Psi_hat_z rho_z - Gamma_hat_z) / (cos phi cos theta)``;
+* boundary-layer distance (4-33) ``sigma_Delta = sigma - Phi sat(sigma / Phi)``;
+* adaptation (4-31) ``Gamma_hat' = gamma_Gamma sigma_Delta`` and (4-32), (4-44)
+  ``Psi_hat' = -gamma_Psi rho sigma_Delta``, projected onto bounds;
+* AFSMC: ``Phi`` follows the fuzzy boundary layer (4-34) (:mod:`controllers.fuzzy_boundary_layer`);
+* cASMC, the adaptive SMC of [39] as Chapter 1 describes it (a reading, see the theory notes):
+  the model-based law (4-27) with nominal ``F``, ``H`` and its switching gain adapted,
+  ``K_hat' = gamma_K |sigma_Delta|``, ``tau = Psi0 h1^-1 (w - F)`` with ``kc3 -> K_hat``;
+* observer variants (``observer=True``): the nonlinear disturbance observer (4-39) to (4-42)
+  (:mod:`controllers.disturbance_observer`) and the law (4-43), (4-44).
+
+``Gamma_hat`` estimates ``H^-1 F`` of (4-30) on the attitude (a torque, N m) and a force bias on
+the height (N); ``Psi_hat`` estimates ``h2^-1`` (the inertia, kg m^2) and the mass (kg, Fig. 4.7).
+The derivation, every choice the thesis leaves open and every print slip are in
+``docs/theory.md`` ("Chapter 4 controllers"). Discretisation: forward Euler at the control
+period, like the Chapter 3 and 6 laws (the integral and the estimates at step k+1 are those at
+step k plus ``dt`` times their rates at step k, so ``sigma(t0) = 0`` exactly).
+
+A non-finite input (measurement, reference, state or period) gives a NaN command, which the
+simulator flags and replaces by the previous command, leaves the controller state unchanged
+(every bound and clip of the law would otherwise turn a NaN into a finite, wrong estimate), and
+sets the ``valid`` diagnostic to 0.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from types import MappingProxyType
+from typing import Any, Literal
+
+import casadi as ca
+import numpy as np
+
+from models.dynamics import body_angular_acceleration, euler_rate_matrix, euler_rates
+from models.references import CHANNELS as REFERENCE_CHANNELS
+from models.subsystems import attitude_affine_function
+from models.validation import positive, positive_vector
+from models.vehicle import Vehicle
+
+from .base import ControllerLaw, boundary_layer_distance, sat
+from .disturbance_observer import (
+    ObserverGains,
+    initial_observer_state,
+    lag_model_step,
+    observer_estimate,
+    observer_step,
+)
+from .fuzzy_boundary_layer import FuzzyBoundaryLayer
+from .smc import PositionLoop
+
+__all__ = [
+    "CHANNELS",
+    "Ch4Gains",
+    "afsmc_law",
+    "asmc4_law",
+    "body_rate_matrix",
+    "casmc_law",
+    "channel_state",
+    "nominal_psi",
+    "sliding_variable",
+]
+
+#: Channels of the Chapter 4 laws: the attitude x1 of (4-14), then the height.
+CHANNELS: tuple[str, ...] = ("phi", "theta", "psi", "z")
+_WHAT = "phi, theta, psi, z"
+#: Rows of the reference (``models.references.CHANNELS``) of each channel.
+_REFERENCE_ROWS: tuple[int, ...] = tuple(REFERENCE_CHANNELS.index(c) for c in CHANNELS)
+#: Row of the virtual control (U_z, U_phi, U_theta, U_psi) each channel drives.
+_VIRTUAL_ROWS: tuple[int, ...] = (1, 2, 3, 0)
+
+Variant = Literal["casmc", "asmc4", "afsmc"]
+AdaptOn = Literal["sigma_delta", "sigma"]
+
+Symbolic = ca.SX | ca.MX
+
+
+@dataclass(frozen=True)
+class Ch4Gains:
+    """Gains of the Chapter 4 laws, per channel ``(phi, theta, psi, z)`` (:data:`CHANNELS`).
+
+    The attitude entries of ``kc1`` to ``kc3``, ``eta`` and ``boundary_layer`` are the
+    experiment gains of Section 4.6; the thesis gives nothing else. The choices are justified in
+    ``docs/theory.md`` ("Chapter 4 controllers").
+
+    Parameters
+    ----------
+    kc1
+        Rate gain: ``sigma' = e'' + kc1 e' + kc2 e``. The printed ``k_c1 = diag(20, 20, 10)``
+        (named as in Chapters 3 and 6, where it multiplies ``e'``; (4-19), (4-21) print the two
+        names swapped), height 10 (Chapter 3's). Sliding motion ``s^2 + 20 s + 100``
+        (roll, pitch), ``s^2 + 10 s + 25`` (yaw, height): critically damped.
+    kc2
+        Error gain, the printed ``k_c2 = diag(100, 100, 25)``, height 25.
+    kc3
+        Discontinuous gain of (4-27), (4-30): the printed ``diag(12, 12, 10)``; height 1 m/s^2
+        (the thesis gives none: small, so that the 0.6 kg payload of Section 4.5, a 2.9 m/s^2
+        deficit, leaves the layer and the mass is estimated as Fig. 4.7 shows).
+    eta
+        ``eta`` of Theorems 4.1, 4.2 (0.1): enters only the condition ``kc3 >= eta + D_d``.
+    boundary_layer
+        ``Phi`` (m/s or rad/s): the printed ``[0.2, 0.2, 0.15]``, height 0.1 (Chapter 3's). For
+        AFSMC the design thickness ``Phi0`` the fuzzy layer starts from.
+    gamma_gain
+        Gain of (4-31), ``Gamma_hat' = gamma_gain sigma_Delta``; printed 1 (kept).
+    psi_gain
+        Gain of (4-32), ``Psi_hat' = -psi_gain rho sigma_Delta``; printed 1. Attitude
+        ``(0.005, 0.005, 0.01)`` kg m^2 s^3/rad^2, height 0.1 kg s^3/m^2: outside the layer
+        the adaptation oscillates at about ``|rho| sqrt(psi_gain / Psi0)``, 5 rad/s on the
+        attitude (``|rho| ~ kc3``) and 2.6 rad/s on the height (``|rho| ~ g``), half the
+        sliding motion and below the 15 rad/s motors; the printed 1 gives 70 rad/s on roll and
+        pitch and loses the 15 rad/s plant.
+    psi_bounds
+        ``(lo, hi)``: ``Psi_hat`` is projected onto ``[lo, hi] Psi0`` (0.2, 10), as in Chapter 6.
+    gamma_bound
+        ``|Gamma_hat_i|`` is projected onto ``gamma_bound`` times the largest ``|nu_i|`` the
+        healthy motors produce in that channel (1).
+    switching_gain_rate
+        cASMC: ``gamma_K`` of ``K_hat' = gamma_K |sigma_Delta|`` (1/s): 50 on the attitude,
+        5 on the height.
+    switching_gain_bounds
+        cASMC: ``K_hat`` is kept in ``[lo, hi] kc3`` (1, 10); it starts at ``kc3``.
+    min_tilt_cosine
+        Lower bound on ``cos phi cos theta`` in the height channel (0.1, about 84 degrees).
+
+    Raises
+    ------
+    ValueError
+        For a gain vector of the wrong length or with a non-positive entry, or bounds out of
+        order.
+    """
+
+    kc1: tuple[float, ...] = (20.0, 20.0, 10.0, 10.0)
+    kc2: tuple[float, ...] = (100.0, 100.0, 25.0, 25.0)
+    kc3: tuple[float, ...] = (12.0, 12.0, 10.0, 1.0)
+    eta: tuple[float, ...] = (0.1, 0.1, 0.1, 0.1)
+    boundary_layer: tuple[float, ...] = (0.2, 0.2, 0.15, 0.1)
+    gamma_gain: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
+    psi_gain: tuple[float, ...] = (0.005, 0.005, 0.01, 0.1)
+    psi_bounds: tuple[float, float] = (0.2, 10.0)
+    gamma_bound: float = 1.0
+    switching_gain_rate: tuple[float, ...] = (50.0, 50.0, 50.0, 5.0)
+    switching_gain_bounds: tuple[float, float] = (1.0, 10.0)
+    min_tilt_cosine: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("kc1", "kc2", "kc3", "eta", "boundary_layer", "gamma_gain", "psi_gain",
+                     "switching_gain_rate"):
+            object.__setattr__(self, name, positive_vector(name, getattr(self, name), 4, _WHAT))
+        for name in ("psi_bounds", "switching_gain_bounds"):
+            lo, hi = (float(v) for v in getattr(self, name))
+            if not (0.0 < lo <= 1.0 <= hi < np.inf):
+                raise ValueError(f"{name} must satisfy 0 < lo <= 1 <= hi, got {(lo, hi)}")
+            object.__setattr__(self, name, (lo, hi))
+        object.__setattr__(self, "gamma_bound", positive("gamma_bound", self.gamma_bound))
+        if not 0.0 < self.min_tilt_cosine <= 1.0:
+            raise ValueError(f"min_tilt_cosine must lie in (0, 1], got {self.min_tilt_cosine}")
+
+    def sliding_poles(self) -> np.ndarray:
+        """(4, 2) roots of ``s^2 + kc1 s + kc2``, the sliding motion, per channel."""
+        return np.array([np.roots([1.0, a, b]) for a, b in zip(self.kc1, self.kc2, strict=True)])
+
+    @property
+    def switching_gain(self) -> np.ndarray:
+        """``k = kc3 / Phi`` (1/s), the gain of the law inside the boundary layer."""
+        return np.asarray(self.kc3) / np.asarray(self.boundary_layer)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able description."""
+        return {key: list(value) if isinstance(value, tuple) else value
+                for key, value in asdict(self).items()}
+
+
+# --------------------------------------------------------------------------------------------
+# the equations, one function each
+# --------------------------------------------------------------------------------------------
+
+
+def nominal_psi(vehicle: Vehicle) -> np.ndarray:
+    """``Psi0 = (I_xx, I_yy, I_zz, m)``: ``h2^-1`` of (4-7) and the height channel's mass."""
+    return np.array([*vehicle.body.inertia, vehicle.body.mass], dtype=float)
+
+
+def body_rate_matrix(euler: Symbolic, form: str = "full") -> Symbolic:
+    """``h1^-1`` of (4-3), in closed form: the matrix from Euler-angle rates to body rates.
+
+    ``[[1, 0, -sin theta], [0, cos phi, sin phi cos theta], [0, -sin phi, cos phi cos theta]]``,
+    finite at every attitude (``h1`` itself is singular at ``theta = +-90`` degrees). The
+    identity for the small-angle form, whose rate states are the Euler rates.
+    """
+    if form == "small_angle":
+        return ca.DM.eye(3)
+    phi, theta = euler[0], euler[1]
+    cf, sf, ct, st = ca.cos(phi), ca.sin(phi), ca.cos(theta), ca.sin(theta)
+    return ca.vertcat(ca.horzcat(1.0, 0.0, -st),
+                      ca.horzcat(0.0, cf, sf * ct),
+                      ca.horzcat(0.0, -sf, cf * ct))
+
+
+def channel_state(y: Symbolic, vehicle: Vehicle) -> tuple[Symbolic, Symbolic]:
+    """``(q, q')`` of the four channels from the 12 measured rigid-body states.
+
+    ``q = (phi, theta, psi, z)``; the Euler-angle rates are ``h1 x2`` of (4-2) (the rate states
+    themselves for the small-angle form).
+    """
+    euler = y[6:9]
+    return (ca.vertcat(euler, y[2]),
+            ca.vertcat(euler_rates(euler, y[9:12], vehicle.form), y[5]))
+
+
+def sliding_variable(e: Symbolic, e_dot: Symbolic, integral: Symbolic, offset: Symbolic,
+                     kc1: Symbolic, kc2: Symbolic) -> Symbolic:
+    """Integral sliding variable (4-19): ``sigma = e' + kc1 e + kc2 int e - offset``.
+
+    ``offset = kc1 e(t0) + e'(t0)`` (so ``sigma(t0) = 0``); ``sigma' = e'' + kc1 e' + kc2 e``.
+    """
+    return e_dot + kc1 * e + kc2 * integral - offset
+
+
+def _references(y: Symbolic, r: Symbolic, vehicle: Vehicle,
+                loop: PositionLoop | None) -> tuple[Symbolic, Symbolic, Symbolic, Symbolic]:
+    """Value, rate and acceleration of the four channels' references, and the six used.
+
+    ``r`` is the (6, 3) reference flattened row-major. With a position loop, ``theta_d`` and
+    ``phi_d`` come from the x, y PD law through the hover rows of (2-20), ``x'' = g theta``,
+    ``y'' = -g phi`` (as for the Chapter 3 laws, Remark 3.9), with zero rate and acceleration.
+    """
+    ref = ca.reshape(r, 3, 6).T  # CasADi reshapes column-major
+    value = ca.vertcat(*[ref[i, 0] for i in range(6)])
+    rate = ca.vertcat(*[ref[i, 1] for i in range(6)])
+    accel = ca.vertcat(*[ref[i, 2] for i in range(6)])
+    if loop is not None:
+        g = vehicle.body.gravity
+        demand = [ref[i, 2] - loop.kd[i] * (y[3 + i] - ref[i, 1]) - loop.kp[i] * (y[i] - ref[i, 0])
+                  for i in (0, 1)]
+        theta_d, phi_d = demand[0] / g, -demand[1] / g
+        value = ca.vertcat(value[0:3], phi_d, theta_d, value[5])
+        rate = ca.vertcat(rate[0:3], 0.0, 0.0, rate[5])
+        accel = ca.vertcat(accel[0:3], 0.0, 0.0, accel[5])
+    rows = list(_REFERENCE_ROWS)
+    return value[rows], rate[rows], accel[rows], value
+
+
+def _finite(values: list[Symbolic]) -> Symbolic:
+    """1 when every entry of every value is finite (``|x| < inf`` is false for NaN and inf)."""
+    flags = ca.vertcat(*[ca.fabs(v) < ca.inf for v in values])
+    return ca.sum1(1 - flags) == 0
+
+
+def _check_vehicle(vehicle: Vehicle) -> np.ndarray:
+    """``E^+ = E' (E E')^-1`` of the vehicle's effectiveness, after the quadrotor checks."""
+    e = vehicle.effectiveness
+    if vehicle.n_motors != 4:
+        raise ValueError(f"the Chapter 4 laws are designed for a quadrotor (4 motors, Fig. 4.1); "
+                         f"{vehicle.name} has {vehicle.n_motors} (use an allocation design)")
+    if np.linalg.matrix_rank(e) != 4:
+        raise ValueError(f"the effectiveness of {vehicle.name} does not have rank 4: its motors "
+                         "cannot set thrust, roll, pitch and yaw independently")
+    return e.T @ np.linalg.inv(e @ e.T)
+
+
+def _authority(vehicle: Vehicle) -> np.ndarray:
+    """Largest ``|nu|`` the healthy motors produce per channel (``sum_j |E_ij| u_max``)."""
+    e = np.abs(vehicle.effectiveness) * max(abs(vehicle.actuators.u_min),
+                                            abs(vehicle.actuators.u_max))
+    return e.sum(axis=1)[list(_VIRTUAL_ROWS)]
+
+
+# --------------------------------------------------------------------------------------------
+# the laws
+# --------------------------------------------------------------------------------------------
+
+
+def asmc4_law(vehicle: Vehicle, gains: Ch4Gains | None = None, *, observer: bool = False,
+              observer_gains: ObserverGains | None = None,
+              position_loop: PositionLoop | None = None) -> ControllerLaw:
+    """Proposed adaptive integral SMC of Chapter 4 (ASMC4), (4-19), (4-30) to (4-33).
+
+    ``Gamma_hat`` (4-31) and ``Psi_hat`` (4-32) enter both the continuous part and the
+    discontinuous part ``-Psi_hat h1^-1 kc3 sat(sigma / Phi)`` of (4-30); ``Phi`` is fixed.
+
+    Parameters
+    ----------
+    vehicle
+        A quadrotor (4 motors, effectiveness of rank 4); ``Psi0`` is its nominal inertia and
+        mass.
+    gains
+        :class:`Ch4Gains` (Section 4.6's values by default).
+    observer
+        Add the nonlinear disturbance observer (4-39) to (4-42) and use the law (4-43), (4-44).
+    observer_gains
+        :class:`~controllers.disturbance_observer.ObserverGains` (``l = 10`` rad/s, lag model).
+    position_loop
+        PD outer loop from the x, y reference to phi_d, theta_d (Chapter 3's
+        :class:`~controllers.smc.PositionLoop`); ``None`` takes phi_d, theta_d from the
+        reference and leaves x, y free, as Sections 4.5 and 4.6 fly.
+
+    Returns
+    -------
+    ControllerLaw
+        Motor output. Diagnostics (per channel in :data:`CHANNELS` order unless noted):
+        ``sigma``, ``sigma_delta``, ``Phi``, ``Psi_hat``, ``Gamma_hat``, ``Psi_hat_rate`` (the
+        unprojected rate of (4-32)), ``nu`` (demanded U_z, U_phi, U_theta, U_psi), ``u0``,
+        ``u1`` (continuous and discontinuous parts, per motor), ``saturated`` (per motor),
+        ``reference`` (the six channel references used), ``valid``; with the observer
+        ``d_hat`` (roll, pitch, yaw body axes, rad/s^2).
+
+    Raises
+    ------
+    ValueError
+        For a vehicle that is not a quadrotor with an effectiveness of rank 4.
+    """
+    return _build(vehicle, gains, "asmc4", observer=observer, observer_gains=observer_gains,
+                  loop=position_loop)
+
+
+def afsmc_law(vehicle: Vehicle, gains: Ch4Gains | None = None, *,
+              fuzzy: FuzzyBoundaryLayer | None = None, observer: bool = False,
+              observer_gains: ObserverGains | None = None,
+              position_loop: PositionLoop | None = None) -> ControllerLaw:
+    """Proposed adaptive fuzzy SMC (AFSMC): ASMC4 with the fuzzy boundary layer (4-34).
+
+    ``Phi_i(k) = Phi_i(k-1) + Delta Phi_i(k-1)`` with ``Delta Phi_i`` from Table 4.2 on
+    ``|sigma_i|`` and ``|Psi_hat_i'|`` (:class:`~controllers.fuzzy_boundary_layer.
+    FuzzyBoundaryLayer`), starting from ``gains.boundary_layer``.
+
+    Parameters
+    ----------
+    vehicle, gains, observer, observer_gains, position_loop
+        As for :func:`asmc4_law`.
+    fuzzy
+        The fuzzy system (defaults of :class:`~controllers.fuzzy_boundary_layer.
+        FuzzyBoundaryLayer`).
+
+    Returns
+    -------
+    ControllerLaw
+        As :func:`asmc4_law`, with ``Phi`` varying and ``Phi_rate`` (the fuzzy output
+        ``Delta Phi / dt`` before the bounds, per channel) added.
+    """
+    return _build(vehicle, gains, "afsmc", fuzzy=fuzzy if fuzzy is not None
+                  else FuzzyBoundaryLayer(), observer=observer, observer_gains=observer_gains,
+                  loop=position_loop)
+
+
+def casmc_law(vehicle: Vehicle, gains: Ch4Gains | None = None, *,
+              adapt_on: AdaptOn = "sigma_delta", observer: bool = False,
+              observer_gains: ObserverGains | None = None,
+              position_loop: PositionLoop | None = None) -> ControllerLaw:
+    """The compared adaptive SMC of [39] (cASMC), as the thesis describes it (a reading).
+
+    The model-based integral SMC (4-27) with the nominal ``F`` and ``H`` of (4-11)
+    (:func:`models.subsystems.attitude_affine_function`) whose discontinuous gain is adapted
+    and nothing else: ``u = E^+ nu`` with ``tau = Psi0 h1^-1 (q_d'' - kc1 e' - kc2 e - F -
+    K_hat sat(sigma / Phi))``, the height alike with ``F = -g``, and
+    ``K_hat_i' = gamma_K |sigma_Delta,i|`` from ``K_hat(t0) = kc3``.
+
+    Parameters
+    ----------
+    vehicle, gains, observer, observer_gains, position_loop
+        As for :func:`asmc4_law` (``gains.switching_gain_rate`` and
+        ``gains.switching_gain_bounds`` set the adaptation).
+    adapt_on
+        ``"sigma_delta"`` (default): adapt only outside the boundary layer. ``"sigma"``:
+        ``K_hat' = gamma_K |sigma|``, which never stops (Remark 4.1 says the schemes of
+        [16, 39, 47] adapt on the sliding variable).
+
+    Returns
+    -------
+    ControllerLaw
+        Motor output; diagnostics as :func:`asmc4_law` with ``K_hat`` added, ``Psi_hat`` the
+        constant ``Psi0`` and ``Gamma_hat`` the model's ``H^-1 F`` (0 for the height), which
+        this law uses in place of the estimates; no ``Psi_hat_rate``.
+    """
+    if adapt_on not in ("sigma_delta", "sigma"):
+        raise ValueError(f"adapt_on must be 'sigma_delta' or 'sigma', got {adapt_on!r}")
+    return _build(vehicle, gains, "casmc", adapt_on=adapt_on, observer=observer,
+                  observer_gains=observer_gains, loop=position_loop)
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Controller state: named slices, in order."""
+
+    sizes: Mapping[str, int]
+
+    @property
+    def slices(self) -> dict[str, slice]:
+        out, start = {}, 0
+        for name, size in self.sizes.items():
+            out[name] = slice(start, start + size)
+            start += size
+        return out
+
+    @property
+    def size(self) -> int:
+        return sum(self.sizes.values())
+
+
+def _build(vehicle: Vehicle, gains: Ch4Gains | None, variant: Variant, *,
+           fuzzy: FuzzyBoundaryLayer | None = None, adapt_on: AdaptOn = "sigma_delta",
+           observer: bool = False, observer_gains: ObserverGains | None = None,
+           loop: PositionLoop | None = None) -> ControllerLaw:
+    """Assemble one of the three laws (module docstring for the equations)."""
+    gains = gains if gains is not None else Ch4Gains()
+    observer_gains = observer_gains if observer_gains is not None else ObserverGains()
+    pinv = _check_vehicle(vehicle)
+    m = vehicle.n_motors
+    e_mat = vehicle.effectiveness
+    psi0 = nominal_psi(vehicle)
+    g = vehicle.body.gravity
+    proposed = variant != "casmc"
+    lag_model = observer and observer_gains.torque_input == "lag_model"
+
+    sizes: dict[str, int] = {"integral": 4, "offset": 4}
+    sizes.update({"Gamma_hat": 4, "Psi_hat": 4} if proposed else {"K_hat": 4})
+    if variant == "afsmc":
+        sizes["Phi"] = 4  # Phi - Phi0, so that a law built with a scaled Phi0 starts on it
+    if observer:
+        sizes["observer"] = 3
+        if lag_model:
+            # The lag model's commands, stored as the virtual control E u_m they produce (E is
+            # invertible): at hover each entry then belongs to one channel, as the analysis of
+            # controllers.analysis expects of the plant's own lag states.
+            sizes["nu_model"] = 4
+    layout = _Layout(MappingProxyType(sizes))
+    sl = layout.slices
+
+    t, y, r = ca.SX.sym("t"), ca.SX.sym("y", 12), ca.SX.sym("r", 18)
+    s, dt = ca.SX.sym("s", layout.size), ca.SX.sym("dt")
+    kc1, kc2, kc3 = (ca.DM(getattr(gains, k)) for k in ("kc1", "kc2", "kc3"))
+    phi0 = ca.DM(gains.boundary_layer)
+    integral, offset = s[sl["integral"]], s[sl["offset"]]
+    layer = phi0 + s[sl["Phi"]] if variant == "afsmc" else phi0
+
+    q, q_dot = channel_state(y, vehicle)
+    value, rate, accel, reference = _references(y, r, vehicle, loop)
+    e, e_dot = q - value, q_dot - rate
+    sigma = sliding_variable(e, e_dot, integral, offset, kc1, kc2)
+    switching_gain = kc3 if proposed else s[sl["K_hat"]]
+    switching = switching_gain * sat(sigma, layer)
+    sigma_delta = boundary_layer_distance(sigma, layer)
+
+    euler, x2 = y[6:9], y[9:12]
+    w_inv = body_rate_matrix(euler, vehicle.form)
+    if observer:
+        d_hat = observer_estimate(s[sl["observer"]], x2, ca.DM(observer_gains.gain))
+        # d of (4-38) acts on x2'; in the x1'' of (4-43) it is h1 d (docs/theory.md).
+        h1 = euler_rate_matrix(euler) if vehicle.form == "full" else ca.DM.eye(3)
+        compensation = ca.vertcat(ca.mtimes(h1, d_hat), 0.0)
+    else:
+        compensation = ca.DM.zeros(4)
+    w = accel - kc1 * e_dot - kc2 * e - switching - compensation  # bracket of (4-30), (4-43)
+    rho = w + ca.DM([0.0, 0.0, 0.0, g])  # the height's gravity is known
+    tilt = ca.fmax(ca.cos(euler[0]) * ca.cos(euler[1]), gains.min_tilt_cosine)
+
+    if proposed:
+        gamma_hat, psi_hat = s[sl["Gamma_hat"]], s[sl["Psi_hat"]]
+    else:
+        # (4-27): the model's H^-1 F in place of Gamma_hat, the nominal h2^-1 for Psi_hat.
+        drift = _model_drift(vehicle, euler, x2)
+        gamma_hat = ca.vertcat(ca.DM(psi0[:3]) * ca.mtimes(w_inv, drift), 0.0)
+        psi_hat = ca.DM(psi0)
+
+    def virtual(bracket: Symbolic, bias: Symbolic) -> Symbolic:
+        """(4-30) per channel, rows reordered to (U_z, U_phi, U_theta, U_psi)."""
+        torque = -bias[0:3] + psi_hat[0:3] * ca.mtimes(w_inv, bracket[0:3])
+        thrust = (psi_hat[3] * bracket[3] - bias[3]) / tilt
+        return ca.vertcat(thrust, torque)
+
+    nu = virtual(rho, gamma_hat)
+    nu1 = virtual(-switching, ca.DM.zeros(4))
+    u = ca.mtimes(ca.DM(pinv), nu)
+    u1 = ca.mtimes(ca.DM(pinv), nu1)
+
+    integral_next = integral + dt * e
+    nexts: dict[str, Symbolic] = {"integral": integral_next, "offset": offset}
+    extra: list[tuple[str, Symbolic]] = []
+    if proposed:
+        psi_rate = -ca.DM(gains.psi_gain) * rho * sigma_delta  # (4-32), (4-44)
+        gamma_rate = ca.DM(gains.gamma_gain) * sigma_delta  # (4-31)
+        lo, hi = gains.psi_bounds
+        bound = ca.DM(gains.gamma_bound * _authority(vehicle))
+        nexts["Gamma_hat"] = ca.fmin(ca.fmax(gamma_hat + dt * gamma_rate, -bound), bound)
+        nexts["Psi_hat"] = ca.fmin(ca.fmax(psi_hat + dt * psi_rate, lo * ca.DM(psi0)),
+                                   hi * ca.DM(psi0))
+        extra.append(("Psi_hat_rate", psi_rate))
+        if variant == "afsmc":
+            assert fuzzy is not None
+            layer_rate = fuzzy.layer_rate(layer, phi0, ca.fabs(sigma), ca.fabs(psi_rate),
+                                          ca.DM(psi0))
+            nexts["Phi"] = fuzzy.next_layer(layer, phi0, layer_rate, dt) - phi0
+            extra.append(("Phi_rate", layer_rate))
+    else:
+        k_hat = s[sl["K_hat"]]
+        drive = ca.fabs(sigma_delta if adapt_on == "sigma_delta" else sigma)
+        lo, hi = gains.switching_gain_bounds
+        nexts["K_hat"] = ca.fmin(ca.fmax(k_hat + dt * ca.DM(gains.switching_gain_rate) * drive,
+                                         lo * kc3), hi * kc3)
+        extra.append(("K_hat", k_hat))
+    if observer:
+        # The torques the observer takes the rates to respond to (disturbance_observer,
+        # "The torque input"): the lag model's, or the command's as (4-39) is printed.
+        torque = s[sl["nu_model"]][1:4] if lag_model else ca.mtimes(ca.DM(e_mat[1:4]), u)
+        _, nexts["observer"] = observer_step(s[sl["observer"]], x2, torque,
+                                             ca.DM(vehicle.body.inertia),
+                                             ca.DM(observer_gains.gain), dt)
+        if lag_model:
+            u_model = ca.mtimes(ca.DM(pinv), s[sl["nu_model"]])
+            nexts["nu_model"] = ca.mtimes(ca.DM(e_mat),
+                                          lag_model_step(u_model, u, vehicle.actuators, dt))
+        extra.append(("d_hat", d_hat))
+
+    valid = _finite([t, y, r, s, dt])
+    s_next = ca.if_else(valid, ca.vertcat(*[nexts[name] for name in sizes]), s)
+    command = ca.if_else(valid, u, ca.DM.nan(m))
+    a = vehicle.actuators
+    diag = [("sigma", sigma), ("sigma_delta", sigma_delta), ("Phi", ca.SX(layer)),
+            ("Psi_hat", ca.SX(psi_hat)), ("Gamma_hat", gamma_hat), *extra,
+            ("nu", nu), ("u0", u - u1), ("u1", u1),
+            ("saturated", ca.logic_or(u < a.u_min, u > a.u_max)), ("reference", reference),
+            ("valid", valid)]
+    slices, start = {}, 0
+    for key, val in diag:
+        slices[key] = slice(start, start + val.numel())
+        start += val.numel()
+
+    name = f"{vehicle.name}_{variant}" + ("_dob" if observer else "")
+    step = ca.Function(name, [t, y, r, s, dt], [command, s_next, ca.vertcat(*(v for _, v in diag))],
+                       ["t", "y", "r", "s", "dt"], ["command", "s_next", "diagnostics"])
+    errors = ca.Function(f"{name}_errors", [y, r], [e, e_dot], ["y", "r"], ["e", "e_dot"])
+
+    def initial_state(y0: np.ndarray, r0: np.ndarray) -> np.ndarray:
+        """``sigma(t0) = 0`` (zero integral, ``offset = kc1 e(t0) + e'(t0)``), the estimates at
+        their nominal values (``Gamma_hat = 0``, ``Psi_hat = Psi0``, ``K_hat = kc3``,
+        ``Phi = Phi0``), ``d_hat(t0) = 0`` and the lag model at the first command."""
+        y0 = np.asarray(y0, dtype=float).reshape(-1)[:12]
+        r0 = np.asarray(r0, dtype=float).reshape(-1)
+        e0, ed0 = (np.asarray(v, dtype=float).reshape(-1) for v in errors(y0, r0))
+        parts = {"integral": np.zeros(4), "offset": np.asarray(gains.kc1) * e0 + ed0,
+                 "Gamma_hat": np.zeros(4), "Psi_hat": psi0, "K_hat": np.asarray(gains.kc3),
+                 "Phi": np.zeros(4), "nu_model": np.zeros(4),
+                 "observer": initial_observer_state(y0[9:12], observer_gains.gain)}
+        s0 = np.concatenate([parts[key] for key in sizes])
+        if lag_model:
+            # The command does not depend on the lag model: one evaluation gives the first one.
+            first = np.asarray(step(0.0, y0, r0, s0, 1e-3)[0], dtype=float).reshape(-1)
+            s0[sl["nu_model"]] = e_mat @ np.clip(first, a.u_min, a.u_max)
+        return s0
+
+    parameters: dict[str, Any] = {
+        "law": variant, "observer": observer, "channels": list(CHANNELS),
+        "gains": gains.to_dict(), "psi_nominal": psi0.tolist(),
+        "position_loop": None if loop is None else asdict(loop),
+        "state_layout": {key: [v.start, v.stop] for key, v in sl.items()},
+    }
+    if fuzzy is not None:
+        parameters["fuzzy"] = fuzzy.to_dict()
+    if observer:
+        parameters["observer_gains"] = observer_gains.to_dict()
+    if variant == "casmc":
+        parameters["adapt_on"] = adapt_on
+    return ControllerLaw(name=name, step=step, output="motor", initial_state=initial_state,
+                         diagnostics=MappingProxyType(slices), parameters=parameters)
+
+
+def _model_drift(vehicle: Vehicle, euler: Symbolic, x2: Symbolic) -> Symbolic:
+    """``F(x1, x2)`` of (4-11) at the nominal inertia, no rotor speed, no external torque.
+
+    From :func:`models.subsystems.attitude_affine_function` for the full model; the gyroscopic
+    coupling ``f2`` of (4-6) for the small-angle form, whose rate states are the Euler rates.
+    """
+    theta = ca.DM(vehicle.nominal_uncertain)
+    if vehicle.form == "small_angle":
+        return body_angular_acceleration(x2, ca.DM.zeros(3), theta[1:4])
+    drift, _, _ = attitude_affine_function(vehicle)(euler, x2, 0.0, ca.DM.zeros(3), theta)
+    return drift
