@@ -31,6 +31,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_loop.py
 	$(PY) benchmarks/bench_fused.py
 	$(PY) benchmarks/bench_campaign.py
+	$(PY) benchmarks/bench_fdd.py
 
 bench-alloc: $(STAMP)
 	$(PY) benchmarks/bench_alloc.py
