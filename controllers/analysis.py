@@ -86,6 +86,8 @@ from models.vehicle import Vehicle, coaxial_octorotor_vehicle, qball_x4
 from .base import ControllerLaw
 from .ch4_smc import CHANNELS as CH4_CHANNELS
 from .ch4_smc import Ch4Gains
+from .ch5_smc import CHANNELS as CH5_CHANNELS
+from .ch5_smc import Ch5Gains
 from .registry import LAWS, make_law
 from .smc import DOF, Ch3Gains
 from .smc_allocation import SUBSYSTEM_CHANNELS, Ch6Gains
@@ -192,6 +194,16 @@ def _ch4_layer(name: str) -> Callable[[Vehicle, float], ControllerLaw]:
     return build
 
 
+def _ch5_layer(name: str) -> Callable[[Vehicle, float], ControllerLaw]:
+    """The Chapter 5 law ``name`` with every Phi_i of (5-13) scaled."""
+    def build(vehicle: Vehicle, scale: float) -> ControllerLaw:
+        gains = Ch5Gains()
+        wider = tuple(scale * phi for phi in gains.boundary_layer)
+        return make_law(name, vehicle, gains=dataclasses.replace(gains, boundary_layer=wider))
+
+    return build
+
+
 def _known_laws() -> Mapping[str, BoundaryLayerLaw]:
     ch3_rows = tuple(RIGID_STATE_NAMES.index(c) for c in DOF)
     ch6_rows = tuple(RIGID_STATE_NAMES.index(c) for c in SUBSYSTEM_CHANNELS)
@@ -204,7 +216,10 @@ def _known_laws() -> Mapping[str, BoundaryLayerLaw]:
     ch4_rows = tuple(RIGID_STATE_NAMES.index(c) for c in CH4_CHANNELS)
     ch4 = [BoundaryLayerLaw(n, _ch4_layer(n), CH4_CHANNELS, ch4_rows, "qball_x4")
            for n in ("cASMC", "ASMC4", "AFSMC", "ASMC4-DOB", "AFSMC-DOB") if n in LAWS]
-    return MappingProxyType({spec.name.lower(): spec for spec in (*ch3, *ch4, *ch6)})
+    ch5_rows = tuple(RIGID_STATE_NAMES.index(c) for c in CH5_CHANNELS)
+    ch5 = [BoundaryLayerLaw(n, _ch5_layer(n), CH5_CHANNELS, ch5_rows, "qball_x4")
+           for n in ("ASMC5", "CSMC5") if n in LAWS]
+    return MappingProxyType({spec.name.lower(): spec for spec in (*ch3, *ch4, *ch5, *ch6)})
 
 
 #: The laws with a boundary layer, by lower-case name (``"asmc"``); the registry's other laws

@@ -17,6 +17,7 @@ from models.vehicle import Vehicle
 
 from .base import ControllerLaw
 from .ch4_smc import afsmc_law, asmc4_law, casmc_law
+from .ch5_smc import asmc5_law, csmc5_law
 from .lqr import lqrca_law
 from .smc import asmc_law, nsmc_law
 from .smc_allocation import asmca_law, nsmca_law
@@ -85,6 +86,12 @@ LAWS: Mapping[str, LawSpec] = MappingProxyType({
                 "ASMC4 with the nonlinear disturbance observer, (4-39) to (4-44)"),
         LawSpec("AFSMC-DOB", partial(afsmc_law, observer=True), "motor",
                 "AFSMC with the nonlinear disturbance observer, (4-39) to (4-44)"),
+        LawSpec("ASMC5", asmc5_law, "motor",
+                "adaptive integral SMC of Chapter 5, (5-5), (5-11) to (5-13); told the health "
+                "(controllers.ch5_smc.Ch5Controller) it is the active FTC (5-20)"),
+        LawSpec("CSMC5", csmc5_law, "motor",
+                "conventional model-based SMC of Chapter 5, (5-10): nominal parameters, no "
+                "adaptation"),
     )
 })
 

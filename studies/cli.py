@@ -1,6 +1,7 @@
 """Command line of rotorftc: ``rotorftc demo``, ``rotorftc study list|run``,
 ``rotorftc codegen allocation``, ``rotorftc campaign run`` (fault campaigns on Dask,
-``studies.campaign``) and ``rotorftc analyse boundary-layer`` (stability of a
+``studies.campaign``), ``rotorftc fdd train|evaluate`` (the Chapter 5 fault estimators,
+``studies.fdd_commands``) and ``rotorftc analyse boundary-layer`` (stability of a
 sliding-mode law inside its boundary layer with the motor lag, and the predicted limit cycle;
 ``controllers.analysis``)."""
 
@@ -17,6 +18,7 @@ from pathlib import Path
 
 from allocation.registry import CASADI_METHODS
 
+from .fdd_commands import add_fdd_parser, run_fdd
 from .registry import STUDIES, get_study
 
 __all__ = ["main"]
@@ -198,6 +200,7 @@ def _parser() -> argparse.ArgumentParser:
                       help="fused: the whole loop as generated C (default)")
     crun.add_argument("--dashboard", action="store_true",
                       help="start the local cluster's dashboard on 127.0.0.1:8787")
+    add_fdd_parser(sub)
     return parser
 
 
@@ -250,6 +253,8 @@ def _campaign(request: dict) -> int:
 
 
 def _dispatch(args: argparse.Namespace) -> int:
+    if args.command == "fdd":
+        return run_fdd(args)
     if args.command == "campaign":
         return _campaign(_campaign_request(args))
     if args.command == "analyse":

@@ -9,6 +9,7 @@ from types import MappingProxyType
 from .atlas import ATLAS_STUDIES
 from .ch3 import CH3_STUDIES
 from .ch4 import CH4_STUDIES
+from .ch5 import CH5_STUDIES
 from .ch6 import CH6_STUDIES
 from .design_questions import CH3_THRUST_MARGIN
 from .lag_aware import LAG_AWARE_STUDIES
@@ -21,7 +22,7 @@ __all__ = ["STUDIES", "get_study"]
 STUDIES: Mapping[str, Study] = MappingProxyType(
     {study.name: study for study in (OPEN_LOOP_FAULTS, *CH3_STUDIES, *CH6_STUDIES, YAW_LAST,
                                      CH3_THRUST_MARGIN, *LAG_AWARE_STUDIES, *CH4_STUDIES,
-                                     *ATLAS_STUDIES)})
+                                     *ATLAS_STUDIES, *CH5_STUDIES)})
 
 
 def get_study(name: str) -> Study:

@@ -344,8 +344,8 @@ def test_every_registry_law_with_a_boundary_layer_is_analysable():
 
 @pytest.mark.parametrize(("name", "bandwidth", "message"), [
     ("fsmc", 15.0, "unknown controller 'fsmc'; the controllers with a boundary layer are "
-                   "afsmc, afsmc-dob, asmc, asmc4, asmc4-dob, asmca, asmcv, casmc, nsmc, nsmca, "
-                   "nsmcv"),
+                   "afsmc, afsmc-dob, asmc, asmc4, asmc4-dob, asmc5, asmca, asmcv, casmc, csmc5, "
+                   "nsmc, nsmca, nsmcv"),
     ("lqrca", 15.0, "controller 'lqrca' has no boundary layer"),
     ("asmc", 0.0, "bandwidth 0 must be positive"),
     ("asmc", -15.0, "must be positive"),
@@ -386,10 +386,12 @@ def test_cli_without_drag_reproduces_the_closed_form_and_defaults_to_the_octorot
 @pytest.mark.parametrize(("arguments", "message"), [
     (["--controller", "fsmc", "--bandwidth", "15"],
      "rotorftc: unknown controller 'fsmc'; the controllers with a boundary layer are afsmc, "
-     "afsmc-dob, asmc, asmc4, asmc4-dob, asmca, asmcv, casmc, nsmc, nsmca, nsmcv\n"),
+     "afsmc-dob, asmc, asmc4, asmc4-dob, asmc5, asmca, asmcv, casmc, csmc5, nsmc, nsmca, "
+     "nsmcv\n"),
     (["--controller", "lqrca", "--bandwidth", "15"],
      "rotorftc: controller 'lqrca' has no boundary layer; the controllers with one are afsmc, "
-     "afsmc-dob, asmc, asmc4, asmc4-dob, asmca, asmcv, casmc, nsmc, nsmca, nsmcv\n"),
+     "afsmc-dob, asmc, asmc4, asmc4-dob, asmc5, asmca, asmcv, casmc, csmc5, nsmc, nsmca, "
+     "nsmcv\n"),
     (["--controller", "asmc", "--bandwidth", "0"],
      "rotorftc: --bandwidth must be a positive finite number (rad/s), got '0'\n"),
     (["--controller", "asmc", "--bandwidth", "-15"],

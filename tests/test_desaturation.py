@@ -188,4 +188,6 @@ def test_commands_always_within_limits_and_failed_motors_pinned(name, thrust, ro
     raw = unlimited.allocate(v).u
     raw_no_yaw = unlimited.allocate(np.array([thrust, roll, pitch, 0.0])).u
     if np.all((raw >= 0.0) & (raw <= 1.0) & (raw_no_yaw >= 0.0) & (raw_no_yaw <= 1.0)):
-        np.testing.assert_array_equal(result.u, wpi.allocate(v).u)
+        # Equal to round-off: the staged mix adds yaw to the yaw-free mix, which can differ
+        # from the one-shot pseudo-inverse in the last bit (seen with numpy 2.4).
+        np.testing.assert_allclose(result.u, wpi.allocate(v).u, rtol=1e-12, atol=1e-15)

@@ -63,11 +63,11 @@ def test_design_options_reach_the_law_factory():
 
 def test_every_registered_law_has_the_output_it_declares():
     assert set(LAWS) == {"NSMC", "ASMC", "NSMCv", "ASMCv", "ASMCA", "NSMCA", "LQRCA", "cASMC",
-                         "ASMC4", "AFSMC", "ASMC4-DOB", "AFSMC-DOB"}
+                         "ASMC4", "AFSMC", "ASMC4-DOB", "AFSMC-DOB", "ASMC5", "CSMC5"}
     for name, spec in LAWS.items():
         # The laws of the Qball-X4 (Chapters 3 and 4); the Chapter 4 laws need a quadrotor.
         chapter3 = name in ("NSMC", "ASMC", "NSMCv", "ASMCv", "cASMC", "ASMC4", "AFSMC",
-                            "ASMC4-DOB", "AFSMC-DOB")
+                            "ASMC4-DOB", "AFSMC-DOB", "ASMC5", "CSMC5")
         vehicle = qball_x4() if chapter3 else coaxial_octorotor_vehicle()
         assert make_law(name, vehicle).output == spec.output
     with pytest.raises(ValueError, match="known: NSMC, ASMC"):
@@ -238,7 +238,8 @@ def test_registry_is_derived_from_the_declarations():
                              "ch6-case1", "ch6-case2", "ch6-allocators",
                              "ch3-case2-yaw-last", "ch3-thrust-margin", "ch3-case1-lag-aware",
                              "ch6-case2-lag-aware", "ch4-payload", "ch4-disturbance",
-                             "ch4-table44", "atlas-octorotor", "atlas-qball"]
+                             "ch4-table44", "atlas-octorotor", "atlas-qball",
+                             "ch5-estimation", "ch5-active-ftc"]
     assert all(study.name == name and study.description for name, study in STUDIES.items())
     assert [d.label for d in get_study("ch6-allocators").designs][-2:] == \
         ["ASMCA/compiled-rpi", "ASMCA/compiled-wls"]

@@ -1,0 +1,622 @@
+"""Chapter 5: the adaptive integral sliding-mode law and the active fault-tolerant scheme.
+
+Three laws on the Qball-X4, all commanding the four motors through ``u = L_hat^-1 B^+ nu``:
+
+* ``csmc5_law``: the conventional model-based SMC (5-10), nominal parameters, no adaptation
+  (the "conventional SMC without fault estimation" of Section 5.5.2);
+* ``asmc5_law``: the adaptive SMC (5-11) to (5-13);
+* the active FTC (5-20) to (5-22) is either law with the actuator health estimate ``L_hat_c``
+  it is told (:class:`Ch5Controller.set_health`), held in the law's state so that the step stays
+  one CasADi function (simulated compiled, exportable to C).
+
+Channels, in the order of every per-channel gain and diagnostic: :data:`CHANNELS`
+``("phi", "theta", "psi", "z")``: the subsystems i = 1, 2, 3 of (5-3), then the height, which
+the thesis does not write but the Qball-X4 needs for thrust.
+
+Per channel, with ``e = x_{2i-1} - x_{2i-1}^d`` (5-4):
+
+* integral sliding surface (5-5): ``sigma = e' + kc2 e + kc1 int e - kc2 e(t0) - e'(t0)``, so
+  ``sigma' = e'' + kc2 e' + kc1 e``;
+* bracket ``w = x_d'' - kc2 e' - kc1 e - kc3 sat(sigma / Phi)`` of (5-11), (5-9);
+* virtual control, the consistent form of (5-11) (``docs/theory.md``, "Chapter 5"):
+  ``nu_i = Psi_hat_i w_i - Gamma1_hat_i g1_i - Gamma2_hat_i x_{2i}`` (a torque, N m), with
+  ``g1 = (theta' psi', phi' psi', phi' theta')`` the products of (5-1) and ``x_{2i}`` the
+  channel's rate (the drag of (5-1) acts on the rate; (5-3) prints the angle). Height:
+  ``U_z = (Psi_hat_z (w_z + g) - Gamma1_hat_z - Gamma2_hat_z z') / (cos phi cos theta)``;
+* adaptation (5-12) with gains: ``Gamma1_hat' = gamma1 g1 sigma_Delta``,
+  ``Gamma2_hat' = gamma2 x_{2i} sigma_Delta``, ``Psi_hat' = -gamma_Psi w sigma_Delta``,
+  ``sigma_Delta`` of (5-13), projected onto bounds;
+* motors (5-20): ``u = L_hat^-1 E^+ nu`` with ``E^+`` the pseudo-inverse of the effectiveness
+  and ``L_hat`` the health the law is told (1 until told; clipped to ``[min_health, 1]``).
+
+``Psi`` estimates ``h_i^-1`` (the inertia, kg m^2; the mass on the height), ``Gamma1`` the
+Coriolis coefficient ``h^-1 f1`` (``I_yy - I_zz`` etc., kg m^2), ``Gamma2`` the drag
+``h^-1 f2`` (``-K4 L_d`` etc., N m s). All start from the nominal model, read by CasADi from
+:func:`models.subsystems.channel_affine_function` (:func:`nominal_parameters`).
+
+Discretisation: forward Euler at the control period, like the Chapter 3, 4 and 6 laws. A
+non-finite input gives a NaN command (flagged by the simulator, which holds the previous one),
+the state unchanged and the ``valid`` diagnostic 0.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from types import MappingProxyType
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from models.dynamics import euler_rates
+from models.references import CHANNELS as REFERENCE_CHANNELS
+from models.subsystems import channel_affine_function
+from models.validation import positive, positive_vector
+from models.vehicle import Vehicle
+
+from .base import CasadiController, ControllerLaw, boundary_layer_distance, sat
+from .smc import PositionLoop
+
+__all__ = [
+    "CHANNELS",
+    "STATE_LAYOUT",
+    "Ch5Controller",
+    "Ch5Gains",
+    "NominalParameters",
+    "SampledEstimator",
+    "asmc5_law",
+    "csmc5_law",
+    "inside_layer_min_bandwidth",
+    "nominal_parameters",
+    "period_means",
+]
+
+#: Channels of the Chapter 5 laws: the attitude subsystems of (5-3), then the height.
+CHANNELS: tuple[str, ...] = ("phi", "theta", "psi", "z")
+_WHAT = "phi, theta, psi, z"
+_REFERENCE_ROWS: tuple[int, ...] = tuple(REFERENCE_CHANNELS.index(c) for c in CHANNELS)
+#: Row of the virtual control (U_z, U_phi, U_theta, U_psi) each channel drives.
+_VIRTUAL_ROWS: tuple[int, ...] = (1, 2, 3, 0)
+
+#: The law's state, in order: the integral of (5-5), its offset, the three estimates of (5-12),
+#: and the actuator health L_hat_c of (5-20) the law was told.
+STATE_LAYOUT: Mapping[str, int] = MappingProxyType({
+    "integral": 4, "offset": 4, "Gamma1_hat": 4, "Gamma2_hat": 4, "Psi_hat": 4, "health": 4})
+
+
+def _slices(sizes: Mapping[str, int]) -> dict[str, slice]:
+    out, start = {}, 0
+    for name, size in sizes.items():
+        out[name] = slice(start, start + size)
+        start += size
+    return out
+
+
+_STATE = _slices(STATE_LAYOUT)
+_N_STATE = sum(STATE_LAYOUT.values())
+
+
+@dataclass(frozen=True)
+class Ch5Gains:
+    """Gains of the Chapter 5 laws, per channel ``(phi, theta, psi, z)``.
+
+    The thesis prints none (neither for the simulations of Section 5.4 nor for the flights of
+    Section 5.5). They are chosen against the boundary-layer stability analysis; the reasons
+    are in ``docs/theory.md`` ("Chapter 5: controller, Kalman baseline, data and studies").
+
+    Parameters
+    ----------
+    kc1
+        Integral gain of (5-5) (the error gain of ``sigma' = e'' + kc2 e' + kc1 e``): 25.
+    kc2
+        Proportional gain of (5-5) (the rate gain of sigma'): 10. Sliding motion
+        ``s^2 + 10 s + 25``, critically damped at 5 rad/s. A rate gain below the motor
+        bandwidth (15 rad/s) keeps the loop inside the boundary layer stable for every
+        switching gain ``k = kc3 / Phi`` (:func:`inside_layer_min_bandwidth` tends to ``kc2``
+        as ``k`` grows); Chapter 3's 20 on roll and pitch does not.
+    kc3
+        Discontinuous gain of (5-8): 10 rad/s^2 on roll and pitch (Chapter 3's yaw value),
+        3 rad/s^2 on yaw, 2 m/s^2 on the height. Theorem 5.1 asks ``kc3 >= eta + D_d``. For the
+        conventional SMC, which adapts nothing, ``D_d`` includes the fault: a loss ``l_f`` on
+        one motor of the hovering Qball-X4 is a roll or pitch disturbance of
+        ``l_f m g L_d / (4 I) = 22.9 l_f`` rad/s^2 (5.7 for the 25 % of Table 5.2, 6.9 for
+        30 %, 9.1 for 40 %), a yaw disturbance of ``2.9 l_f`` rad/s^2 (both faults of
+        scenario 3 together: 2.0) and a height deficit of ``l_f g / 4`` (0.6 m/s^2 for 25 %,
+        1.7 for scenario 3's two faults).
+    eta
+        ``eta`` of Theorem 5.1 (0.1); enters only the condition on ``kc3``.
+    boundary_layer
+        ``Phi`` of (5-9): 0.2 rad/s on roll and pitch, 0.3 rad/s on yaw, 0.2 m/s on the height,
+        so that ``k = kc3 / Phi`` is 50 1/s on roll and pitch and 10 1/s on yaw and height.
+        Inside the layer a step disturbance ``d`` leaves ``sigma = d Phi / kc3``. Yaw and
+        height are slower because their effectiveness per motor is small (0.27 N m of yaw
+        torque at full command): with ``k = 50`` on every channel the sensor noise of the
+        Chapter 5 studies (``studies.fdd_data.NOISE_STD``, through ``kc2 e`` in sigma) moves
+        each motor command by 0.047 (std per control period) at hover, with these by 0.020.
+    gamma1_gain, gamma2_gain
+        Gains of the first two laws of (5-12), printed 1 (kept).
+    psi_gain
+        Gain of the third law of (5-12), printed 1: ``(0.005, 0.005, 0.01, 0.1)``. Outside
+        the layer ``Psi_hat`` closes an oscillation at about ``|w| sqrt(psi_gain / Psi)``:
+        4 rad/s on the attitude (``|w| ~ kc3``, ``Psi ~ 0.03 kg m^2``), 2.6 rad/s on the
+        height (``|w| ~ g``), below the 15 rad/s motors; the printed 1 gives 58 rad/s.
+    psi_bounds
+        ``Psi_hat`` is projected onto ``[lo, hi] Psi0`` (0.2, 10), as in Chapters 4 and 6.
+    gamma1_bound, gamma2_bound
+        ``|Gamma1_hat_i|`` and ``|Gamma2_hat_i|`` are projected onto these bounds (kg m^2 and
+        N m s; the height's in N and N s/m): ``(0.1, 0.1, 0.1, 2.0)`` and
+        ``(0.1, 0.1, 0.1, 1.0)``, ten times and more the nominal values.
+    min_health
+        ``L_hat_c`` is clipped to ``[min_health, 1]`` before it is inverted in (5-20): 0.2,
+        the largest loss (0.8) of the training data (Section 5.4.3).
+    min_tilt_cosine
+        Lower bound on ``cos phi cos theta`` in the height channel (0.1, about 84 degrees).
+    """
+
+    kc1: tuple[float, ...] = (25.0, 25.0, 25.0, 25.0)
+    kc2: tuple[float, ...] = (10.0, 10.0, 10.0, 10.0)
+    kc3: tuple[float, ...] = (10.0, 10.0, 3.0, 2.0)
+    eta: tuple[float, ...] = (0.1, 0.1, 0.1, 0.1)
+    boundary_layer: tuple[float, ...] = (0.2, 0.2, 0.3, 0.2)
+    gamma1_gain: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
+    gamma2_gain: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
+    psi_gain: tuple[float, ...] = (0.005, 0.005, 0.01, 0.1)
+    psi_bounds: tuple[float, float] = (0.2, 10.0)
+    gamma1_bound: tuple[float, ...] = (0.1, 0.1, 0.1, 2.0)
+    gamma2_bound: tuple[float, ...] = (0.1, 0.1, 0.1, 1.0)
+    min_health: float = 0.2
+    min_tilt_cosine: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("kc1", "kc2", "kc3", "eta", "boundary_layer", "gamma1_gain", "gamma2_gain",
+                     "psi_gain", "gamma1_bound", "gamma2_bound"):
+            object.__setattr__(self, name, positive_vector(name, getattr(self, name), 4, _WHAT))
+        lo, hi = (float(v) for v in self.psi_bounds)
+        if not (0.0 < lo <= 1.0 <= hi < np.inf):
+            raise ValueError(f"psi_bounds must satisfy 0 < lo <= 1 <= hi, got {(lo, hi)}")
+        object.__setattr__(self, "psi_bounds", (lo, hi))
+        health = positive("min_health", self.min_health)
+        if health > 1.0:
+            raise ValueError(f"min_health must lie in (0, 1], got {health}")
+        object.__setattr__(self, "min_health", health)
+        if not 0.0 < self.min_tilt_cosine <= 1.0:
+            raise ValueError(f"min_tilt_cosine must lie in (0, 1], got {self.min_tilt_cosine}")
+
+    @property
+    def switching_gain(self) -> np.ndarray:
+        """``k = kc3 / Phi`` (1/s), the gain of the law inside the boundary layer."""
+        return np.asarray(self.kc3) / np.asarray(self.boundary_layer)
+
+    def sliding_poles(self) -> np.ndarray:
+        """(4, 2) roots of ``s^2 + kc2 s + kc1``, the sliding motion of (5-5), per channel."""
+        return np.array([np.roots([1.0, a, b]) for a, b in zip(self.kc2, self.kc1, strict=True)])
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able description."""
+        return {key: list(value) if isinstance(value, tuple) else value
+                for key, value in asdict(self).items()}
+
+
+def inside_layer_min_bandwidth(gains: Ch5Gains) -> np.ndarray:
+    """(4,) the motor bandwidth (rad/s) above which each channel is stable inside the layer.
+
+    Inside the layer the law is linear, ``x'' = w`` with the motor lag ``1 / (1 + s / omega)``
+    gives ``s^4 + omega s^3 + omega (kc2 + k) s^2 + omega (kc1 + k kc2) s + omega k kc1`` with
+    ``k = kc3 / Phi`` (the Chapter 3 polynomial of ``controllers.smc.boundary_layer_poles``
+    with Chapter 5's gain names). Routh: stable iff
+    ``omega > (kc1 + k kc2)^2 / (kc2 (kc1 + k kc2 + k^2))``, which rises towards ``kc2`` as
+    ``k`` grows. A closed form of the continuous, drag-free design model; the CasADi analysis
+    of the sampled loop is in ``docs/theory.md``.
+    """
+    a, b = np.asarray(gains.kc2), np.asarray(gains.kc1)
+    k = gains.switching_gain
+    return (b + k * a) ** 2 / (a * (b + k * a + k ** 2))
+
+
+@dataclass(frozen=True)
+class NominalParameters:
+    """The nominal values of the estimated parameters of (5-11), from the CasADi model.
+
+    Attributes
+    ----------
+    psi
+        ``h_i^-1``: ``(I_xx, I_yy, I_zz, m)``.
+    gamma1
+        ``h_i^-1 f_1i``: the Coriolis coefficients ``(I_yy - I_zz, I_zz - I_xx, I_xx - I_yy)``
+        of (5-1), and 0 for the height (whose gravity is known).
+    gamma2
+        ``h_i^-1 f_2i``: the drag on each channel's rate ``(-K4 L_d, -K5 L_d, -K6, -K3)``.
+    """
+
+    psi: np.ndarray
+    gamma1: np.ndarray
+    gamma2: np.ndarray
+
+    def to_dict(self) -> dict[str, list[float]]:
+        """JSON-able description."""
+        return {"psi": self.psi.tolist(), "gamma1": self.gamma1.tolist(),
+                "gamma2": self.gamma2.tolist()}
+
+
+def nominal_parameters(vehicle: Vehicle) -> NominalParameters:
+    """``Psi0``, ``Gamma1_0``, ``Gamma2_0`` of (5-11) read from the channel model (5-1).
+
+    :func:`models.subsystems.channel_affine_function` gives ``x_{2i}' = f_i + h_i nu_i + d_i``
+    at the nominal mass and inertia. At the level hover point: ``Psi0 = 1 / h``; ``f1`` is the
+    mixed second derivative of the drift ``f_i`` in the two rates of (5-1) (the drift is their
+    product times ``f1``); ``f2`` is the derivative of ``d_i`` (drag, with the rotors'
+    gyroscopic term off) in the channel's own rate.
+    """
+    affine = channel_affine_function(vehicle)
+    x = ca.SX.sym("x", 8)
+    theta = ca.DM(vehicle.nominal_uncertain)
+    f, h, d = affine(x, 0.0, ca.DM.zeros(6), theta)
+    # Rows of f, h, d are (height, roll, pitch, yaw); the rates of the transformed state (6-6)
+    # (vz, phi', theta', psi') sit at indices 1, 3, 5, 7.
+    rate_index = (1, 3, 5, 7)
+    pairs = ((5, 7), (3, 7), (3, 5))  # (5-1): phi'' ~ theta' psi', theta'' ~ phi' psi', ...
+    mixed = [ca.jacobian(ca.jacobian(f[1 + i], x[a]), x[b]) for i, (a, b) in enumerate(pairs)]
+    drag = [ca.jacobian(d[row], x[rate_index[row]]) for row in range(4)]
+    fn = ca.Function("ch5_nominal", [x], [h, ca.vertcat(*mixed), ca.vertcat(*drag)])
+    h0, f1, f2 = (np.asarray(v, dtype=float).reshape(-1) for v in fn(np.zeros(8)))
+    # Virtual rows (U_z, U_phi, U_theta, U_psi) -> channels (phi, theta, psi, z).
+    h_ch = np.array([h0[1], h0[2], h0[3], h0[0]])
+    f2_ch = np.array([f2[1], f2[2], f2[3], f2[0]])
+    psi = 1.0 / h_ch
+    return NominalParameters(psi=psi, gamma1=np.append(f1 * psi[:3], 0.0), gamma2=f2_ch * psi)
+
+
+# --------------------------------------------------------------------------------------------
+# building blocks
+# --------------------------------------------------------------------------------------------
+
+
+def _check_vehicle(vehicle: Vehicle) -> np.ndarray:
+    """``B^+ = E' (E E')^-1`` of the vehicle's effectiveness, after the quadrotor checks."""
+    e = vehicle.effectiveness
+    if vehicle.n_motors != 4:
+        raise ValueError(f"the Chapter 5 laws are designed for the Qball-X4 quadrotor (4 motors, "
+                         f"Fig. 5.1); {vehicle.name} has {vehicle.n_motors}")
+    if np.linalg.matrix_rank(e) != 4:
+        raise ValueError(f"the effectiveness of {vehicle.name} does not have rank 4")
+    return e.T @ np.linalg.inv(e @ e.T)
+
+
+def _finite(values: list[ca.SX]) -> ca.SX:
+    """1 when every entry is finite (``|x| < inf`` is false for NaN and inf)."""
+    flags = ca.vertcat(*[ca.fabs(v) < ca.inf for v in values])
+    return ca.sum1(1 - flags) == 0
+
+
+def _references(y: ca.SX, r: ca.SX, vehicle: Vehicle,
+                loop: PositionLoop | None) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
+    """Value, rate, acceleration of the four channels' references, and the six used.
+
+    With a position loop, ``theta_d`` and ``phi_d`` come from the x, y PD law through the hover
+    rows of (2-20) (``x'' = g theta``, ``y'' = -g phi``), as for the Chapter 3 laws.
+    """
+    ref = ca.reshape(r, 3, 6).T  # CasADi reshapes column-major
+    value = ca.vertcat(*[ref[i, 0] for i in range(6)])
+    rate = ca.vertcat(*[ref[i, 1] for i in range(6)])
+    accel = ca.vertcat(*[ref[i, 2] for i in range(6)])
+    if loop is not None:
+        g = vehicle.body.gravity
+        demand = [ref[i, 2] - loop.kd[i] * (y[3 + i] - ref[i, 1])
+                  - loop.kp[i] * (y[i] - ref[i, 0]) for i in (0, 1)]
+        value = ca.vertcat(value[0:3], -demand[1] / g, demand[0] / g, value[5])
+        rate = ca.vertcat(rate[0:3], 0.0, 0.0, rate[5])
+        accel = ca.vertcat(accel[0:3], 0.0, 0.0, accel[5])
+    rows = list(_REFERENCE_ROWS)
+    return value[rows], rate[rows], accel[rows], value
+
+
+def _authority(vehicle: Vehicle) -> np.ndarray:
+    """Largest ``|nu|`` the healthy motors produce per channel."""
+    e = np.abs(vehicle.effectiveness) * max(abs(vehicle.actuators.u_min),
+                                            abs(vehicle.actuators.u_max))
+    return e.sum(axis=1)[list(_VIRTUAL_ROWS)]
+
+
+# --------------------------------------------------------------------------------------------
+# the laws
+# --------------------------------------------------------------------------------------------
+
+
+def asmc5_law(vehicle: Vehicle, gains: Ch5Gains | None = None, *,
+              position_loop: PositionLoop | None = None) -> ControllerLaw:
+    """The adaptive SMC of Chapter 5, (5-5), (5-9), (5-11) to (5-13), with (5-20)'s ``L_hat``.
+
+    Run by :class:`Ch5Controller` and told the health (an estimate, or the truth), it is the
+    active FTC of (5-20); run by a plain :class:`~controllers.base.CasadiController` it keeps
+    ``L_hat = I``: the adaptive SMC without fault estimation.
+
+    Parameters
+    ----------
+    vehicle
+        The Qball-X4 (any quadrotor with an effectiveness of rank 4).
+    gains
+        :class:`Ch5Gains` (defaults chosen in the theory notes).
+    position_loop
+        PD outer loop from the x, y reference to phi_d, theta_d; None (default) takes them from
+        the reference and leaves x, y free.
+
+    Returns
+    -------
+    ControllerLaw
+        Motor output; state :data:`STATE_LAYOUT`. Diagnostics (per channel, :data:`CHANNELS`
+        order): ``sigma``, ``sigma_delta``, ``Phi``, ``Psi_hat``, ``Gamma1_hat``,
+        ``Gamma2_hat``, ``nu`` (demanded U_z, U_phi, U_theta, U_psi), ``u0``, ``u1``
+        (continuous and discontinuous parts, per motor), ``saturated`` (per motor),
+        ``health_used`` (``L_hat_c`` after the clip, per motor), ``reference`` (six channels),
+        ``valid``.
+    """
+    return _build(vehicle, gains, adaptive=True, loop=position_loop)
+
+
+def csmc5_law(vehicle: Vehicle, gains: Ch5Gains | None = None, *,
+              position_loop: PositionLoop | None = None) -> ControllerLaw:
+    """The conventional (model-based, non-adaptive) SMC (5-10) of Chapter 5.
+
+    ``u = L_hat^-1 B^+ [h^-1 (x_d'' - kc2 e' - kc1 e - f1 g1 - f2 x_2) - h^-1 kc3 sat(sigma)]``
+    with the nominal ``h``, ``f1``, ``f2`` (:func:`nominal_parameters`): the law of
+    :func:`asmc5_law` with its estimates frozen at their nominal values. Same parameters,
+    state and diagnostics.
+    """
+    return _build(vehicle, gains, adaptive=False, loop=position_loop)
+
+
+def _build(vehicle: Vehicle, gains: Ch5Gains | None, *, adaptive: bool,
+           loop: PositionLoop | None) -> ControllerLaw:
+    """Assemble the Chapter 5 law (module docstring for the equations)."""
+    gains = gains if gains is not None else Ch5Gains()
+    pinv = _check_vehicle(vehicle)
+    nominal = nominal_parameters(vehicle)
+    g = vehicle.body.gravity
+    sl = _STATE
+
+    t, y, r = ca.SX.sym("t"), ca.SX.sym("y", 12), ca.SX.sym("r", 18)
+    s, dt = ca.SX.sym("s", _N_STATE), ca.SX.sym("dt")
+    kc1, kc2, kc3 = (ca.DM(getattr(gains, k)) for k in ("kc1", "kc2", "kc3"))
+    layer = ca.DM(gains.boundary_layer)
+    integral, offset = s[sl["integral"]], s[sl["offset"]]
+    gamma1, gamma2, psi = s[sl["Gamma1_hat"]], s[sl["Gamma2_hat"]], s[sl["Psi_hat"]]
+    health = s[sl["health"]]
+
+    euler = y[6:9]
+    # (5-1) is written on the Euler-angle rates; measured here from the body rates by (2-3).
+    angle_rates = euler_rates(euler, y[9:12], vehicle.form)
+    q = ca.vertcat(euler, y[2])
+    q_dot = ca.vertcat(angle_rates, y[5])
+    value, rate, accel, reference = _references(y, r, vehicle, loop)
+    e, e_dot = q - value, q_dot - rate
+    sigma = e_dot + kc2 * e + kc1 * integral - offset                        # (5-5)
+    switching = kc3 * sat(sigma, layer)                                      # (5-9)
+    sigma_delta = boundary_layer_distance(sigma, layer)                      # (5-13)
+    w = accel - kc2 * e_dot - kc1 * e - switching                            # bracket of (5-11)
+    rho = w + ca.DM([0.0, 0.0, 0.0, g])  # the height's gravity is known
+    p_, q_, r_ = angle_rates[0], angle_rates[1], angle_rates[2]
+    g1 = ca.vertcat(q_ * r_, p_ * r_, p_ * q_, 1.0)  # (5-1) products; a bias on the height
+    x2 = q_dot                                       # drag acts on the rate (see docstring)
+    tilt = ca.fmax(ca.cos(euler[0]) * ca.cos(euler[1]), gains.min_tilt_cosine)
+
+    def virtual(bracket: ca.SX, bias: ca.SX) -> ca.SX:
+        """Consistent (5-11) per channel, reordered to (U_z, U_phi, U_theta, U_psi)."""
+        per_channel = psi * bracket - bias
+        return ca.vertcat(per_channel[3] / tilt, per_channel[0:3])
+
+    nu = virtual(rho, gamma1 * g1 + gamma2 * x2)
+    nu1 = virtual(-switching, ca.DM.zeros(4))
+    l_used = ca.fmin(ca.fmax(health, gains.min_health), 1.0)
+    u = ca.mtimes(ca.DM(pinv), nu) / l_used                                  # (5-20)
+    u1 = ca.mtimes(ca.DM(pinv), nu1) / l_used
+
+    nexts: dict[str, ca.SX] = {"integral": integral + dt * e, "offset": offset,
+                               "health": health}
+    if adaptive:
+        lo, hi = gains.psi_bounds
+        psi0 = ca.DM(nominal.psi)
+        b1, b2 = ca.DM(gains.gamma1_bound), ca.DM(gains.gamma2_bound)
+        g1_next = gamma1 + dt * ca.DM(gains.gamma1_gain) * g1 * sigma_delta       # (5-12)
+        g2_next = gamma2 + dt * ca.DM(gains.gamma2_gain) * x2 * sigma_delta
+        psi_next = psi - dt * ca.DM(gains.psi_gain) * rho * sigma_delta
+        nexts["Gamma1_hat"] = ca.fmin(ca.fmax(g1_next, -b1), b1)
+        nexts["Gamma2_hat"] = ca.fmin(ca.fmax(g2_next, -b2), b2)
+        nexts["Psi_hat"] = ca.fmin(ca.fmax(psi_next, lo * psi0), hi * psi0)
+    else:
+        nexts.update({"Gamma1_hat": gamma1, "Gamma2_hat": gamma2, "Psi_hat": psi})
+
+    valid = _finite([t, y, r, s, dt])
+    s_next = ca.if_else(valid, ca.vertcat(*[nexts[name] for name in STATE_LAYOUT]), s)
+    command = ca.if_else(valid, u, ca.DM.nan(4))
+    a = vehicle.actuators
+    diag = [("sigma", sigma), ("sigma_delta", sigma_delta), ("Phi", ca.SX(layer)),
+            ("Psi_hat", psi), ("Gamma1_hat", gamma1), ("Gamma2_hat", gamma2), ("nu", nu),
+            ("u0", u - u1), ("u1", u1), ("saturated", ca.logic_or(u < a.u_min, u > a.u_max)),
+            ("health_used", l_used), ("reference", reference), ("valid", valid)]
+    slices = _slices({key: int(val.numel()) for key, val in diag})
+
+    name = f"{vehicle.name}_{'asmc5' if adaptive else 'csmc5'}"
+    step = ca.Function(name, [t, y, r, s, dt],
+                       [command, s_next, ca.vertcat(*(v for _, v in diag))],
+                       ["t", "y", "r", "s", "dt"], ["command", "s_next", "diagnostics"])
+    errors = ca.Function(f"{name}_errors", [y, r], [e, e_dot], ["y", "r"], ["e", "e_dot"])
+
+    def initial_state(y0: np.ndarray, r0: np.ndarray) -> np.ndarray:
+        """``sigma(t0) = 0`` (zero integral, ``offset = kc2 e(t0) + e'(t0)``), the estimates at
+        their nominal values, and ``L_hat = I``."""
+        y0 = np.asarray(y0, dtype=float).reshape(-1)[:12]
+        r0 = np.asarray(r0, dtype=float).reshape(-1)
+        e0, ed0 = (np.asarray(v, dtype=float).reshape(-1) for v in errors(y0, r0))
+        parts = {"integral": np.zeros(4), "offset": np.asarray(gains.kc2) * e0 + ed0,
+                 "Gamma1_hat": nominal.gamma1, "Gamma2_hat": nominal.gamma2,
+                 "Psi_hat": nominal.psi, "health": np.ones(4)}
+        return np.concatenate([parts[key] for key in STATE_LAYOUT])
+
+    parameters: dict[str, Any] = {
+        "law": "asmc5" if adaptive else "csmc5", "channels": list(CHANNELS),
+        "gains": gains.to_dict(), "nominal": nominal.to_dict(),
+        "authority": _authority(vehicle).tolist(),
+        "position_loop": None if loop is None else asdict(loop),
+        "state_layout": {key: [v.start, v.stop] for key, v in sl.items()},
+    }
+    return ControllerLaw(name=name, step=step, output="motor", initial_state=initial_state,
+                         diagnostics=MappingProxyType(slices), parameters=parameters)
+
+
+class Ch5Controller(CasadiController):
+    """A Chapter 5 law that listens to the actuator health: the active FTC of (5-20).
+
+    ``set_health(l_c)`` writes ``L_hat_c`` into the law's state; the law holds it there and
+    divides its pseudo-inverse command by it. A :class:`~models.flight_control.
+    FlightControlSystem` tells it the estimate of its estimator (combined with the reported
+    health by the minimum) or, without one, the reported health.
+
+    A non-finite or wrongly shaped health is not believed: the last good one is kept (inside
+    the loop a bad value never becomes a NaN command).
+    """
+
+    def set_health(self, l_c: np.ndarray) -> None:
+        """Tell the law the actuator health ``l_c`` (4,), 1 healthy."""
+        value = np.asarray(l_c, dtype=float).reshape(-1)
+        if value.shape != (4,) or not np.all(np.isfinite(value)):
+            return
+        self._state[_STATE["health"]] = np.clip(value, 0.0, 1.0)
+
+    @property
+    def health(self) -> np.ndarray:
+        """The ``L_hat_c`` the law currently holds."""
+        return self._state[_STATE["health"]].copy()
+
+
+# --------------------------------------------------------------------------------------------
+# the estimator's own sampling period
+# --------------------------------------------------------------------------------------------
+
+
+class SampledEstimator:
+    """An estimator run every ``every`` control periods on the period means of its inputs.
+
+    The bank of RNNs of Section 5.3.2 is trained on 8000 data points per network (Section
+    5.4.3); at the 1 kHz control rate that would be 8 s of flight. The data of the Chapter 5
+    studies are therefore sampled at a period of its own (``studies.fdd_data``: 20 ms, 8000
+    points are 160 s of flight), and in the loop the estimator is run at that period too. Its
+    inputs are the means over the period of what it would have seen every control period
+    (the measurement, the reference and the previous command): a box-car anti-alias filter,
+    the same one :func:`period_means` applies to the training data, so the two agree. The
+    estimate is held between samples.
+
+    Parameters
+    ----------
+    inner
+        The estimator (``models.flight_control.Estimator``), e.g.
+        ``controllers.rnn_estimator.RNNEstimator``.
+    every
+        Control periods per estimator sample (>= 1; 1 passes every period through unchanged).
+    warmup
+        Samples after a reset whose estimates are not believed: ``inner`` steps, but the
+        estimate stays healthy (1). A recurrent network starts from a zero context, and its
+        first outputs are off (Algorithm 1 likewise runs the network twice before it
+        trains); 0 by default.
+    smoothing
+        Time constant, s, of a first-order filter on the reported estimate (0: none). Inside
+        the active FTC the bank's input ``u_j`` carries the controller's own reaction to the
+        estimate; a reported estimate slower than the attitude loop lets the loop restore the
+        balance ``l_j u_j = u_hover`` that the bank reads before the estimate moves on
+        (``docs/theory.md``).
+
+    Notes
+    -----
+    A non-finite input of one control period is left out of the mean (the period counts; a
+    sample whose periods were all bad is given to ``inner`` as NaN, which the RNN estimator
+    holds over). Diagnostics: ``inner``'s, held between samples, and ``estimator_sampled`` (1
+    in the periods where ``inner`` stepped).
+    """
+
+    def __init__(self, inner: Any, every: int, *, warmup: int = 0,
+                 smoothing: float = 0.0) -> None:
+        if isinstance(every, bool) or not isinstance(every, int | np.integer) or every < 1:
+            raise ValueError(f"every must be a positive integer, got {every!r}")
+        if isinstance(warmup, bool) or not isinstance(warmup, int | np.integer) or warmup < 0:
+            raise ValueError(f"warmup must be a non-negative integer, got {warmup!r}")
+        for name in ("reset", "step"):
+            if not callable(getattr(inner, name, None)):
+                raise ValueError(f"the estimator needs {name}() (models.flight_control."
+                                 "Estimator)")
+        self.inner = inner
+        if not (math.isfinite(smoothing) and smoothing >= 0.0):
+            raise ValueError(f"smoothing must be a non-negative time constant, got {smoothing!r}")
+        self.every = int(every)
+        self.warmup = int(warmup)
+        self.smoothing = float(smoothing)
+        self._t_sample: float | None = None
+        self._samples = 0
+        self._m = 0
+        self._reset_sums()
+        self._l_hat = np.ones(0)
+        self._diag: dict[str, Any] = {}
+
+    def _reset_sums(self) -> None:
+        self._count = 0
+        self._good = 0
+        self._sum_y = np.zeros(12)
+        self._sum_r = np.zeros((6, 3))
+        self._sum_u = np.zeros(self._m)
+
+    def reset(self, t0: float, measurement: np.ndarray, reference: np.ndarray,
+              n_motors: int) -> None:
+        """Reset ``inner`` and the period's sums; the estimate is healthy until the first
+        sample."""
+        self.inner.reset(t0, measurement, reference, n_motors)
+        self._m = int(n_motors)
+        self._reset_sums()
+        self._l_hat = np.ones(self._m)
+        self._diag = {}
+        self._samples = 0
+        self._t_sample = None
+
+    def step(self, t: float, measurement: np.ndarray, reference: np.ndarray,
+             u_prev: np.ndarray) -> tuple[np.ndarray, Mapping[str, Any]]:
+        """Add this period to the means; every ``every`` periods, step ``inner`` on them."""
+        y = np.asarray(measurement, dtype=float).reshape(-1)[:12]
+        r = np.asarray(reference, dtype=float).reshape(6, 3)
+        u = np.asarray(u_prev, dtype=float).reshape(-1)
+        self._count += 1
+        if (u.shape == (self._m,) and np.isfinite(y.sum()) and np.isfinite(r.sum())
+                and np.isfinite(u.sum())):
+            self._sum_y += y
+            self._sum_r += r
+            self._sum_u += u
+            self._good += 1
+        sampled = self._count >= self.every
+        if sampled:
+            n = self._good if self._good else math.nan
+            l_hat, diag = self.inner.step(t, self._sum_y / n, self._sum_r / n, self._sum_u / n)
+            self._samples += 1
+            if self._samples > self.warmup:
+                l_new = np.asarray(l_hat, dtype=float)
+                if self.smoothing > 0.0 and self._t_sample is not None \
+                        and l_new.shape == self._l_hat.shape and np.all(np.isfinite(l_new)):
+                    gain = -math.expm1(-(float(t) - self._t_sample) / self.smoothing)
+                    l_new = self._l_hat + gain * (l_new - self._l_hat)
+                self._l_hat = l_new.copy()
+                self._t_sample = float(t)
+            self._diag = dict(diag)
+            self._reset_sums()
+        return self._l_hat.copy(), {**self._diag, "estimator_sampled": float(sampled)}
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-able description for run metadata."""
+        describe = getattr(self.inner, "describe", None)
+        inner = describe() if describe is not None else {"type": type(self.inner).__name__}
+        return {"type": "sampled", "every": self.every, "warmup": self.warmup,
+                "smoothing": self.smoothing, "inner": inner}
+
+
+def period_means(values: np.ndarray, every: int) -> np.ndarray:
+    """Means of ``values`` (N, ...) over consecutive windows of ``every`` rows (complete windows
+    only): what :class:`SampledEstimator` gives its estimator, for the training data."""
+    values = np.asarray(values, dtype=float)
+    n = (values.shape[0] // every) * every
+    return values[:n].reshape(n // every, every, *values.shape[1:]).mean(axis=1)

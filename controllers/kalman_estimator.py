@@ -1,0 +1,258 @@
+"""A model-based baseline for Chapter 5's fault estimation: an augmented-state Kalman filter.
+
+Beyond the thesis. Chapter 5 motivates its bank of RNNs by the claim that model-based fault
+estimation "may fail ... in the presence of model uncertainties" and cites the two-stage Kalman
+filter used on the Qball-X4 ([81]: the actuator effectiveness appended to the state as a
+random walk and estimated from the known model and the measurements). This module is that
+filter in its plain, one-stage form, so that the RNN bank is compared with something:
+
+* state ``X = (x, l)``: the vehicle's full state ``x`` (12 rigid-body states and the four lagged
+  motor commands u* of (2-12)) and the effectiveness ``l = (l_1 .. l_4)`` (1 healthy);
+* transition: the vehicle's own CasADi RK4 step (``models.vehicle.Vehicle.step``, the same
+  equations the simulated plant uses) ``x_{k+1} = step(x_k, u_k, l_k, 0, theta0, dt)`` at the
+  nominal mass and inertia, ``l_{k+1} = l_k + w_l`` (random walk);
+* measurement: the 12 rigid-body states with white noise, ``y = x_rigid + v``;
+* Jacobians of the step by CasADi (``ca.jacobian``), never a hand-written model.
+
+The whole predict-update cycle is one CasADi function, compiled to C (``codegen``) for the
+simulator's loop. The 12 measurements, whose noise is independent, are processed one at a time
+(a sequential update, equivalent to the batch update for diagonal R and free of a matrix
+inverse). The covariance is symmetrised after each cycle; ``l`` is projected onto
+:attr:`KalmanSettings.health_bounds`. Tuning and findings: ``docs/theory.md`` ("Chapter 5:
+controller, Kalman baseline, data and studies").
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from codegen import VirtualMachineFunction, compile_function
+from models.trim import hover_trim
+from models.validation import positive
+from models.vehicle import Vehicle
+
+__all__ = ["KalmanEstimator", "KalmanSettings", "kalman_step_function"]
+
+
+def _std_vector(name: str, value: float | Sequence[float], size: int) -> tuple[float, ...]:
+    arr = np.broadcast_to(np.asarray(value, dtype=float), (size,))
+    if not np.all(np.isfinite(arr)) or np.any(arr <= 0.0):
+        raise ValueError(f"{name} must be positive and finite, got {value!r}")
+    return tuple(float(v) for v in arr)
+
+
+@dataclass(frozen=True)
+class KalmanSettings:
+    """Noise model and bounds of the augmented-state Kalman filter.
+
+    Process noise is given as a spectral density (std per square-root second): the filter
+    uses ``Q = diag(q^2) dt`` per period, so the tuning does not depend on the control rate.
+
+    Parameters
+    ----------
+    measurement_std
+        Std of the noise on the 12 measured rigid-body states (one value or 12), in their
+        units. The default is the documented sensor-noise level of the Chapter 5 studies
+        (``studies.fdd_data.NOISE_STD``): 2 mm, 1 cm/s, 2 mrad, 5 mrad/s.
+    health_rate
+        Random-walk density of each ``l_j``, 1/sqrt(s): 0.3, so that over 1 s the filter
+        allows the effectiveness to move by 0.3 (an abrupt 25 % loss is tracked in well under
+        a second; the noise of the estimate stays small).
+    acceleration_std
+        Density of unmodelled accelerations on the velocity and body-rate states,
+        (m/s^2, rad/s^2) per sqrt(s): (0.05, 0.2); what the filter allows the model to be
+        wrong by (the model is the plant's own equations, so only a parameter error, such as
+        a payload, makes it wrong).
+    kinematic_std
+        Density on the position and angle states (their equations are exact kinematics):
+        1e-4.
+    lag_std
+        Density on the lagged commands u* (1/sqrt(s)): 1e-3. They are not measured; the
+        model of the lag is exact, so they follow the commands.
+    initial_health_std
+        Initial std of each ``l_j`` (from 1): 0.05.
+    health_bounds
+        ``l`` is projected onto ``[lo, hi]`` after each update: (0, 1.2). The upper bound is
+        above 1 so that noise around a healthy motor is not clipped into a bias; the
+        estimator reports ``min(l, 1)``.
+    """
+
+    measurement_std: float | tuple[float, ...] = (0.002, 0.002, 0.002, 0.01, 0.01, 0.01,
+                                                  0.002, 0.002, 0.002, 0.005, 0.005, 0.005)
+    health_rate: float = 0.3
+    acceleration_std: tuple[float, float] = (0.05, 0.2)
+    kinematic_std: float = 1e-4
+    lag_std: float = 1e-3
+    initial_health_std: float = 0.05
+    health_bounds: tuple[float, float] = (0.0, 1.2)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "measurement_std",
+                           _std_vector("measurement_std", self.measurement_std, 12))
+        object.__setattr__(self, "acceleration_std",
+                           _std_vector("acceleration_std", self.acceleration_std, 2))
+        for name in ("health_rate", "kinematic_std", "lag_std", "initial_health_std"):
+            object.__setattr__(self, name, positive(name, getattr(self, name)))
+        lo, hi = (float(v) for v in self.health_bounds)
+        if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 <= lo < 1.0 < hi):
+            raise ValueError(f"health_bounds must satisfy 0 <= lo < 1 < hi, got {(lo, hi)}")
+        object.__setattr__(self, "health_bounds", (lo, hi))
+
+    def process_density(self, n_motors: int) -> np.ndarray:
+        """(16 + m,) process-noise densities: position, velocity, angles, rates, u*, l."""
+        a_lin, a_rot = self.acceleration_std
+        k = self.kinematic_std
+        return np.concatenate([np.full(3, k), np.full(3, a_lin), np.full(3, k),
+                               np.full(3, a_rot), np.full(n_motors, self.lag_std),
+                               np.full(n_motors, self.health_rate)])
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able description."""
+        return {key: list(value) if isinstance(value, tuple) else value
+                for key, value in asdict(self).items()}
+
+
+def kalman_step_function(vehicle: Vehicle, settings: KalmanSettings | None = None
+                         ) -> ca.Function:
+    """The filter's predict-update cycle as one CasADi function.
+
+    ``ekf(X, P, u, y, dt) -> (X_next, P_next, innovation)`` with ``X`` the augmented state
+    (16 + m), ``P`` its covariance (dense, column-major), ``u`` the command applied over the
+    period, ``y`` the 12 measured rigid-body states at its end and ``dt`` the period. The
+    prediction uses ``vehicle.step(1)`` at the nominal mass and inertia and its CasADi
+    Jacobian; the update processes the measurements one by one.
+    """
+    settings = settings if settings is not None else KalmanSettings()
+    m = vehicle.n_motors
+    nx = vehicle.n_states
+    n = nx + m
+    xa, u, y = ca.SX.sym("X", n), ca.SX.sym("u", m), ca.SX.sym("y", 12)
+    p_flat, dt = ca.SX.sym("P", n * n), ca.SX.sym("dt")
+    P = ca.reshape(p_flat, n, n)
+    x, l_c = xa[:nx], xa[nx:]
+    theta0 = ca.DM(vehicle.nominal_uncertain)
+    x_next = vehicle.step(1)(x, u, l_c, ca.DM.zeros(6), theta0, dt)
+    pred = ca.vertcat(x_next, l_c)
+    F = ca.jacobian(pred, xa)
+    q = ca.DM(settings.process_density(m) ** 2)
+    P = ca.mtimes([F, P, F.T]) + ca.diag(q * dt)
+    X = pred
+    r = np.asarray(settings.measurement_std) ** 2
+    innovation = []
+    for i in range(12):
+        # Sequential scalar update: independent measurement noise makes it the batch update.
+        s = P[i, i] + float(r[i])
+        gain = P[:, i] / s
+        residual = y[i] - X[i]
+        innovation.append(residual)
+        X = X + gain * residual
+        P = P - ca.mtimes(gain, P[i, :])
+    P = 0.5 * (P + P.T)
+    lo, hi = settings.health_bounds
+    X = ca.vertcat(X[:nx], ca.fmin(ca.fmax(X[nx:], lo), hi))
+    return ca.Function(f"{vehicle.name}_health_ekf", [xa, p_flat, u, y, dt],
+                       [X, ca.reshape(P, n * n, 1), ca.vertcat(*innovation)],
+                       ["X", "P", "u", "y", "dt"], ["X_next", "P_next", "innovation"])
+
+
+class KalmanEstimator:
+    """The augmented-state Kalman filter as a :class:`models.flight_control.Estimator`.
+
+    Parameters
+    ----------
+    vehicle
+        The plant model the filter predicts with (nominal mass and inertia; the plant flown
+        may differ, which is the model uncertainty the thesis worries about).
+    settings
+        Noise model and bounds (:class:`KalmanSettings`).
+    compiled
+        Run the cycle as compiled C (default) or in CasADi's virtual machine.
+
+    Notes
+    -----
+    ``reset`` starts from the first measurement, the lagged commands at the vehicle's healthy
+    hover trim and ``l = 1``. ``step(t, y, r, u_prev)`` predicts over ``t - t_prev`` with the
+    command of the previous period and updates with ``y``; at ``t0`` only the update runs. A
+    non-finite measurement, command or result leaves the filter where it was (the estimate is
+    held and the ``kf_valid`` diagnostic is 0): inside the loop a bad value never becomes a
+    NaN estimate. Diagnostics: ``kf_health`` (the unclipped estimate), ``kf_std`` (the std of
+    each ``l_j``), ``kf_valid``.
+    """
+
+    def __init__(self, vehicle: Vehicle, settings: KalmanSettings | None = None, *,
+                 compiled: bool = True) -> None:
+        self.vehicle = vehicle
+        self.settings = settings if settings is not None else KalmanSettings()
+        fn = kalman_step_function(vehicle, self.settings)
+        self._fn = compile_function(fn) if compiled else VirtualMachineFunction(fn)
+        self._m = vehicle.n_motors
+        self._nx = vehicle.n_states
+        self._n = self._nx + self._m
+        self._trim_lag = hover_trim(vehicle).state[12:]
+        self._flat = np.empty(fn.nnz_in())
+        self._x = np.zeros(self._n)
+        self._p = np.zeros((self._n, self._n))
+        self._t: float | None = None
+        self._p0 = self._initial_covariance()
+
+    def _initial_covariance(self) -> np.ndarray:
+        s = self.settings
+        std = np.concatenate([np.asarray(s.measurement_std), np.full(self._m, 1e-3),
+                              np.full(self._m, s.initial_health_std)])
+        return np.diag(std ** 2)
+
+    def reset(self, t0: float, measurement: np.ndarray, reference: np.ndarray,
+              n_motors: int) -> None:
+        """Start from the first measurement, the hover trim's lagged commands and ``l = 1``."""
+        if int(n_motors) != self._m:
+            raise ValueError(f"the filter models {self._m} motors, the vehicle flown has "
+                             f"{n_motors}")
+        y0 = np.asarray(measurement, dtype=float).reshape(-1)[:12]
+        self._x = np.concatenate([np.where(np.isfinite(y0), y0, 0.0), self._trim_lag,
+                                  np.ones(self._m)])
+        self._p = self._p0.copy()
+        self._t = None
+
+    @property
+    def health(self) -> np.ndarray:
+        """The current estimate of ``l`` (unclipped above 1)."""
+        return self._x[self._nx:].copy()
+
+    def step(self, t: float, measurement: np.ndarray, reference: np.ndarray,
+             u_prev: np.ndarray) -> tuple[np.ndarray, Mapping[str, Any]]:
+        """One period: predict with ``u_prev`` over ``t - t_prev``, update with ``measurement``."""
+        n, m = self._n, self._m
+        y = np.asarray(measurement, dtype=float).reshape(-1)[:12]
+        u = np.asarray(u_prev, dtype=float).reshape(-1)
+        dt = 0.0 if self._t is None else float(t) - self._t
+        valid = (y.shape == (12,) and u.shape == (m,) and np.isfinite(y.dot(np.ones(12)))
+                 and np.isfinite(u.dot(np.ones(m))) and np.isfinite(dt) and dt >= 0.0)
+        if valid:
+            flat = self._flat
+            flat[:n] = self._x
+            flat[n:n + n * n] = self._p.reshape(-1, order="F")
+            flat[n + n * n:n + n * n + m] = u
+            flat[n + n * n + m:n + n * n + m + 12] = y
+            flat[-1] = dt
+            out = self._fn.call_flat(flat)
+            x_new, p_new = out[:n], out[n:n + n * n]
+            if np.isfinite(x_new.dot(np.ones(n))) and np.isfinite(p_new.dot(np.ones(n * n))):
+                self._x = x_new.copy()
+                self._p = p_new.reshape(n, n, order="F").copy()
+                self._t = float(t)
+            else:
+                valid = False
+        l_raw = self._x[self._nx:]
+        std = np.sqrt(np.clip(np.diag(self._p)[self._nx:], 0.0, None))
+        diagnostics = {"kf_health": l_raw.copy(), "kf_std": std, "kf_valid": float(valid)}
+        return np.minimum(l_raw, 1.0), diagnostics
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-able description for run metadata."""
+        return {"type": "kalman", "vehicle": self.vehicle.name,
+                "settings": self.settings.to_dict()}

@@ -1,0 +1,610 @@
+"""Chapter 5 studies: fault estimation by the bank of RNNs and by a model-based Kalman filter,
+and the active FTC that uses the estimates, on the Qball-X4 (8 N motors, 15 rad/s).
+
+- ``ch5-estimation`` (Section 5.4.4, Table 5.2): the adaptive SMC of Chapter 5 (``ASMC5``,
+  without fault information) flies each fault scenario once; both estimators watch the same
+  flight (replayed period by period, :func:`studies.fdd_data.replay_estimator`): the RNN
+  bank (the shipped model, ``controllers/data/fdd_default``, sampled every 20 ms) and the
+  augmented-state Kalman filter (:mod:`controllers.kalman_estimator`, beyond the thesis).
+  Estimation error after settling, settling time, detection delay and false alarms on the
+  healthy motors (:func:`studies.metrics.estimation_metrics`); a fourth scenario, beyond
+  Table 5.2, flies the abrupt fault with the mass and inertia 10 % above the nominal values
+  the controller and the Kalman filter are designed with (Section 5.1's argument against
+  model-based estimation).
+- ``ch5-active-ftc`` (Section 5.5.2 in simulation): the same faults, the conventional SMC
+  (5-10) and the adaptive SMC (5-11) without fault estimation against the active FTC (5-20)
+  fed by the RNN bank, by the Kalman filter, and by the true health (perfect information, the
+  upper bound); tracking RMSE after the fault and the largest motor command.
+
+Table 5.2 prints the time period of scenario 3 garbled ("5, 20" and "3-20"); the text says the
+two faults occur "at the same time": both are flown over 5 to 20 s. The incipient evolution
+rate of (5-26) is not given: ``alpha`` = :data:`INCIPIENT_RATE`. The reference is not given
+for the simulations either: the pitch steps of (3-41) shifted by 2 s (steps at 7, 12, 17,
+22 s), so that neither fault onset nor recovery coincides with a step. Every choice is in
+``docs/theory.md`` ("Chapter 5: controller, Kalman baseline, data and studies").
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Literal
+
+import numpy as np
+from tqdm import tqdm
+
+import controllers
+from controllers.base import CasadiController
+from controllers.ch5_smc import Ch5Controller, SampledEstimator
+from controllers.kalman_estimator import KalmanEstimator, KalmanSettings
+from controllers.registry import make_law
+from models.disturbances import ParametricUncertainty
+from models.fault_information import NoInformation, PerfectInformation
+from models.flight_control import ESTIMATE_SIGNAL, FlightControlSystem
+from models.loss import LossCriteria
+from models.references import Reference, pitch_prefilter_steps
+from models.results import SimulationResult, atomic_write_text, package_versions
+from models.sensors import MeasurementNoise
+from models.simulator import SimulationConfig, simulate
+
+from .claims import (
+    PITCH_RMSE_AFTER_FAULT,
+    Above,
+    Below,
+    Claim,
+    Completed,
+    Lower,
+    MetricsTable,
+    Quantity,
+    Row,
+)
+from .fdd_data import NOISE_STD, PLANT, replay_estimator
+from .figures import plot_health_estimates, plot_motor_commands, plot_tracking
+from .metrics import (
+    UNITS,
+    EstimationCriteria,
+    estimation_metrics,
+    loss_columns,
+    rmse,
+    run_metrics,
+)
+from .output import write_table
+from .scenario import Scenario
+from .study import Study
+
+__all__ = [
+    "ACTIVE_DESIGNS",
+    "CH5_ACTIVE_FTC",
+    "CH5_ESTIMATION",
+    "CH5_STUDIES",
+    "CRITERIA",
+    "DEFAULT_MODEL",
+    "ESTIMATORS",
+    "FAULT_END",
+    "FAULT_START",
+    "INCIPIENT_RATE",
+    "RNN_SMOOTHING",
+    "RNN_WARMUP",
+    "SCENARIOS",
+    "Ch5Design",
+    "ch5_reference",
+    "estimation_row_values",
+    "fly",
+    "kalman_estimator",
+    "load_rnn",
+    "make_estimator",
+    "rnn_estimator",
+    "scenario_noise",
+]
+
+#: Table 5.2: the faults act from 5 s to 20 s (recovered at 20 s).
+FAULT_START, FAULT_END = 5.0, 20.0
+#: ``alpha`` of (5-26) for the incipient faults, 1/s (not given): 95 % of the loss after 10 s.
+INCIPIENT_RATE = 0.3
+#: The shipped model of the RNN bank (``rotorftc fdd train`` with the seed in its model.json).
+DEFAULT_MODEL = Path(controllers.__file__).resolve().parent / "data" / "fdd_default"
+#: Estimator samples after a reset whose estimates are not believed (0.1 s at 20 ms): the
+#: bank starts from a zero context (``controllers.ch5_smc.SampledEstimator``).
+RNN_WARMUP = 5
+#: Time constant of the filter on the bank's estimate before the active FTC is told it, s
+#: (``controllers.ch5_smc.SampledEstimator``). Without it the bank and the reconfiguration
+#: form a fast loop (the bank reads ``u_j``, which (5-20) divides by the estimate) that
+#: oscillates between motors 1 and 2 (``docs/theory.md``).
+RNN_SMOOTHING = 0.3
+#: How the estimates are judged (:class:`studies.metrics.EstimationCriteria`).
+CRITERIA = EstimationCriteria()
+#: The estimators by name.
+ESTIMATORS: Mapping[str, str] = MappingProxyType({
+    "rnn": "RNN bank of Section 5.3.2 (the shipped model, sampled every 20 ms)",
+    "kalman": "augmented-state Kalman filter on the CasADi model (beyond the thesis)",
+})
+EstimatorKind = Literal["rnn", "kalman"]
+
+
+def ch5_reference() -> Reference:
+    """Pitch steps of (3-41), +5, 0, -5, 0 degrees at 7, 12, 17, 22 s (the thesis' sequence
+    shifted by 2 s, so that the 5 s onsets and 20 s recoveries of Table 5.2 fall between
+    steps); height, roll and yaw held at 0."""
+    return Reference(theta=pitch_prefilter_steps(offset=2.0))
+
+
+_ABRUPT25 = f"loe:motor=1,loss=0.25,start={FAULT_START:g},end={FAULT_END:g}"
+_INCIPIENT25 = (f"loe:motor=1,loss=0.25,start={FAULT_START:g},end={FAULT_END:g},"
+                f"profile=incipient,rate={INCIPIENT_RATE:g}")
+_MULTIPLE = (f"loe:motor=1,loss=0.3,start={FAULT_START:g},end={FAULT_END:g}",
+             f"loe:motor=2,loss=0.4,start={FAULT_START:g},end={FAULT_END:g},"
+             f"profile=incipient,rate={INCIPIENT_RATE:g}")
+
+#: Beyond Table 5.2: the true mass and inertia 10 % above the nominal ones (Section 4.6's
+#: level), which the controller, the Kalman filter's model and the RNN's training data assume.
+UNCERTAINTY = ParametricUncertainty(mass_scale=1.1, inertia_scale=(1.1, 1.1, 1.1))
+
+_BASE = Scenario(
+    "base", PLANT, ch5_reference, information=NoInformation(), duration=30.0,
+    quick_duration=10.0, fault_time=FAULT_START, recovery_band=math.radians(0.5),
+    channels=("theta", "phi"), motors=(1, 2), loss=LossCriteria(ground=-1.0))
+
+#: The scenarios of both studies: Table 5.2 and the model-uncertainty variant.
+SCENARIOS: Mapping[str, Scenario] = MappingProxyType({s.name: s for s in (
+    _BASE.variant("abrupt25", faults=(_ABRUPT25,),
+                  description="scenario 1: abrupt 25 % loss on actuator #1, 5-20 s"),
+    _BASE.variant("incipient25", faults=(_INCIPIENT25,),
+                  description=f"scenario 2: incipient 25 % loss on actuator #1 (alpha "
+                              f"{INCIPIENT_RATE:g} 1/s), 5-20 s"),
+    _BASE.variant("multiple", faults=_MULTIPLE,
+                  description="scenario 3: abrupt 30 % on #1 and incipient 40 % on #2, 5-20 s"),
+    _BASE.variant("abrupt25-uncertain", faults=(_ABRUPT25,), uncertainty=UNCERTAINTY,
+                  description="scenario 1 with mass and inertia +10 % (beyond the thesis)"),
+)})
+_TABLE_5_2 = ("abrupt25", "incipient25", "multiple")
+#: Noise seed of each scenario's flights (different from the training data's).
+_NOISE_SEEDS: Mapping[str, int] = MappingProxyType(
+    {name: 5001 + i for i, name in enumerate(SCENARIOS)})
+
+
+# --------------------------------------------------------------------------------------------
+# estimators
+# --------------------------------------------------------------------------------------------
+
+
+def load_rnn(model_dir: str | Path | None = None) -> tuple[Any, dict[str, Any]]:
+    """The RNN bank of ``model_dir`` (the shipped model if None) and its ``model.json``.
+
+    Raises
+    ------
+    ValueError
+        ``model <dir>: ...`` for a missing, truncated or other-architecture model, or one
+        without the sample period of its training data.
+    """
+    from controllers.fdd_model import load_model
+
+    where = Path(model_dir) if model_dir is not None else DEFAULT_MODEL
+    bank, meta = load_model(where)
+    meta = {**meta, "model_dir": str(where)}
+    period = meta.get("data", {}).get("sample_period")
+    if not (isinstance(period, int | float) and math.isfinite(period) and period > 0):
+        raise ValueError(f"model {where}: model.json gives no sample period of its training "
+                         "data (data.sample_period)")
+    return bank, meta
+
+
+def rnn_estimator(bank: Any, meta: Mapping[str, Any], control_rate: float,
+                  vehicle: Any = None) -> SampledEstimator:
+    """The bank as an estimator, sampled at its training data's period (held in between),
+    with :data:`RNN_WARMUP` warm-up samples and the :data:`RNN_SMOOTHING` filter."""
+    from controllers.rnn_estimator import RNNEstimator
+
+    period = float(meta["data"]["sample_period"])
+    every = round(period * control_rate)
+    if every < 1 or abs(every - period * control_rate) > 1e-6:
+        raise ValueError(f"the model's sample period {period:g} s is not a multiple of the "
+                         f"control period {1.0 / control_rate:g} s")
+    return SampledEstimator(RNNEstimator(bank, vehicle=vehicle), every, warmup=RNN_WARMUP,
+                            smoothing=RNN_SMOOTHING)
+
+
+def kalman_estimator(vehicle: Any) -> KalmanEstimator:
+    """The Kalman filter on ``vehicle``'s nominal model, told the sensor noise level."""
+    return KalmanEstimator(vehicle, KalmanSettings(measurement_std=NOISE_STD))
+
+
+def make_estimator(kind: EstimatorKind, vehicle: Any, control_rate: float,
+                   rnn: tuple[Any, Mapping[str, Any]] | None = None) -> Any:
+    """The estimator called ``kind`` (``"rnn"``: needs the loaded ``(bank, meta)``)."""
+    if kind == "kalman":
+        return kalman_estimator(vehicle)
+    if kind == "rnn":
+        if rnn is None:
+            raise ValueError("the RNN estimator needs a model")
+        return rnn_estimator(*rnn, control_rate, vehicle)
+    raise ValueError(f"unknown estimator {kind!r}; known: {', '.join(ESTIMATORS)}")
+
+
+# --------------------------------------------------------------------------------------------
+# designs and flights
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Ch5Design:
+    """A Chapter 5 design: a law and where its health information comes from.
+
+    Parameters
+    ----------
+    name
+        The name in tables, figures and claims.
+    law
+        ``"CSMC5"`` (conventional, (5-10)) or ``"ASMC5"`` (adaptive, (5-11)).
+    source
+        ``None``: not told anything (no fault estimation); ``"rnn"``, ``"kalman"``: told the
+        estimate of that estimator (the active FTC (5-20)); ``"perfect"``: told the true
+        health (the upper bound).
+    """
+
+    name: str
+    law: str
+    source: Literal["rnn", "kalman", "perfect"] | None = None
+
+    @property
+    def active(self) -> bool:
+        """Whether the law is told the health (the active FTC)."""
+        return self.source is not None
+
+
+#: The designs of ``ch5-active-ftc``, in table order.
+ACTIVE_DESIGNS: tuple[Ch5Design, ...] = (
+    Ch5Design("SMC", "CSMC5"),
+    Ch5Design("ASMC", "ASMC5"),
+    Ch5Design("AFTC-RNN", "ASMC5", "rnn"),
+    Ch5Design("AFTC-KF", "ASMC5", "kalman"),
+    Ch5Design("AFTC-perfect", "ASMC5", "perfect"),
+)
+#: The flight the estimators watch in ``ch5-estimation``.
+_WATCHED = Ch5Design("ASMC", "ASMC5")
+
+
+def scenario_noise(scenario: Scenario) -> MeasurementNoise:
+    """The sensor noise of a Chapter 5 flight of ``scenario`` (:data:`studies.fdd_data.NOISE_STD`,
+    a seed of its own per scenario)."""
+    return MeasurementNoise(std=NOISE_STD, seed=_NOISE_SEEDS.get(scenario.name, 5000))
+
+
+def fly(scenario: Scenario, design: Ch5Design, *, quick: bool = False,
+        control_rate: float = 1000.0, rnn: tuple[Any, Mapping[str, Any]] | None = None,
+        duration: float | None = None) -> SimulationResult:
+    """Fly ``design`` on ``scenario`` with the Chapter 5 sensor noise (stepwise: a law that is
+    told the health, or a system with an estimator, cannot be fused).
+
+    Parameters
+    ----------
+    scenario, design
+        What to fly, with what.
+    quick
+        The scenario's shortened duration.
+    control_rate
+        Controller rate, Hz.
+    rnn
+        The loaded ``(bank, meta)`` for a design fed by the RNN bank.
+    duration
+        Overrides the scenario's duration, s.
+    """
+    vehicle = scenario.vehicle.build()
+    dt = 1.0 / control_rate
+    law = make_law(design.law, vehicle)
+    controller = Ch5Controller(law, dt) if design.active else CasadiController(law, dt)
+    estimator = None
+    if design.source in ("rnn", "kalman"):
+        estimator = make_estimator(design.source, vehicle, control_rate, rnn)
+    information = PerfectInformation() if design.source == "perfect" else NoInformation()
+    length = duration if duration is not None else scenario.duration_for(quick)
+    return simulate(
+        vehicle, FlightControlSystem(controller, estimator=estimator),
+        SimulationConfig(duration=length, control_rate=control_rate),
+        reference=scenario.build_reference(), faults=scenario.fault_schedule(vehicle.n_motors),
+        information=information, loss=scenario.loss, noise=scenario_noise(scenario),
+        parameters=scenario.parameter_schedule(vehicle),
+        metadata={"scenario": scenario.name, "design": design.name, "quick": quick,
+                  "information": design.source or "none",
+                  "noise_seed": scenario_noise(scenario).seed})
+
+
+# --------------------------------------------------------------------------------------------
+# table columns
+# --------------------------------------------------------------------------------------------
+
+_RMSE_FAULTY = Quantity("est_rmse_faulty", "estimation RMSE after settling (faulty motors)",
+                        fmt=".4f")
+_SETTLING = Quantity("est_settling_s", "settling time within 0.1 (faulty motors)", unit="s",
+                     fmt=".3f")
+_DELAY = Quantity("est_delay_s", "detection delay (faulty motors)", unit="s", fmt=".3f")
+_FALSE_ALARMS = Quantity("false_alarms", "motors with a false alarm", fmt=".0f")
+_MIN_HEALTHY = Quantity("est_min_healthy", "lowest estimate of a healthy motor", fmt=".3f")
+_RMSE_ALL = Quantity("est_rmse_all", "estimation RMSE after settling (all motors)", fmt=".4f")
+
+#: Units of the estimation columns (``metrics.md``).
+_ESTIMATION_UNITS = {"est_rmse_faulty": "1", "est_rmse_all": "1", "est_settling_s": "s",
+                     "est_delay_s": "s", "false_alarms": "", "est_min_healthy": "1",
+                     "est_rmse_healthy": "1", "faulty_motors": ""}
+
+
+def estimation_row_values(t: np.ndarray, truth: np.ndarray, estimate: np.ndarray,
+                          criteria: EstimationCriteria = CRITERIA
+                          ) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """The summary columns of one estimate and its per-motor metrics.
+
+    Faulty motors are those whose true health drops below 1 in the run. The summary takes the
+    worst over them (largest RMSE, settling time, delay), the largest RMSE of the healthy
+    motors, the lowest estimate of any motor while healthy, the number of motors with a false
+    alarm, and the RMSE over all motors. A quantity with nothing to measure is NaN.
+    """
+    per_motor = estimation_metrics(t, truth, estimate, criteria)
+    faulty = [str(j + 1) for j in range(truth.shape[1]) if np.any(truth[:, j] < 1.0 - 1e-9)]
+    healthy = [k for k in per_motor if k not in faulty]
+
+    def worst(keys: Sequence[str], metric: str) -> float:
+        values = [per_motor[k][metric] for k in keys]
+        if not values:
+            return math.nan
+        return math.nan if any(math.isnan(v) for v in values) else max(values)
+
+    mins = [per_motor[k]["min_when_healthy"] for k in per_motor
+            if not math.isnan(per_motor[k]["min_when_healthy"])]
+    rmses = [per_motor[k]["rmse_after_settle"] for k in per_motor]
+    values = {
+        "faulty_motors": " ".join(faulty) or "none",
+        "est_rmse_faulty": worst(faulty, "rmse_after_settle"),
+        "est_settling_s": worst(faulty, "settling_time_s"),
+        "est_delay_s": worst(faulty, "detection_delay_s"),
+        "est_rmse_healthy": worst(healthy, "rmse_after_settle"),
+        "est_min_healthy": min(mins) if mins else math.nan,
+        "false_alarms": sum(bool(per_motor[k]["false_alarm"]) for k in per_motor),
+        "est_rmse_all": float(np.sqrt(np.mean(np.square(rmses)))),
+    }
+    return values, per_motor
+
+
+def _per_motor_rows(scenario: str, design: str, per_motor: Mapping[str, Mapping[str, Any]]
+                    ) -> list[dict[str, Any]]:
+    return [{"scenario": scenario, "design": design, "motor": int(k), **metrics}
+            for k, metrics in per_motor.items()]
+
+
+def _write_claims(out: Path, table: MetricsTable, claims: Sequence[Claim], rows: list[dict],
+                  study: Study, quick: bool, extra_meta: Mapping[str, Any],
+                  per_motor: list[dict[str, Any]], units: Mapping[str, str]) -> list[Path]:
+    verdicts = [(claim.text, claim.evaluate(table)) for claim in claims]
+    lines = ["", "## Thesis claims", ""] + [
+        f"- {'HOLDS' if v.holds else 'DOES NOT HOLD'}: {text} — {v.located()}"
+        for text, v in verdicts]
+    prefix = ("> Quick run (`--quick`): every flight shortened for checks; these are not the "
+              "study's results.\n\n" if quick else "")
+    written = write_table(rows, out, "metrics", markdown_suffix="\n".join(lines),
+                          markdown_prefix=prefix, units={**UNITS, **units})
+    written += write_table(per_motor, out, "estimation_per_motor")
+    meta = {"study": study.name, "description": study.description, "quick": quick,
+            "control_rate": study.control_rate,
+            "scenarios": [s.name for s in study.scenarios],
+            "claims": [{"text": t, "holds": v.holds, "detail": v.located()}
+                       for t, v in verdicts],
+            "setup": [s.describe() for s in study.scenarios],
+            "criteria": CRITERIA.to_dict(), "noise_std": list(NOISE_STD),
+            **extra_meta, "versions": package_versions()}
+    written.append(atomic_write_text(out / "run.json", json.dumps(meta, indent=2) + "\n"))
+    return written
+
+
+def _model_info(rnn: tuple[Any, Mapping[str, Any]]) -> dict[str, Any]:
+    meta = rnn[1]
+    return {"rnn_model": {"dir": meta.get("model_dir"),
+                          "weights_sha256": meta.get("weights_sha256"),
+                          "data_seed": meta.get("data", {}).get("seed"),
+                          "sample_period": meta.get("data", {}).get("sample_period"),
+                          "training_rmse": meta.get("training_error", {}).get("rmse")}}
+
+
+# --------------------------------------------------------------------------------------------
+# ch5-estimation
+# --------------------------------------------------------------------------------------------
+
+_ESTIMATOR_NAMES: Mapping[str, str] = MappingProxyType({"rnn": "RNN", "kalman": "KF"})
+
+
+def _estimation_claims() -> tuple[Claim, ...]:
+    claims = []
+    for scenario in _TABLE_5_2:
+        what = {"abrupt25": "scenario 1 (abrupt 25 % on #1)",
+                "incipient25": "scenario 2 (incipient 25 % on #1)",
+                "multiple": "scenario 3 (abrupt 30 % on #1, incipient 40 % on #2)"}[scenario]
+        for name in _ESTIMATOR_NAMES.values():
+            who = "the RNN bank" if name == "RNN" else "the Kalman filter (beyond the thesis)"
+            claims.append(Claim(
+                f"{what}: {who} estimates the fault severity precisely (within "
+                f"{CRITERIA.band:g} of the truth within {CRITERIA.settle:g} s, RMSE after "
+                f"settling below 0.05) and recovers at 20 s without false alarms; healthy "
+                f"motors stay above {CRITERIA.alarm:g}",
+                Below(_SETTLING, CRITERIA.settle, scenario, name),
+                Below(_RMSE_FAULTY, 0.05, scenario, name),
+                Below(_FALSE_ALARMS, 0.5, scenario, name),
+                Above(_MIN_HEALTHY, CRITERIA.alarm, scenario, name)))
+    claims.append(Claim(
+        "model uncertainty (mass and inertia +10 %, beyond Table 5.2): the RNN bank estimates "
+        "better than the model-based filter (Section 5.1: model-based estimation may fail "
+        "with model uncertainty, the RNNs are free from it)",
+        Lower(_RMSE_ALL, "RNN", "KF", scenario="abrupt25-uncertain")))
+    claims.append(Claim(
+        "model uncertainty (mass and inertia +10 %): the RNN bank keeps its precision "
+        f"(settles within {CRITERIA.settle:g} s, no false alarm, healthy motors above "
+        f"{CRITERIA.alarm:g})",
+        Below(_SETTLING, CRITERIA.settle, "abrupt25-uncertain", "RNN"),
+        Below(_FALSE_ALARMS, 0.5, "abrupt25-uncertain", "RNN"),
+        Above(_MIN_HEALTHY, CRITERIA.alarm, "abrupt25-uncertain", "RNN")))
+    return tuple(claims)
+
+
+ESTIMATION_CLAIMS = _estimation_claims()
+
+
+def run_estimation(study: Study, out_dir: Path, quick: bool = False, *,
+                   model_dir: str | Path | None = None) -> list[Path]:
+    """``ch5-estimation``: one ASMC5 flight per scenario, both estimators replayed on it."""
+    out = Path(out_dir) / study.name
+    rnn = load_rnn(model_dir)
+    rows: list[Row] = []
+    per_motor: list[dict[str, Any]] = []
+    written: list[Path] = []
+    for scenario in tqdm(study.scenarios, desc=study.name, unit="scenario"):
+        result = fly(scenario, _WATCHED, quick=quick, control_rate=study.control_rate)
+        written += list(result.save(out / scenario.name / "flight"))
+        vehicle = scenario.vehicle.build()
+        estimates: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        for kind, name in _ESTIMATOR_NAMES.items():
+            estimator = make_estimator(kind, vehicle, study.control_rate, rnn)
+            estimate, _ = replay_estimator(estimator, result, scenario_noise(scenario))
+            estimates[name] = (result.t, estimate)
+            values, motors = estimation_row_values(result.t, result.health, estimate)
+            values.update({"rmse_theta_after_fault": rmse(result, "theta", scenario.fault_time),
+                           **loss_columns(result)})
+            rows.append(Row(scenario.name, name, name, "none", values))
+            per_motor += _per_motor_rows(scenario.name, name, motors)
+        title = f"{scenario.name}: {scenario.description} (ASMC flight, estimators watching)"
+        written.append(plot_health_estimates(
+            result.t, result.health, estimates, out / scenario.name / "health_estimates.png",
+            title=title, fault_time=scenario.fault_time, alarm=CRITERIA.alarm))
+        written.append(plot_tracking({"ASMC": result}, scenario.channels,
+                                     out / scenario.name / "tracking.png", title=title,
+                                     fault_time=scenario.fault_time))
+    table = MetricsTable(tuple(rows))
+    claims = tuple(c for c in ESTIMATION_CLAIMS
+                   if all(s in {sc.name for sc in study.scenarios} for s in c.names()[0]))
+    written += _write_claims(out, table, claims, [r.as_dict() for r in rows], study, quick,
+                             {"estimators": dict(ESTIMATORS), **_model_info(rnn)}, per_motor,
+                             _ESTIMATION_UNITS)
+    return written
+
+
+# --------------------------------------------------------------------------------------------
+# ch5-active-ftc
+# --------------------------------------------------------------------------------------------
+
+_MAX_U = Quantity("max_u", "largest motor command", fmt=".3f")
+
+
+def _active_claims() -> tuple[Claim, ...]:
+    claims = []
+    for scenario in _TABLE_5_2:
+        claims += [
+            Claim(f"{scenario}: every design flies the whole scenario", Completed(scenario)),
+            Claim(f"{scenario}: the adaptive SMC tracks pitch better after the fault than the "
+                  "conventional SMC (Section 5.5.2)",
+                  Lower(PITCH_RMSE_AFTER_FAULT, "ASMC", "SMC", scenario=scenario)),
+            Claim(f"{scenario}: the active FTC with the RNN bank tracks pitch better after the "
+                  "fault than the conventional and the adaptive SMC (Section 5.5.2, Figs. 5.10, "
+                  "5.12)",
+                  Lower(PITCH_RMSE_AFTER_FAULT, "AFTC-RNN", ("SMC", "ASMC"), scenario=scenario)),
+            Claim(f"{scenario}: the active FTC with the Kalman filter tracks pitch better after "
+                  "the fault than the conventional and the adaptive SMC (beyond the thesis)",
+                  Lower(PITCH_RMSE_AFTER_FAULT, "AFTC-KF", ("SMC", "ASMC"), scenario=scenario)),
+        ]
+    return tuple(claims)
+
+
+ACTIVE_CLAIMS = _active_claims()
+
+
+def run_active(study: Study, out_dir: Path, quick: bool = False, *,
+               model_dir: str | Path | None = None) -> list[Path]:
+    """``ch5-active-ftc``: every design of :data:`ACTIVE_DESIGNS` on every scenario."""
+    out = Path(out_dir) / study.name
+    rnn = load_rnn(model_dir)
+    rows: list[Row] = []
+    per_motor: list[dict[str, Any]] = []
+    written: list[Path] = []
+    jobs = [(s, d) for s in study.scenarios for d in ACTIVE_DESIGNS]
+    results: dict[str, dict[str, SimulationResult]] = {s.name: {} for s in study.scenarios}
+    for scenario, design in tqdm(jobs, desc=study.name, unit="run"):
+        result = fly(scenario, design, quick=quick, control_rate=study.control_rate, rnn=rnn)
+        results[scenario.name][design.name] = result
+        written += list(result.save(out / scenario.name / design.name))
+        values: dict[str, Any] = dict(run_metrics(
+            result, fault_time=scenario.fault_time, recovery_channel=scenario.recovery_channel,
+            recovery_band=scenario.recovery_band))
+        values["rmse_theta_after_fault"] = rmse(result, "theta", scenario.fault_time)
+        values["rmse_phi_after_fault"] = rmse(result, "phi", scenario.fault_time)
+        told = result.signals.get(ESTIMATE_SIGNAL)
+        if told is None:
+            told = result.reported_health
+        summary, motors = estimation_row_values(result.t, result.health, told)
+        values.update({key: summary[key] for key in ("est_rmse_faulty", "est_settling_s",
+                                                      "false_alarms", "est_min_healthy")})
+        values.update(loss_columns(result))
+        rows.append(Row(scenario.name, design.name, design.name, "none", values))
+        per_motor += _per_motor_rows(scenario.name, design.name, motors)
+    for scenario in study.scenarios:
+        runs = results[scenario.name]
+        title = f"{scenario.name}: {scenario.description}"
+        folder = out / scenario.name
+        written.append(plot_tracking(runs, scenario.channels, folder / "tracking.png",
+                                     title=title, fault_time=scenario.fault_time))
+        written.append(plot_motor_commands(runs, folder / "motors_1_2.png", title=title,
+                                           motors=scenario.motors,
+                                           fault_time=scenario.fault_time))
+        told = {name: (r.t, r.signals[ESTIMATE_SIGNAL] if ESTIMATE_SIGNAL in r.signals
+                       else r.reported_health)
+                for name, r in runs.items() if name.startswith("AFTC")}
+        longest = max(runs.values(), key=lambda r: r.t.size)
+        written.append(plot_health_estimates(
+            longest.t, longest.health, told, folder / "health_told.png",
+            title=f"{title}: the health the active FTC was told", fault_time=scenario.fault_time,
+            alarm=CRITERIA.alarm))
+    table = MetricsTable(tuple(rows))
+    claims = tuple(c for c in ACTIVE_CLAIMS
+                   if all(s in {sc.name for sc in study.scenarios} for s in c.names()[0]))
+    written += _write_claims(out, table, claims, [r.as_dict() for r in rows], study, quick,
+                             {"designs": [d.__dict__ for d in ACTIVE_DESIGNS],
+                              **_model_info(rnn)}, per_motor, _ESTIMATION_UNITS)
+    return written
+
+
+# --------------------------------------------------------------------------------------------
+# the studies
+# --------------------------------------------------------------------------------------------
+
+CH5_ESTIMATION = Study(
+    "ch5-estimation",
+    "Qball-X4 with 8 N motors at 15 rad/s, sensor noise, Table 5.2's faults (abrupt 25 % and "
+    "incipient 25 % on actuator #1, abrupt 30 % on #1 with incipient 40 % on #2, all 5-20 s) "
+    "and the abrupt fault with mass and inertia +10 %: the shipped RNN bank and a model-based "
+    "augmented-state Kalman filter watch the same adaptive-SMC flight; estimation error, "
+    "settling time, detection delay, false alarms on healthy motors.",
+    scenarios=tuple(SCENARIOS.values()),
+    designs=("ASMC5",),
+    runner=run_estimation,
+)
+
+CH5_ACTIVE_FTC = Study(
+    "ch5-active-ftc",
+    "Qball-X4 with 8 N motors at 15 rad/s, sensor noise, Table 5.2's faults and the "
+    "model-uncertainty variant: the conventional SMC (5-10) and the adaptive SMC (5-11) "
+    "without fault estimation against the active FTC (5-20) told the RNN bank's estimate, the "
+    "Kalman filter's, or the true health; pitch RMSE after the fault, largest motor command.",
+    scenarios=tuple(SCENARIOS.values()),
+    designs=("CSMC5", "ASMC5"),
+    runner=run_active,
+)
+
+CH5_STUDIES = (CH5_ESTIMATION, CH5_ACTIVE_FTC)
+
+
+def _check_claims() -> None:
+    """Claims name scenarios of the studies: checked at import, as a Study checks its own."""
+    for claim in (*ESTIMATION_CLAIMS, *ACTIVE_CLAIMS):
+        unknown = claim.names()[0] - set(SCENARIOS)
+        if unknown:
+            raise ValueError(f"claim {claim.text!r} names unknown scenarios {sorted(unknown)}")
+
+
+_check_claims()

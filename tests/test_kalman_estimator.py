@@ -1,0 +1,114 @@
+"""The augmented-state Kalman filter: its model is the plant's CasADi step, it estimates an
+abrupt loss it was never told about within a few seconds while the healthy motors stay above
+0.9, and a bad value in the loop is held, never a NaN."""
+
+import numpy as np
+import pytest
+
+from controllers.base import CasadiController
+from controllers.ch5_smc import Ch5Controller, asmc5_law
+from controllers.kalman_estimator import KalmanEstimator, KalmanSettings, kalman_step_function
+from models.fault_information import NoInformation
+from models.faults import FaultSchedule
+from models.flight_control import FlightControlSystem
+from models.loss import LossCriteria
+from models.sensors import MeasurementNoise
+from models.simulator import SimulationConfig, simulate
+from models.trim import hover_trim
+from studies.fdd_data import NOISE_STD, PLANT
+from studies.metrics import estimation_metrics
+
+
+@pytest.fixture(scope="module")
+def vehicle():
+    return PLANT.build()
+
+
+@pytest.fixture(scope="module")
+def estimator(vehicle):
+    return KalmanEstimator(vehicle, KalmanSettings(measurement_std=NOISE_STD))
+
+
+def test_settings_are_checked_and_default_to_the_study_noise():
+    assert KalmanSettings().measurement_std == NOISE_STD
+    assert KalmanSettings().process_density(4).shape == (20,)
+    with pytest.raises(ValueError, match="measurement_std"):
+        KalmanSettings(measurement_std=(0.0,) * 12)
+    with pytest.raises(ValueError, match="health_bounds"):
+        KalmanSettings(health_bounds=(0.0, 0.9))
+    with pytest.raises(ValueError, match="health_rate"):
+        KalmanSettings(health_rate=-1.0)
+
+
+def test_the_prediction_is_the_plant_step_and_its_casadi_jacobian(vehicle):
+    fn = kalman_step_function(vehicle)
+    n = vehicle.n_states + 4
+    trim = hover_trim(vehicle)
+    x = np.concatenate([trim.state, np.array([0.8, 1.0, 1.0, 1.0])])
+    u = trim.command + 0.01
+    dt = 1e-3
+    plant = vehicle.step(1)
+    x_pred = np.asarray(plant(trim.state, u, x[16:], np.zeros(6), vehicle.nominal_uncertain,
+                              dt)).reshape(-1)
+    # With a huge measurement noise the update does (almost) nothing: X_next is the prediction.
+    huge = kalman_step_function(vehicle, KalmanSettings(measurement_std=1e6))
+    x_next, _, innovation = huge(x, 1e-6 * np.eye(n).reshape(-1), u, x_pred[:12], dt)
+    assert np.allclose(np.asarray(x_next).reshape(-1)[:16], x_pred, atol=1e-12)
+    assert np.allclose(innovation, 0.0, atol=1e-12)
+    assert fn.name() == f"{vehicle.name}_health_ekf"
+
+
+def _flight(vehicle, estimator, faults, duration, active, seed=11):
+    noise = MeasurementNoise(std=NOISE_STD, seed=seed)
+    law = asmc5_law(vehicle)
+    controller = Ch5Controller(law, 1e-3) if active else CasadiController(law, 1e-3)
+    return simulate(vehicle, FlightControlSystem(controller, estimator=estimator),
+                    SimulationConfig(duration=duration),
+                    faults=FaultSchedule.from_text(faults, 4), information=NoInformation(),
+                    noise=noise, loss=LossCriteria(ground=-1.0))
+
+
+@pytest.mark.parametrize("active", [False, True])
+def test_an_abrupt_loss_not_in_the_training_data_is_estimated_within_a_few_seconds(
+        vehicle, estimator, active):
+    # 37 % on motor 4 at 1.5 s: no training flight has it (the filter needs none anyway).
+    result = _flight(vehicle, estimator, ("loe:motor=4,loss=0.37,start=1.5",), 5.0, active)
+    metrics = estimation_metrics(result.t, result.health, result.signals["health_estimate"])
+    assert result.metadata["completed"]
+    assert metrics["4"]["settling_time_s"] < 1.0          # within 0.1 of the truth
+    assert metrics["4"]["rmse_after_settle"] < 0.03
+    for motor in "123":
+        assert metrics[motor]["min_when_healthy"] > 0.9
+        assert not metrics[motor]["false_alarm"]
+    assert result.signals["kf_valid"].min() == 1.0
+    assert np.all(result.signals["kf_std"][-1] < 0.1)  # its own (conservative) std
+
+
+def test_a_bad_measurement_holds_the_estimate(vehicle, estimator):
+    trim = hover_trim(vehicle)
+    y = trim.state[:12]
+    estimator.reset(0.0, y, np.zeros((6, 3)), 4)
+    estimator.step(0.0, y, np.zeros((6, 3)), trim.command)
+    before = estimator.health
+    bad = y.copy()
+    bad[3] = np.inf
+    l_hat, diag = estimator.step(1e-3, bad, np.zeros((6, 3)), trim.command)
+    assert np.allclose(estimator.health, before) and np.all(np.isfinite(l_hat))
+    assert diag["kf_valid"] == 0.0
+    l_hat, diag = estimator.step(2e-3, y, np.zeros((6, 3)), np.full(4, np.nan))
+    assert diag["kf_valid"] == 0.0 and np.all(np.isfinite(l_hat))
+    with pytest.raises(ValueError, match="motors"):
+        estimator.reset(0.0, y, np.zeros((6, 3)), 8)
+    assert estimator.describe()["type"] == "kalman"
+
+
+def test_compiled_and_virtual_machine_agree(vehicle):
+    trim = hover_trim(vehicle)
+    runs = []
+    for compiled in (True, False):
+        est = KalmanEstimator(vehicle, compiled=compiled)
+        est.reset(0.0, trim.state[:12], np.zeros((6, 3)), 4)
+        out = [est.step(k * 1e-3, trim.state[:12] + 1e-4 * k, np.zeros((6, 3)),
+                        trim.command * (1 + 0.01 * k))[0] for k in range(5)]
+        runs.append(np.array(out))
+    assert np.allclose(runs[0], runs[1], rtol=1e-12, atol=1e-14)
