@@ -54,7 +54,7 @@ def test_the_prediction_is_the_plant_step_and_its_casadi_jacobian(vehicle):
     huge = kalman_step_function(vehicle, KalmanSettings(measurement_std=1e6))
     x_next, _, innovation = huge(x, 1e-6 * np.eye(n).reshape(-1), u, x_pred[:12], dt)
     assert np.allclose(np.asarray(x_next).reshape(-1)[:16], x_pred, atol=1e-12)
-    assert np.allclose(innovation, 0.0, atol=1e-12)
+    assert np.allclose(np.asarray(innovation), 0.0, atol=1e-12)
     assert fn.name() == f"{vehicle.name}_health_ekf"
 
 
