@@ -84,10 +84,9 @@ from models.validation import positive
 from models.vehicle import Vehicle, coaxial_octorotor_vehicle, qball_x4
 
 from .base import ControllerLaw
-from .ch4_smc import CHANNELS as CH4_CHANNELS
 from .ch4_smc import Ch4Gains
-from .ch5_smc import CHANNELS as CH5_CHANNELS
 from .ch5_smc import Ch5Gains
+from .quadrotor_channels import CHANNELS as QUAD_CHANNELS
 from .registry import LAWS, make_law
 from .smc import DOF, Ch3Gains
 from .smc_allocation import SUBSYSTEM_CHANNELS, Ch6Gains
@@ -174,30 +173,11 @@ def _ch3_layer(name: str) -> Callable[[Vehicle, float], ControllerLaw]:
     return build
 
 
-def _ch6_layer(name: str) -> Callable[[Vehicle, float], ControllerLaw]:
-    """The Chapter 6 law ``name`` with every Phi_i of (6-30) scaled."""
+def _per_channel_layer(name: str, gains_type: type) -> Callable[[Vehicle, float], ControllerLaw]:
+    """The law ``name`` with every Phi_i of its per-channel boundary layer (``gains_type``'s
+    ``boundary_layer``: (6-30), (4-26) (AFSMC: its starting Phi0), (5-13)) scaled."""
     def build(vehicle: Vehicle, scale: float) -> ControllerLaw:
-        gains = Ch6Gains()
-        wider = tuple(scale * phi for phi in gains.boundary_layer)
-        return make_law(name, vehicle, gains=dataclasses.replace(gains, boundary_layer=wider))
-
-    return build
-
-
-def _ch4_layer(name: str) -> Callable[[Vehicle, float], ControllerLaw]:
-    """The Chapter 4 law ``name`` with every Phi_i of (4-26) (AFSMC: its starting Phi0) scaled."""
-    def build(vehicle: Vehicle, scale: float) -> ControllerLaw:
-        gains = Ch4Gains()
-        wider = tuple(scale * phi for phi in gains.boundary_layer)
-        return make_law(name, vehicle, gains=dataclasses.replace(gains, boundary_layer=wider))
-
-    return build
-
-
-def _ch5_layer(name: str) -> Callable[[Vehicle, float], ControllerLaw]:
-    """The Chapter 5 law ``name`` with every Phi_i of (5-13) scaled."""
-    def build(vehicle: Vehicle, scale: float) -> ControllerLaw:
-        gains = Ch5Gains()
+        gains = gains_type()
         wider = tuple(scale * phi for phi in gains.boundary_layer)
         return make_law(name, vehicle, gains=dataclasses.replace(gains, boundary_layer=wider))
 
@@ -210,16 +190,16 @@ def _known_laws() -> Mapping[str, BoundaryLayerLaw]:
     # The virtual-output forms of the Chapter 3 laws close through the same allocation.
     ch3 = [BoundaryLayerLaw(n, _ch3_layer(n), DOF, ch3_rows, "qball_x4")
            for n in ("NSMC", "ASMC", "NSMCv", "ASMCv") if n in LAWS]
-    ch6 = [BoundaryLayerLaw(n, _ch6_layer(n), SUBSYSTEM_CHANNELS, ch6_rows, "octorotor",
-                            layer="boundary_layer")
+    ch6 = [BoundaryLayerLaw(n, _per_channel_layer(n, Ch6Gains), SUBSYSTEM_CHANNELS, ch6_rows,
+                            "octorotor", layer="boundary_layer")
            for n in ("NSMCA", "ASMCA") if n in LAWS]
-    ch4_rows = tuple(RIGID_STATE_NAMES.index(c) for c in CH4_CHANNELS)
-    ch4 = [BoundaryLayerLaw(n, _ch4_layer(n), CH4_CHANNELS, ch4_rows, "qball_x4")
-           for n in ("cASMC", "ASMC4", "AFSMC", "ASMC4-DOB", "AFSMC-DOB") if n in LAWS]
-    ch5_rows = tuple(RIGID_STATE_NAMES.index(c) for c in CH5_CHANNELS)
-    ch5 = [BoundaryLayerLaw(n, _ch5_layer(n), CH5_CHANNELS, ch5_rows, "qball_x4")
-           for n in ("ASMC5", "CSMC5") if n in LAWS]
-    return MappingProxyType({spec.name.lower(): spec for spec in (*ch3, *ch4, *ch5, *ch6)})
+    # The quadrotor laws of Chapters 4 and 5 share their channels (controllers.quadrotor_channels).
+    quad_rows = tuple(RIGID_STATE_NAMES.index(c) for c in QUAD_CHANNELS)
+    quad = [BoundaryLayerLaw(n, _per_channel_layer(n, gains), QUAD_CHANNELS, quad_rows, "qball_x4")
+            for names, gains in ((("cASMC", "ASMC4", "AFSMC", "ASMC4-DOB", "AFSMC-DOB"), Ch4Gains),
+                                 (("ASMC5", "CSMC5"), Ch5Gains))
+            for n in names if n in LAWS]
+    return MappingProxyType({spec.name.lower(): spec for spec in (*ch3, *quad, *ch6)})
 
 
 #: The laws with a boundary layer, by lower-case name (``"asmc"``); the registry's other laws

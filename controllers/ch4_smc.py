@@ -52,7 +52,6 @@ import casadi as ca
 import numpy as np
 
 from models.dynamics import body_angular_acceleration, euler_rate_matrix, euler_rates
-from models.references import CHANNELS as REFERENCE_CHANNELS
 from models.subsystems import attitude_affine_function
 from models.validation import positive, positive_vector
 from models.vehicle import Vehicle
@@ -66,6 +65,14 @@ from .disturbance_observer import (
     observer_step,
 )
 from .fuzzy_boundary_layer import FuzzyBoundaryLayer
+from .quadrotor_channels import (
+    CHANNEL_NAMES,
+    CHANNELS,
+    all_finite,
+    channel_authority,
+    channel_references,
+    quadrotor_pseudo_inverse,
+)
 from .smc import PositionLoop
 
 __all__ = [
@@ -79,14 +86,6 @@ __all__ = [
     "nominal_psi",
     "sliding_variable",
 ]
-
-#: Channels of the Chapter 4 laws: the attitude x1 of (4-14), then the height.
-CHANNELS: tuple[str, ...] = ("phi", "theta", "psi", "z")
-_WHAT = "phi, theta, psi, z"
-#: Rows of the reference (``models.references.CHANNELS``) of each channel.
-_REFERENCE_ROWS: tuple[int, ...] = tuple(REFERENCE_CHANNELS.index(c) for c in CHANNELS)
-#: Row of the virtual control (U_z, U_phi, U_theta, U_psi) each channel drives.
-_VIRTUAL_ROWS: tuple[int, ...] = (1, 2, 3, 0)
 
 Variant = Literal["casmc", "asmc4", "afsmc"]
 AdaptOn = Literal["sigma_delta", "sigma"]
@@ -165,7 +164,8 @@ class Ch4Gains:
     def __post_init__(self) -> None:
         for name in ("kc1", "kc2", "kc3", "eta", "boundary_layer", "gamma_gain", "psi_gain",
                      "switching_gain_rate"):
-            object.__setattr__(self, name, positive_vector(name, getattr(self, name), 4, _WHAT))
+            object.__setattr__(self, name, positive_vector(name, getattr(self, name), 4,
+                                                           CHANNEL_NAMES))
         for name in ("psi_bounds", "switching_gain_bounds"):
             lo, hi = (float(v) for v in getattr(self, name))
             if not (0.0 < lo <= 1.0 <= hi < np.inf):
@@ -236,53 +236,8 @@ def sliding_variable(e: Symbolic, e_dot: Symbolic, integral: Symbolic, offset: S
     return e_dot + kc1 * e + kc2 * integral - offset
 
 
-def _references(y: Symbolic, r: Symbolic, vehicle: Vehicle,
-                loop: PositionLoop | None) -> tuple[Symbolic, Symbolic, Symbolic, Symbolic]:
-    """Value, rate and acceleration of the four channels' references, and the six used.
-
-    ``r`` is the (6, 3) reference flattened row-major. With a position loop, ``theta_d`` and
-    ``phi_d`` come from the x, y PD law through the hover rows of (2-20), ``x'' = g theta``,
-    ``y'' = -g phi`` (as for the Chapter 3 laws, Remark 3.9), with zero rate and acceleration.
-    """
-    ref = ca.reshape(r, 3, 6).T  # CasADi reshapes column-major
-    value = ca.vertcat(*[ref[i, 0] for i in range(6)])
-    rate = ca.vertcat(*[ref[i, 1] for i in range(6)])
-    accel = ca.vertcat(*[ref[i, 2] for i in range(6)])
-    if loop is not None:
-        g = vehicle.body.gravity
-        demand = [ref[i, 2] - loop.kd[i] * (y[3 + i] - ref[i, 1]) - loop.kp[i] * (y[i] - ref[i, 0])
-                  for i in (0, 1)]
-        theta_d, phi_d = demand[0] / g, -demand[1] / g
-        value = ca.vertcat(value[0:3], phi_d, theta_d, value[5])
-        rate = ca.vertcat(rate[0:3], 0.0, 0.0, rate[5])
-        accel = ca.vertcat(accel[0:3], 0.0, 0.0, accel[5])
-    rows = list(_REFERENCE_ROWS)
-    return value[rows], rate[rows], accel[rows], value
 
 
-def _finite(values: list[Symbolic]) -> Symbolic:
-    """1 when every entry of every value is finite (``|x| < inf`` is false for NaN and inf)."""
-    flags = ca.vertcat(*[ca.fabs(v) < ca.inf for v in values])
-    return ca.sum1(1 - flags) == 0
-
-
-def _check_vehicle(vehicle: Vehicle) -> np.ndarray:
-    """``E^+ = E' (E E')^-1`` of the vehicle's effectiveness, after the quadrotor checks."""
-    e = vehicle.effectiveness
-    if vehicle.n_motors != 4:
-        raise ValueError(f"the Chapter 4 laws are designed for a quadrotor (4 motors, Fig. 4.1); "
-                         f"{vehicle.name} has {vehicle.n_motors} (use an allocation design)")
-    if np.linalg.matrix_rank(e) != 4:
-        raise ValueError(f"the effectiveness of {vehicle.name} does not have rank 4: its motors "
-                         "cannot set thrust, roll, pitch and yaw independently")
-    return e.T @ np.linalg.inv(e @ e.T)
-
-
-def _authority(vehicle: Vehicle) -> np.ndarray:
-    """Largest ``|nu|`` the healthy motors produce per channel (``sum_j |E_ij| u_max``)."""
-    e = np.abs(vehicle.effectiveness) * max(abs(vehicle.actuators.u_min),
-                                            abs(vehicle.actuators.u_max))
-    return e.sum(axis=1)[list(_VIRTUAL_ROWS)]
 
 
 # --------------------------------------------------------------------------------------------
@@ -423,7 +378,7 @@ def _build(vehicle: Vehicle, gains: Ch4Gains | None, variant: Variant, *,
     """Assemble one of the three laws (module docstring for the equations)."""
     gains = gains if gains is not None else Ch4Gains()
     observer_gains = observer_gains if observer_gains is not None else ObserverGains()
-    pinv = _check_vehicle(vehicle)
+    pinv = quadrotor_pseudo_inverse(vehicle, "the Chapter 4 laws (4 motors, Fig. 4.1)")
     m = vehicle.n_motors
     e_mat = vehicle.effectiveness
     psi0 = nominal_psi(vehicle)
@@ -453,7 +408,7 @@ def _build(vehicle: Vehicle, gains: Ch4Gains | None, variant: Variant, *,
     layer = phi0 + s[sl["Phi"]] if variant == "afsmc" else phi0
 
     q, q_dot = channel_state(y, vehicle)
-    value, rate, accel, reference = _references(y, r, vehicle, loop)
+    value, rate, accel, reference = channel_references(y, r, vehicle, loop)
     e, e_dot = q - value, q_dot - rate
     sigma = sliding_variable(e, e_dot, integral, offset, kc1, kc2)
     switching_gain = kc3 if proposed else s[sl["K_hat"]]
@@ -499,7 +454,7 @@ def _build(vehicle: Vehicle, gains: Ch4Gains | None, variant: Variant, *,
         psi_rate = -ca.DM(gains.psi_gain) * rho * sigma_delta  # (4-32), (4-44)
         gamma_rate = ca.DM(gains.gamma_gain) * sigma_delta  # (4-31)
         lo, hi = gains.psi_bounds
-        bound = ca.DM(gains.gamma_bound * _authority(vehicle))
+        bound = ca.DM(gains.gamma_bound * channel_authority(vehicle))
         nexts["Gamma_hat"] = ca.fmin(ca.fmax(gamma_hat + dt * gamma_rate, -bound), bound)
         nexts["Psi_hat"] = ca.fmin(ca.fmax(psi_hat + dt * psi_rate, lo * ca.DM(psi0)),
                                    hi * ca.DM(psi0))
@@ -530,7 +485,7 @@ def _build(vehicle: Vehicle, gains: Ch4Gains | None, variant: Variant, *,
                                           lag_model_step(u_model, u, vehicle.actuators, dt))
         extra.append(("d_hat", d_hat))
 
-    valid = _finite([t, y, r, s, dt])
+    valid = all_finite([t, y, r, s, dt])
     s_next = ca.if_else(valid, ca.vertcat(*[nexts[name] for name in sizes]), s)
     command = ca.if_else(valid, u, ca.DM.nan(m))
     a = vehicle.actuators

@@ -51,12 +51,19 @@ import casadi as ca
 import numpy as np
 
 from models.dynamics import euler_rates
-from models.references import CHANNELS as REFERENCE_CHANNELS
 from models.subsystems import channel_affine_function
 from models.validation import positive, positive_vector
 from models.vehicle import Vehicle
 
 from .base import CasadiController, ControllerLaw, boundary_layer_distance, sat
+from .quadrotor_channels import (
+    CHANNEL_NAMES,
+    CHANNELS,
+    all_finite,
+    channel_authority,
+    channel_references,
+    quadrotor_pseudo_inverse,
+)
 from .smc import PositionLoop
 
 __all__ = [
@@ -72,13 +79,6 @@ __all__ = [
     "nominal_parameters",
     "period_means",
 ]
-
-#: Channels of the Chapter 5 laws: the attitude subsystems of (5-3), then the height.
-CHANNELS: tuple[str, ...] = ("phi", "theta", "psi", "z")
-_WHAT = "phi, theta, psi, z"
-_REFERENCE_ROWS: tuple[int, ...] = tuple(REFERENCE_CHANNELS.index(c) for c in CHANNELS)
-#: Row of the virtual control (U_z, U_phi, U_theta, U_psi) each channel drives.
-_VIRTUAL_ROWS: tuple[int, ...] = (1, 2, 3, 0)
 
 #: The law's state, in order: the integral of (5-5), its offset, the three estimates of (5-12),
 #: and the actuator health L_hat_c of (5-20) the law was told.
@@ -172,7 +172,8 @@ class Ch5Gains:
     def __post_init__(self) -> None:
         for name in ("kc1", "kc2", "kc3", "eta", "boundary_layer", "gamma1_gain", "gamma2_gain",
                      "psi_gain", "gamma1_bound", "gamma2_bound"):
-            object.__setattr__(self, name, positive_vector(name, getattr(self, name), 4, _WHAT))
+            object.__setattr__(self, name, positive_vector(name, getattr(self, name), 4,
+                                                           CHANNEL_NAMES))
         lo, hi = (float(v) for v in self.psi_bounds)
         if not (0.0 < lo <= 1.0 <= hi < np.inf):
             raise ValueError(f"psi_bounds must satisfy 0 < lo <= 1 <= hi, got {(lo, hi)}")
@@ -273,50 +274,6 @@ def nominal_parameters(vehicle: Vehicle) -> NominalParameters:
 # --------------------------------------------------------------------------------------------
 
 
-def _check_vehicle(vehicle: Vehicle) -> np.ndarray:
-    """``B^+ = E' (E E')^-1`` of the vehicle's effectiveness, after the quadrotor checks."""
-    e = vehicle.effectiveness
-    if vehicle.n_motors != 4:
-        raise ValueError(f"the Chapter 5 laws are designed for the Qball-X4 quadrotor (4 motors, "
-                         f"Fig. 5.1); {vehicle.name} has {vehicle.n_motors}")
-    if np.linalg.matrix_rank(e) != 4:
-        raise ValueError(f"the effectiveness of {vehicle.name} does not have rank 4")
-    return e.T @ np.linalg.inv(e @ e.T)
-
-
-def _finite(values: list[ca.SX]) -> ca.SX:
-    """1 when every entry is finite (``|x| < inf`` is false for NaN and inf)."""
-    flags = ca.vertcat(*[ca.fabs(v) < ca.inf for v in values])
-    return ca.sum1(1 - flags) == 0
-
-
-def _references(y: ca.SX, r: ca.SX, vehicle: Vehicle,
-                loop: PositionLoop | None) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
-    """Value, rate, acceleration of the four channels' references, and the six used.
-
-    With a position loop, ``theta_d`` and ``phi_d`` come from the x, y PD law through the hover
-    rows of (2-20) (``x'' = g theta``, ``y'' = -g phi``), as for the Chapter 3 laws.
-    """
-    ref = ca.reshape(r, 3, 6).T  # CasADi reshapes column-major
-    value = ca.vertcat(*[ref[i, 0] for i in range(6)])
-    rate = ca.vertcat(*[ref[i, 1] for i in range(6)])
-    accel = ca.vertcat(*[ref[i, 2] for i in range(6)])
-    if loop is not None:
-        g = vehicle.body.gravity
-        demand = [ref[i, 2] - loop.kd[i] * (y[3 + i] - ref[i, 1])
-                  - loop.kp[i] * (y[i] - ref[i, 0]) for i in (0, 1)]
-        value = ca.vertcat(value[0:3], -demand[1] / g, demand[0] / g, value[5])
-        rate = ca.vertcat(rate[0:3], 0.0, 0.0, rate[5])
-        accel = ca.vertcat(accel[0:3], 0.0, 0.0, accel[5])
-    rows = list(_REFERENCE_ROWS)
-    return value[rows], rate[rows], accel[rows], value
-
-
-def _authority(vehicle: Vehicle) -> np.ndarray:
-    """Largest ``|nu|`` the healthy motors produce per channel."""
-    e = np.abs(vehicle.effectiveness) * max(abs(vehicle.actuators.u_min),
-                                            abs(vehicle.actuators.u_max))
-    return e.sum(axis=1)[list(_VIRTUAL_ROWS)]
 
 
 # --------------------------------------------------------------------------------------------
@@ -371,7 +328,7 @@ def _build(vehicle: Vehicle, gains: Ch5Gains | None, *, adaptive: bool,
            loop: PositionLoop | None) -> ControllerLaw:
     """Assemble the Chapter 5 law (module docstring for the equations)."""
     gains = gains if gains is not None else Ch5Gains()
-    pinv = _check_vehicle(vehicle)
+    pinv = quadrotor_pseudo_inverse(vehicle, "the Chapter 5 laws (4 motors, Fig. 5.1)")
     nominal = nominal_parameters(vehicle)
     g = vehicle.body.gravity
     sl = _STATE
@@ -389,7 +346,7 @@ def _build(vehicle: Vehicle, gains: Ch5Gains | None, *, adaptive: bool,
     angle_rates = euler_rates(euler, y[9:12], vehicle.form)
     q = ca.vertcat(euler, y[2])
     q_dot = ca.vertcat(angle_rates, y[5])
-    value, rate, accel, reference = _references(y, r, vehicle, loop)
+    value, rate, accel, reference = channel_references(y, r, vehicle, loop)
     e, e_dot = q - value, q_dot - rate
     sigma = e_dot + kc2 * e + kc1 * integral - offset                        # (5-5)
     switching = kc3 * sat(sigma, layer)                                      # (5-9)
@@ -427,7 +384,7 @@ def _build(vehicle: Vehicle, gains: Ch5Gains | None, *, adaptive: bool,
     else:
         nexts.update({"Gamma1_hat": gamma1, "Gamma2_hat": gamma2, "Psi_hat": psi})
 
-    valid = _finite([t, y, r, s, dt])
+    valid = all_finite([t, y, r, s, dt])
     s_next = ca.if_else(valid, ca.vertcat(*[nexts[name] for name in STATE_LAYOUT]), s)
     command = ca.if_else(valid, u, ca.DM.nan(4))
     a = vehicle.actuators
@@ -457,7 +414,7 @@ def _build(vehicle: Vehicle, gains: Ch5Gains | None, *, adaptive: bool,
     parameters: dict[str, Any] = {
         "law": "asmc5" if adaptive else "csmc5", "channels": list(CHANNELS),
         "gains": gains.to_dict(), "nominal": nominal.to_dict(),
-        "authority": _authority(vehicle).tolist(),
+        "authority": channel_authority(vehicle).tolist(),
         "position_loop": None if loop is None else asdict(loop),
         "state_layout": {key: [v.start, v.stop] for key, v in sl.items()},
     }

@@ -133,9 +133,9 @@ def simulate_batch(
 
         try:
             parts = fused_parts(system)
-            fly = partial(FusedFlight, parts=parts)
+            flight_of = partial(FusedFlight, parts=parts)
             samples: dict = {}  # the sampled reference, shared by flights that share it
-            first = _prepare_fused(fly, vehicle, system, config, flights[0], samples)
+            first = _prepare_fused(flight_of, vehicle, system, config, flights[0], samples)
         except NotFusable as exc:
             note = f"fused engine not possible: {exc}; flown stepwise"
             warnings.warn(note, RuntimeWarning, stacklevel=2)
@@ -145,7 +145,7 @@ def simulate_batch(
         if threads > 1 and not first[1]._lib.reentrant:
             note = "the generated loop is not reentrant (static solver memory): one thread"
             threads = 1
-        values = _fused(fly, vehicle, system, config, flights, first, keep, threads,
+        values = _fused(flight_of, vehicle, system, config, flights, first, keep, threads,
                         progress, samples)
         return BatchResult(values, "fused", threads, note)
     return _stepwise(vehicle, system, config, flights, keep, progress, None)
@@ -155,22 +155,23 @@ def _identity(result: SimulationResult) -> SimulationResult:
     return result
 
 
-def _prepare_fused(cls: Any, vehicle: Vehicle, system: ControlSystem,
+def _prepare_fused(make: Callable[..., Any], vehicle: Vehicle, system: ControlSystem,
                    config: SimulationConfig, flight: Mapping[str, Any],
                    samples: dict | None = None) -> tuple[Any, Any]:
     prepared = prepare_flight(vehicle, config, samples=samples, **flight)
-    return prepared, cls(vehicle, system, config, prepared.run, prepared.loss)
+    return prepared, make(vehicle, system, config, prepared.run, prepared.loss)
 
 
-def _fused(cls: Any, vehicle: Vehicle, system: ControlSystem, config: SimulationConfig,
-           flights: Sequence[Mapping[str, Any]], first: tuple[Any, Any], keep: Callable,
-           threads: int, progress: Any, samples: dict) -> list:
+def _fused(make: Callable[..., Any], vehicle: Vehicle, system: ControlSystem,
+           config: SimulationConfig, flights: Sequence[Mapping[str, Any]],
+           first: tuple[Any, Any], keep: Callable, threads: int, progress: Any,
+           samples: dict) -> list:
     lock = threading.Lock()
 
     def fly(index: int) -> Any:
         with lock:  # the shared control system is prepared in Python, one flight at a time
             prepared, flown = first if index == 0 else _prepare_fused(
-                cls, vehicle, system, config, flights[index], samples)
+                make, vehicle, system, config, flights[index], samples)
         flown.advance(lock=lock)
         with lock:
             done = flown.finish(leave_state=False)

@@ -30,7 +30,6 @@ import functools
 import io
 import json
 import logging
-import math
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -49,7 +48,7 @@ from models.results import SimulationResult, package_versions
 from models.simulator import ENGINES, SimulationConfig
 
 from .campaign_spec import CampaignSpec, chunks, parse_spec
-from .metrics import loss_columns, rmse, virtual_error_rms
+from .metrics import loss_columns, run_metrics
 
 __all__ = ["METRIC_COLUMNS", "CampaignResult", "flight_row", "run_campaign", "run_chunk"]
 
@@ -94,25 +93,20 @@ class CampaignResult:
 
 
 def flight_row(result: SimulationResult) -> dict[str, Any]:
-    """The metric columns (:data:`METRIC_COLUMNS`) of one flight.
+    """The metric columns (:data:`METRIC_COLUMNS`) of one flight, as the studies' tables
+    compute them (:func:`studies.metrics.run_metrics`, :func:`studies.metrics.loss_columns`).
 
     RMSEs are over the whole flight (what was flown of a lost one); ``max_u`` is the largest
     command the motors received (clipped to the actuator range); ``virtual_error_rms`` is NaN
     for a law that commands the motors.
     """
-    actuators = result.metadata.get("vehicle", {}).get("actuators", {})
-    lo, hi = actuators.get("u_min", -math.inf), actuators.get("u_max", math.inf)
+    metrics = run_metrics(result, fault_time=None, recovery_channel="theta", recovery_band=0.0)
     loss = loss_columns(result)
     return {
         "completed": loss["completed"],
         "lost_control_reason": loss["lost_control_reason"],
         "lost_control_at": loss["lost_control_at_s"],
-        "rmse_z": rmse(result, "z"),
-        "rmse_phi": rmse(result, "phi"),
-        "rmse_theta": rmse(result, "theta"),
-        "rmse_psi": rmse(result, "psi"),
-        "max_u": float(np.max(np.clip(result.applied, lo, hi))),
-        "virtual_error_rms": virtual_error_rms(result),
+        **{key: metrics[key] for key in METRIC_COLUMNS[3:]},
         "engine": result.metadata.get("engine", ""),
     }
 

@@ -36,12 +36,13 @@ def _levels(spec: CampaignSpec, rows: Sequence[Mapping[str, str]], axis: str
     """Tick labels of ``axis`` and the level index of each row."""
     raw = [row[axis] for row in rows]
     if axis in spec.axes:
-        values = [str(v) if not isinstance(v, float) else repr(v) for v in spec.axes[axis]]
-        shown = [_short(v) for v in spec.axes[axis]]
-        position = {v: i for i, v in enumerate(values)}
-        return shown, np.array([position.get(v, position.get(_canon(v), 0)) for v in raw])
-    numbers = np.array([float(v) for v in raw]) if _numeric(raw) else None
-    if numbers is None:
+        # results.csv holds each value as its exact text (repr of a float, str otherwise).
+        values = spec.axes[axis]
+        position = {repr(v) if isinstance(v, float) else str(v): i for i, v in enumerate(values)}
+        return [_short(v) for v in values], np.array([position[v] for v in raw])
+    try:
+        numbers = np.array([float(v) for v in raw])
+    except ValueError:  # a random choice of strings
         labels = sorted(set(raw))
         return labels, np.array([labels.index(v) for v in raw])
     lo, hi = float(numbers.min()), float(numbers.max())
@@ -51,23 +52,8 @@ def _levels(spec: CampaignSpec, rows: Sequence[Mapping[str, str]], axis: str
     return [f"{c:.3g}" for c in centres], index
 
 
-def _canon(text: str) -> str:
-    try:
-        return repr(float(text))
-    except ValueError:
-        return text
-
-
 def _short(value: object) -> str:
     return f"{value:.3g}" if isinstance(value, float) else str(value)
-
-
-def _numeric(values: Sequence[str]) -> bool:
-    try:
-        [float(v) for v in values]
-    except ValueError:
-        return False
-    return True
 
 
 def atlas_grid(spec: CampaignSpec, rows: Sequence[Mapping[str, str]], design: str,

@@ -388,6 +388,17 @@ def disturbance_acceleration(result: SimulationResult, axis: int) -> np.ndarray:
     return result.disturbance[:, 3 + axis] / result.uncertain[:, 1 + axis]
 
 
+def _late_entry(result: SimulationResult, key: str, index: int, window: float
+                ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The last ``window`` seconds of entry ``index`` of diagnostic ``key``: the time mask and
+    the values; None for a run without the signal, a lost run or an empty one."""
+    signal = result.signals.get(key)
+    if signal is None or not _completed(result) or result.t.size == 0:
+        return None
+    mask = result.t >= result.t[-1] - window
+    return mask, signal.reshape(result.t.size, -1)[mask, index]
+
+
 @dataclass(frozen=True)
 class SignalMean:
     """``name``: the mean of entry ``index`` of the law's diagnostic ``key`` over the last
@@ -401,11 +412,8 @@ class SignalMean:
 
     def __call__(self, result: SimulationResult, scenario: Scenario) -> float:
         """The late mean of the signal."""
-        signal = result.signals.get(self.key)
-        if signal is None or not _completed(result) or result.t.size == 0:
-            return math.nan
-        late = result.t >= result.t[-1] - self.window
-        return float(np.mean(signal.reshape(result.t.size, -1)[late, self.index]))
+        late = _late_entry(result, self.key, self.index, self.window)
+        return math.nan if late is None else float(np.mean(late[1]))
 
 
 @dataclass(frozen=True)
@@ -422,12 +430,11 @@ class ObserverError:
 
     def __call__(self, result: SimulationResult, scenario: Scenario) -> float:
         """The late mean estimation error."""
-        signal = result.signals.get(self.key)
-        if signal is None or not _completed(result) or result.t.size == 0:
+        late = _late_entry(result, self.key, self.axis, self.window)
+        if late is None:
             return math.nan
-        late = result.t >= result.t[-1] - self.window
-        estimate = signal.reshape(result.t.size, -1)[late, self.axis]
-        return float(abs(np.mean(estimate - disturbance_acceleration(result, self.axis)[late])))
+        mask, estimate = late
+        return float(abs(np.mean(estimate - disturbance_acceleration(result, self.axis)[mask])))
 
 
 #: Columns of ``SimulationResult.uncertain``: the true parameters of the run.
