@@ -3,6 +3,11 @@
 A concrete allocator implements :meth:`Allocator._solve` for a finite demand and the bounds of
 this call; everything a control loop relies on (never an exception for a bad demand, a finite
 command within the limits, the status) is enforced here once.
+
+Two interfaces meet the simulator (:mod:`simulation`): :class:`AllocatorLike`, what the stepwise
+engine calls, and :meth:`Allocator.fused_form`, what an allocator with a CasADi form hands to
+the fused engine's generated loop (:class:`FusedAllocation`: the function, the bounds, the
+tolerance, and per told health a :class:`HealthSegment`).
 """
 
 from __future__ import annotations
@@ -10,11 +15,14 @@ from __future__ import annotations
 import math
 import time
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any, ClassVar
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, ClassVar, Protocol
 
+import casadi as ca
 import numpy as np
 
+from codegen.loop import NotFusable
 from models.validation import require_positive
 
 from .casadi_problem import guard_non_finite
@@ -23,10 +31,120 @@ from .problem import AllocationProblem, validate_health
 from .result import AllocationResult, Status
 from .rules import NUMPY, error_weight, pinned_bounds, starting_point, working_motors
 
-if TYPE_CHECKING:
-    import casadi as ca
+__all__ = [
+    "PROGRAMMING_ERRORS",
+    "Allocator",
+    "AllocatorLike",
+    "FusedAllocation",
+    "HealthSegment",
+    "WeightedObjective",
+    "iteration_cap",
+]
 
-__all__ = ["Allocator", "WeightedObjective", "iteration_cap"]
+#: Exceptions that mean a bug in a method, not a hard problem: :meth:`Allocator.allocate` lets
+#: them propagate out of ``_solve`` instead of turning them into "solver_failed".
+PROGRAMMING_ERRORS: tuple[type[Exception], ...] = (TypeError, AttributeError, IndexError,
+                                                   NameError)
+
+
+class AllocatorLike(Protocol):
+    """What the simulator's stepwise engine calls (:class:`Allocator` is the usual one)."""
+
+    def allocate(self, v_d: np.ndarray, u_prev: np.ndarray | None = None) -> Any:
+        """An object with ``u``, ``v``, ``status``, ``iterations`` and ``saturated``."""
+        ...
+
+    def set_health(self, l_c: np.ndarray) -> None:
+        """Use fault-updated weights for health ``l_c``."""
+        ...
+
+
+@dataclass(frozen=True)
+class HealthSegment:
+    """What an allocator computed for one told health: the loop's data until the next change.
+
+    Attributes
+    ----------
+    health
+        (m,) the health as the allocator checked it.
+    effectiveness
+        (k, m) ``B diag(l_c)``, for the achieved virtual control and the status.
+    lower, upper
+        (m,) the limits with each failed motor pinned at its preferred command (the bounds of
+        a call without a rate limit).
+    working
+        (m,) True for the motors that count as working (the saturation mask ignores the
+        others).
+    """
+
+    health: np.ndarray
+    effectiveness: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    working: np.ndarray
+
+    @property
+    def any_failed(self) -> bool:
+        """Whether a motor counts as failed."""
+        return not bool(np.all(self.working))
+
+
+@dataclass(frozen=True)
+class FusedAllocation:
+    """What an allocator hands to the fused engine's generated loop (:mod:`simulation.fused`).
+
+    Per control period the loop does what :meth:`Allocator.allocate` does. A non-finite demand
+    holds ``u_prev`` clipped to ``[umin, umax]`` ("invalid_input"). Otherwise the bounds are the
+    segment's ``lower``/``upper``, or, with ``rate_step``, ``u_prev +- rate_step`` clipped to the
+    limits with failed motors pinned at ``u_pref``; ``function`` is called with the demand, the
+    segment's health, the bounds (and ``u_prev`` clipped to them if it takes a fifth input); a
+    solve that returns an error or a non-finite result is handed to ``fallback``. The command is
+    clipped to the bounds, the status is "optimal" if ``converged`` else "solver_failed", and an
+    "optimal" one that misses the demand by more than ``tol * max(1, max |v|)`` becomes
+    "infeasible_demand" (``exact``) or "saturated". A working motor within ``at_limit`` of a
+    bound counts as saturated.
+
+    Attributes
+    ----------
+    function
+        ``alloc(v[k], l_c[m], umin[m], umax[m][, u_prev[m]]) -> (u[m], v_achieved[k],
+        iterations, converged)``, the allocator's CasADi form (double precision). The loop's
+        library is cached by this object's identity: hand out the same function each time.
+    umin, umax, u_pref
+        (m,) command limits and preferred command.
+    at_limit
+        (m,) distance to a bound within which a command counts as saturated.
+    rate_step
+        (m,) largest command change per control period, or None.
+    tol
+        Tolerance of the demand (see above).
+    exact
+        Whether an unmet demand proves it unattainable.
+    segment
+        ``segment(l_c) -> HealthSegment``: tell the allocator the health (it checks it and
+        updates its own weights, as ``set_health`` does) and return its data.
+    fallback
+        ``fallback(v, lower, upper, u_prev) -> u`` when the generated solve fails, called after
+        ``segment`` of that step's health.
+    resume
+        ``resume(l_c, u_last)``: leave the allocator as the stepwise engine would (its last
+        health and command).
+    notes
+        What the fused run changes against the stepwise run of this allocator.
+    """
+
+    function: ca.Function
+    umin: np.ndarray
+    umax: np.ndarray
+    u_pref: np.ndarray
+    at_limit: np.ndarray
+    rate_step: np.ndarray | None
+    tol: float
+    exact: bool
+    segment: Callable[[np.ndarray], HealthSegment]
+    fallback: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None], np.ndarray]
+    resume: Callable[[np.ndarray, np.ndarray], None]
+    notes: tuple[str, ...] = ()
 
 
 def iteration_cap(name: str, value: int) -> int:
@@ -96,6 +214,7 @@ class Allocator(ABC):
         self.tol = float(tol)
         self._ones_k, self._ones_m = np.ones(problem.k), np.ones(problem.m)
         self._last_u: np.ndarray | None = None
+        self._fused_function: ca.Function | None = None
         self.set_health(problem.health)
 
     @property
@@ -168,6 +287,9 @@ class Allocator(ABC):
             If ``v_d`` or ``u_prev`` has the wrong shape (a programming error, not a flight-time
             value). Column vectors, ``(k, 1)`` as ``numpy.array(casadi.DM)`` gives, are
             accepted.
+        TypeError, AttributeError, IndexError, NameError
+            From a bug in the method's ``_solve`` (:data:`PROGRAMMING_ERRORS`), which is not a
+            solver failure and so is not hidden behind the fallback.
         """
         start = time.perf_counter()
         p = self.problem
@@ -186,10 +308,12 @@ class Allocator(ABC):
             return self._result(hold, None, 0, "invalid_input", start, *p.bounds(prev))
         lo, hi = self._pinned_bounds(prev)
         u0 = None if prev is None else np.minimum(np.maximum(prev, lo), hi)
-        # Inside a control loop nothing may escape: any solver error becomes a flagged
-        # fallback command.
+        # Inside a control loop a failing solver must not escape: it becomes a flagged
+        # fallback command. A bug in the method (PROGRAMMING_ERRORS) is not a failing solver.
         try:
             u, iterations, status = self._solve(v, lo, hi, u0)
+        except PROGRAMMING_ERRORS:
+            raise
         except Exception:
             u, iterations, status = None, 0, "solver_failed"
         if u is None or u.shape != (p.m,) or not math.isfinite(u.dot(self._ones_m)):
@@ -280,6 +404,62 @@ class Allocator(ABC):
         name = name or f"alloc_{self.method}"
         core = self._casadi_form(float32=float32, name=f"{name}_core", **form_options)
         return guard_non_finite(core, self.problem, name)
+
+    def fused_form(self) -> FusedAllocation:
+        """This allocator for the fused loop: its CasADi form (built once) and its data.
+
+        The generated form equals the Python method to round-off, not bit for bit (a note
+        says so); :class:`~allocation.compiled_allocator.CompiledAllocator` is the same
+        function both ways.
+
+        Raises
+        ------
+        codegen.loop.NotFusable
+            For a method without a CasADi form, one set to solve with an external solver,
+            or whose form cannot be built for these options.
+        """
+        method = self.method or type(self).__name__
+        if not self.has_casadi_form:
+            raise NotFusable(f"allocator {method} ({type(self).__name__}) is not a CasADi "
+                             "function (it has no CasADi form)")
+        solver = self.settings().get("solver")
+        if solver is not None:
+            raise NotFusable(f"allocator {method} solves with {solver}, which is not a CasADi "
+                             f"function (compiled-{method} is)")
+        fn = self._fused_function
+        if fn is None:
+            try:
+                fn = self.casadi_function()
+            except (NotImplementedError, ValueError) as exc:
+                raise NotFusable(f"allocator {method} has no usable CasADi form: {exc}") from exc
+            self._fused_function = fn
+        note = (f"allocator {method} ran as its generated CasADi form, i.e. as compiled-{method} "
+                f"(equal to the Python {method} to round-off, not bit for bit)")
+        return self._fused_allocation(fn, (note,))
+
+    def _fused_allocation(self, fn: ca.Function, notes: tuple[str, ...]) -> FusedAllocation:
+        """The :class:`FusedAllocation` of ``fn`` with this allocator's data and callbacks."""
+        p = self.problem
+        return FusedAllocation(
+            function=fn, umin=np.array(p.umin, dtype=float), umax=np.array(p.umax, dtype=float),
+            u_pref=np.array(p.u_pref, dtype=float),
+            at_limit=np.array(self._at_limit, dtype=float),
+            rate_step=None if p.rate_limit is None else np.asarray(p.rate_limit * p.dt,
+                                                                   dtype=float),
+            tol=self.tol, exact=bool(self.exact), segment=self._health_segment,
+            fallback=self._fallback, resume=self._resume, notes=notes)
+
+    def _health_segment(self, l_c: np.ndarray) -> HealthSegment:
+        self.set_health(l_c)
+        lo, hi = self._static_bounds
+        return HealthSegment(health=self._health.copy(),
+                             effectiveness=np.array(self._B_eff, dtype=float),
+                             lower=np.array(lo, dtype=float), upper=np.array(hi, dtype=float),
+                             working=np.asarray(self._healthy, dtype=bool).copy())
+
+    def _resume(self, l_c: np.ndarray, u_last: np.ndarray) -> None:
+        self.set_health(l_c)
+        self._last_u = np.array(u_last, dtype=float)
 
     def _casadi_form(self, *, float32: bool = False, name: str | None = None) -> ca.Function:
         """The method's CasADi form for finite inputs (methods with ``has_casadi_form``)."""

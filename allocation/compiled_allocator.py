@@ -16,8 +16,9 @@ from typing import ClassVar
 import numpy as np
 
 from codegen import compile_function
+from codegen.loop import NotFusable
 
-from .base import Allocator
+from .base import Allocator, FusedAllocation
 from .problem import AllocationProblem
 from .registry import ALLOCATORS, CASADI_METHODS, allocation_function
 from .result import Status
@@ -153,6 +154,19 @@ class CompiledAllocator(Allocator):
         u = np.array(out[:m], dtype=float)
         converged = bool(out[m + k + 1] > 0.5)
         return u, max(int(out[m + k]), 0), "optimal" if converged else "solver_failed"
+
+    def fused_form(self) -> FusedAllocation:
+        """The generated function itself for the fused loop: the same code both engines run.
+
+        Raises
+        ------
+        codegen.loop.NotFusable
+            In single precision (the fused loop is double precision).
+        """
+        if self.float32:
+            raise NotFusable("the generated allocator is single precision; the fused loop is "
+                             "double precision")
+        return self._fused_allocation(self.function, ())
 
     def describe(self) -> dict:
         """JSON-able description for run metadata."""

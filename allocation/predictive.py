@@ -2,51 +2,21 @@
 
 The motors are first-order lags, ``u*' = omega (u - u*)`` ((2-11), (2-12); Table 3.1:
 ``omega = 15 rad/s``), and the plant's virtual control is ``B diag(l_c) u*`` of the *lagged*
-commands. A static allocator meets the demand with ``B_eff u`` and leaves the lag to the
-control law, whose sliding-mode gains the 15 rad/s lag destabilises inside the boundary layer
-(docs/theory.md, "Chapter 3 controllers"). This allocator (beyond QCAT) looks ``N`` samples
-ahead instead. With the command held over each period the lag is exactly the linear recursion
-
-``x_{i+1} = a x_i + (1 - a) u_i``,  ``a = exp(-omega dt)``
-
-(zero-order hold; the plant's RK4 step integrates the same ODE with a relative error of about
-``(omega dt)^5 / 120``, 6e-12 at 15 rad/s and 1 kHz), and the commands ``u_0 .. u_{N-1}`` solve
+commands. This allocator (beyond QCAT) looks ``N`` samples ahead: with the command held over
+each period the lag is ``x_{i+1} = a x_i + (1 - a) u_i``, ``a = exp(-omega dt)``, and the
+commands ``u_0 .. u_{N-1}`` solve
 
 ``min sum_{i=1..N} gamma ||Wv (B_eff x_i - v)||^2 + c_{i-1} ||Wu_eff (u_{i-1} - u_pref)||^2``
 
 subject to the (pinned, rate-limited) limits on ``u_0``, the position limits on the later
-commands and, with a rate limit, ``|u_i - u_{i-1}| <= rate dt``. The demand is held over the
-horizon (the allocator knows only the present one); ``u_0`` is applied (receding horizon). The
-error weight is WLS's (divided by the squared smallest singular value of ``Wv B_eff``), and
-command j's effort is weighted by ``c_j = 1 - a^(N - j)``, the share of its step that the lag
-passes within the horizon. Those weights make WLS the static counterpart twice over: for
-``omega -> infinity`` (``a = 0``, ``c = 1``: ``x_i = u_{i-1}``) every stage is the WLS problem
-and ``u_0`` is the :class:`~allocation.wls.WLSActiveSet` command; and at any ``omega`` motors
-settled at the WLS command (``x_0 = u_WLS``) are held there (the plan ``u_j = u_WLS`` meets the
-optimality conditions: the gradient of stage j's errors is ``1 - a^(N - j)`` times WLS's), so
-in steady state the allocator delivers exactly the static allocation.
-
-Without the rate constraints between planned commands (no rate limit, or ``N = 1``, where the
-rate limit is the window on ``u_0``) the problem is a bounded least-squares problem in the
-stacked plan: WLS for the "stacked problem" with effectiveness ``T (x) B`` (``T`` the lower
-triangular Toeplitz matrix of the lag, ``T_ij = (1 - a) a^(i - j)``), weights ``I (x) Wv``,
-``diag(sqrt(c)) (x) Wu``, health ``tile(l_c)`` and demand ``v - a^(i+1) B_eff x_0`` at stage
-i (gamma times ``sigma_min(T)^2`` keeps the normalisation: singular values of a Kronecker
-product multiply).
-Python and the CasADi form then run the same exact primal active set
-(:class:`~allocation.wls.WLSActiveSet` and its CasADi form). With the inter-stage rate
-constraints Python uses DAQP (an exact dual active set, its workspace and working set kept
-across calls) or OSQP (warm-started with the previous plan shifted by one sample, polished);
-the CasADi form does not support that case.
-
-The lagged state ``x_0`` is estimated inside the allocator from its own past commands, the
-filter above run on the command applied over each period (the ``u_prev`` the loop passes, else
-this allocator's last output), clipped to the limits as the ESC does. This keeps the allocator
-contract ``allocate(v_d, u_prev)``; the estimate is open loop, exact for the plant's model but
-blind to stuck motors and to a wrong ``omega``. It starts at ``u_prev`` (motors settled at the
-previous command: the simulator starts from trim, where that holds) or, without one, at the
-static solution; :meth:`LagAwareAllocation.set_lagged_state` overrides it (a measured rotor
-speed), :meth:`LagAwareAllocation.reset` forgets it. The CasADi form takes it as an input.
+commands and, with a rate limit, ``|u_i - u_{i-1}| <= rate dt``; ``u_0`` is applied (receding
+horizon), with WLS's error weight and the effort weights ``c_j = 1 - a^(N - j)``. Without the
+inter-stage rate rows the plan is WLS on a stacked Toeplitz problem, solved by the same exact
+active set in Python and in the CasADi form; with them Python uses DAQP or OSQP. The lagged
+state ``x_0`` is estimated inside the allocator from its own applied commands
+(:meth:`LagAwareAllocation.set_lagged_state` overrides it). Why WLS is the static counterpart
+twice over, the stacked problem, and the findings are in ``docs/theory.md`` ("Motor-lag-aware
+allocation").
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ from typing import Literal, get_args
 
 import numpy as np
 
-from models.statuses import ALLOCATION_STATUSES, AllocationStatus
+from allocation.status import ALLOCATION_STATUSES, AllocationStatus
 
 __all__ = ["STATUSES", "AllocationResult", "AllocationStatus", "Status"]
 

@@ -4,7 +4,7 @@ Chapter 6 case 2 (a) (the octorotor, motor 1 failed at 14 s, the allocator told 
 only) with a seeded random loss on motor 5 (0-100 %) and onset time (14-20 s): the campaign
 of ``rotorftc campaign run``, measured end to end (spec check, Dask start-up, flights, chunk
 files, results.csv, figures) with 1 worker (in this process) and 2 local Dask workers, in one
-run. Also ``models.batch.simulate_batch`` alone on 32 of those flights with 1 and 2 threads
+run. Also ``simulation.batch.simulate_batch`` alone on 32 of those flights with 1 and 2 threads
 (the compiled loops of one process in parallel), and the peak memory of an in-process campaign
 of 100 flights and then of all ``N`` (results streamed to disk per chunk: it should stay flat).
 Prints flights per second and the ratios.
@@ -20,10 +20,10 @@ import time
 from pathlib import Path
 
 from controllers.base import CasadiController
-from models.batch import simulate_batch
 from models.faults import FaultSchedule
-from models.flight_control import FlightControlSystem
-from models.simulator import SimulationConfig
+from simulation.batch import simulate_batch
+from simulation.flight import SimulationConfig
+from simulation.flight_control import FlightControlSystem
 from studies.campaign import run_campaign
 from studies.campaign_spec import parse_spec
 from studies.designs import parse_design

@@ -22,9 +22,11 @@ from collections.abc import Callable
 import numpy as np
 
 from codegen import CompiledFunction, compile_function
-from models.simulator import OpenLoop, SimulationConfig, simulate
+from controllers.open_loop import OpenLoop
 from models.trim import hover_trim
 from models.vehicle import Vehicle, coaxial_octorotor_vehicle, qball_x4
+from simulation.flight import SimulationConfig
+from simulation.simulator import simulate
 
 
 def per_call_us(fun: Callable[[], object], calls: int, repeats: int = 5) -> float:

@@ -1,6 +1,6 @@
 """Chapter 5 estimator bank: EKF training time and per-step inference cost.
 
-Training runs :func:`controllers.ekf_training.train_bank` on synthetic flights (per motor a
+Training runs :func:`estimation.ekf_training.train_bank` on synthetic flights (per motor a
 first-order loop under PI control whose actuator loses effectiveness, as in
 ``tests/test_ekf_training.py``): the quick setting, the thesis' setting (200 epochs x 8000
 points x 4 networks), and the worst case of that setting, every sample updating
@@ -12,11 +12,11 @@ The EKF update is then timed per sample four ways, every sample updating: the tr
 as built (a Python loop, one compiled CasADi call for output, truncated-BPTT Jacobian and
 context, then BLAS ``dsymv``/``dsyr`` on the symmetric covariance), the same loop with the
 Jacobian from CasADi's virtual machine, and the whole update as one CasADi function
-(:func:`~controllers.ekf_training.ekf_update_function`: forward pass, Jacobian, gain,
+(:func:`~estimation.ekf_training.ekf_update_function`: forward pass, Jacobian, gain,
 covariance) compiled and on the virtual machine, each extrapolated to 6.4 million updates.
 
 Inference: one bank step compiled (``call_flat``, and the ``__call__`` with arrays), the
-estimator's whole period (:class:`~controllers.rnn_estimator.RNNEstimator.step`), the step on
+estimator's whole period (:class:`~estimation.rnn_estimator.RNNEstimator.step`), the step on
 CasADi's virtual machine, a numpy implementation of (5-14), and the exported C package's own
 ``--bench`` (ns per call, no Python).
 
@@ -38,7 +38,7 @@ import numpy as np
 from scipy.linalg import blas
 
 from codegen import VirtualMachineFunction, compile_function, export_function
-from controllers.ekf_training import (
+from estimation.ekf_training import (
     TrainingData,
     TrainingSettings,
     _single_threaded_blas,
@@ -46,7 +46,7 @@ from controllers.ekf_training import (
     ekf_update_function,
     train_bank,
 )
-from controllers.rnn_estimator import RNNArchitecture, RNNBank, RNNEstimator
+from estimation.rnn_estimator import RNNArchitecture, RNNBank, RNNEstimator
 
 ARCH = RNNArchitecture()
 FULL_UPDATES = 200 * 8000 * 4

@@ -19,8 +19,9 @@ from allocation import AllocationProblem
 from allocation.compiled_allocator import CompiledAllocator
 from codegen.loop import LoopLibrary
 from controllers.base import CasadiController
-from models.flight_control import FlightControlSystem
-from models.simulator import SimulationConfig, simulate
+from simulation.flight import SimulationConfig
+from simulation.flight_control import FlightControlSystem
+from simulation.simulator import simulate
 from studies.ch6 import CASE2
 from studies.designs import parse_design
 

@@ -17,8 +17,9 @@ from controllers.base import CasadiController
 from controllers.smc_allocation import asmca_law
 from models.faults import Failure, FaultSchedule, LossOfEffectiveness
 from models.parameters import ActuatorParams
-from models.simulator import SimulationConfig, simulate
 from models.vehicle import coaxial_octorotor_vehicle
+from simulation.flight import SimulationConfig
+from simulation.simulator import simulate
 
 try:  # the thesis timelines live in studies since the architecture change
     from studies.timelines import ch6_reference
@@ -26,7 +27,7 @@ except ImportError:  # pragma: no cover - pre-change tree
     from models.references import ch6_reference
 
 try:
-    from models.flight_control import FlightControlSystem
+    from simulation.flight_control import FlightControlSystem
 except ImportError:  # pragma: no cover - pre-change tree
     FlightControlSystem = None
 
@@ -89,8 +90,7 @@ def main() -> None:
                     allocator.set_health(health[k])
                 u_prev = allocator.allocate(demand[k], u_prev).u
 
-        from models.simulator import _plant_step  # the simulator's own compiled step
-        plant = _plant_step(vehicle, SimulationConfig(duration=DURATION))
+        plant = vehicle.compiled_step(1)  # the simulator's own compiled step
         held = np.column_stack([result.health, result.disturbance, result.uncertain,
                                 np.full(n, 1e-3)])
         flat = np.concatenate([result.state, result.applied, held], axis=1)

@@ -39,9 +39,9 @@ import numpy as np
 from allocation import AllocationProblem, CompiledAllocator, make_allocator
 from allocation.registry import parse_label
 from controllers.base import CasadiController
-from models.results import SimulationResult
-from models.simulator import SimulationConfig
 from models.vehicle import coaxial_octorotor_vehicle
+from simulation.flight import SimulationConfig
+from simulation.results import SimulationResult
 from studies.ch3 import PITCH
 from studies.ch6 import CASE2
 from studies.designs import parse_design

@@ -4,7 +4,9 @@ Two uses share one set of CasADi options (:mod:`codegen.options`) and the C temp
 ``templates/``: compiling a function for the simulator's hot loop (:func:`compile_function`,
 a cached shared library called through ctypes, double or single precision) and exporting a
 standalone package for a flight computer (:func:`export_function`: source, header, README of
-the call signature, example program and Makefile).
+the call signature, example program and Makefile). Beside them: the loop driver that runs a
+whole closed loop as generated C (:mod:`codegen.loop`), atomic file writes
+(:mod:`codegen.files`) and the versions a result records (:mod:`codegen.provenance`).
 
 >>> import casadi as ca
 >>> from codegen import compile_function
@@ -17,6 +19,7 @@ the call signature, example program and Makefile).
 from .export import CFLAGS, UNUSED_PARAMETER_PRAGMA, export_function, generate_c_source
 from .files import atomic_write_bytes, atomic_write_text, atomic_writer
 from .options import code_generator, codegen_options
+from .provenance import package_versions
 from .runtime import (
     CompiledFunction,
     VirtualMachineFunction,
@@ -39,5 +42,6 @@ __all__ = [
     "default_cache_dir",
     "export_function",
     "generate_c_source",
+    "package_versions",
     "to_numpy_output",
 ]

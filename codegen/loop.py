@@ -17,15 +17,14 @@ after a step the caller did itself (``RL_FALLBACK``), and independent runs can b
 independent records (``rotorftc_loop_run_many``, for batches of scenarios).
 
 This module knows C and the driver's record only; what the loop means (the simulator, the
-flight-control system, the allocator's statuses) is :mod:`models.fused`'s business.
+flight-control system, the allocator's statuses) is :mod:`simulation.fused`'s business, and
+what each part hands to it is the part's ``fused_form()`` (:class:`NotFusable` if it cannot).
 """
 
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import os
-import platform
 import re
 import shlex
 from collections.abc import Sequence
@@ -36,7 +35,7 @@ import casadi
 import numpy as np
 
 from .options import code_generator, render_template
-from .runtime import _LIB_SUFFIX, _build, _cached_entry_intact, _find_compiler, default_cache_dir
+from .runtime import build_library, cached_entry_intact, find_compiler, library_path
 
 __all__ = [
     "FIELDS",
@@ -45,6 +44,7 @@ __all__ = [
     "LoopIO",
     "LoopLayout",
     "LoopLibrary",
+    "NotFusable",
     "compile_loop",
     "generate_loop_source",
     "is_reentrant",
@@ -55,6 +55,15 @@ _BASENAME = "rotorftc_loop"
 
 class LoopBuildError(RuntimeError):
     """The loop could not be generated, compiled or loaded (no compiler, a build error)."""
+
+
+class NotFusable(Exception):
+    """A part of a control system cannot run inside the generated loop; the message says why.
+
+    Raised by a part's ``fused_form()`` (an allocator of :mod:`allocation`, a control law of
+    :mod:`controllers`) and by the fused engine (:mod:`simulation.fused`), which then flies the
+    stepwise engine and records the message.
+    """
 
 
 class LoopCode:
@@ -349,25 +358,21 @@ def compile_loop(
         loading fails. There is no virtual-machine fallback: the caller runs its own loop.
     """
     cflags = shlex.split(cflags) if isinstance(cflags, str) else [str(f) for f in cflags]
-    cmd = _find_compiler(compiler)
+    cmd = find_compiler(compiler)
     if cmd is None:
         raise LoopBuildError(f"C compiler {compiler or os.environ.get('CC') or 'gcc/cc'!r} "
                              "not found")
     src, layout = generate_loop_source(controller, plant, allocator)
     reentrant = is_reentrant(src)
-    key = hashlib.sha256("\0".join(
-        [src, shlex.join(cmd), shlex.join(cflags), casadi.__version__, platform.machine()]
-    ).encode()).hexdigest()
-    cache = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
     stem = "_".join(fn.name() for fn in (controller, allocator, plant) if fn is not None)
-    target = cache / f"loop_{stem[:80]}_{key[:24]}{_LIB_SUFFIX}"
-    if target.exists() and _cached_entry_intact(target):
+    target = library_path(f"loop_{stem[:80]}", src, cmd, cflags, cache_dir)
+    if target.exists() and cached_entry_intact(target):
         try:
             return LoopLibrary(target, layout, reentrant=reentrant)
         except (OSError, LoopBuildError):
             pass  # unusable cache entry: rebuild it
     try:
-        _build(src, cmd, cflags, target)
+        build_library(src, cmd, cflags, target)
         return LoopLibrary(target, layout, reentrant=reentrant)
     except (OSError, RuntimeError) as exc:
         raise LoopBuildError(f"building the loop failed: {exc}") from exc

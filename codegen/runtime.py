@@ -41,16 +41,21 @@ from .files import atomic_write_text, publish, sha256_of
 from .options import code_generator, render_template
 
 __all__ = [
+    "LIB_SUFFIX",
     "CompiledFunction",
     "VirtualMachineFunction",
+    "build_library",
+    "cached_entry_intact",
     "compile_function",
     "default_cache_dir",
+    "find_compiler",
+    "library_path",
     "to_numpy_output",
 ]
 
 _BASENAME = "rotorftc_gen"  # prefix of CasADi's internal symbols in the generated source
-_LIB_SUFFIX = ".dll" if os.name == "nt" else ".so"
-
+#: File suffix of the shared libraries this platform loads.
+LIB_SUFFIX = ".dll" if os.name == "nt" else ".so"
 
 
 def default_cache_dir() -> Path:
@@ -411,8 +416,9 @@ def _generate_source(fn: casadi.Function, float32: bool = False) -> str:
     })
 
 
-def _find_compiler(compiler: str | None) -> list[str] | None:
-    """Resolve the compiler command (``compiler``, ``$CC``, ``gcc``, ``cc``) or ``None``."""
+def find_compiler(compiler: str | None) -> list[str] | None:
+    """The compiler command (``compiler``, else ``$CC``, ``gcc``, ``cc``), or None if none is
+    found on ``PATH``."""
     candidates = [compiler] if compiler else [os.environ.get("CC") or "gcc", "cc"]
     for cand in candidates:
         parts = shlex.split(cand)
@@ -422,14 +428,36 @@ def _find_compiler(compiler: str | None) -> list[str] | None:
     return None
 
 
-def _build(src: str, cmd: list[str], cflags: Sequence[str], target: Path) -> None:
-    """Compile ``src`` into ``target`` atomically (temp file + ``os.replace``)."""
+def library_path(name: str, src: str, cmd: Sequence[str], cflags: Sequence[str],
+                 cache_dir: str | os.PathLike | None = None) -> Path:
+    """The cache entry of the library built from ``src`` with ``cmd`` and ``cflags``.
+
+    The key is the SHA-256 of the source, compiler command, flags, CasADi version and machine
+    type, so identical code is built once, even across processes; ``name`` only makes the
+    entry readable.
+    """
+    key = hashlib.sha256("\0".join(
+        [src, shlex.join(cmd), shlex.join(cflags), casadi.__version__, platform.machine()]
+    ).encode()).hexdigest()
+    cache = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
+    return cache / f"{name}_{key[:24]}{LIB_SUFFIX}"
+
+
+def build_library(src: str, cmd: Sequence[str], cflags: Sequence[str], target: Path) -> None:
+    """Compile ``src`` into the shared library ``target`` atomically (temporary files, then
+    ``os.replace``), keeping the source beside it and writing its manifest last.
+
+    Raises
+    ------
+    RuntimeError
+        With the compiler's message, if it fails.
+    """
     target.parent.mkdir(parents=True, exist_ok=True)
-    stem = target.name.removesuffix(_LIB_SUFFIX)
+    stem = target.name.removesuffix(LIB_SUFFIX)
     fd, c_tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=".c", dir=target.parent)
     with os.fdopen(fd, "w") as fh:
         fh.write(src)
-    fd, so_tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=_LIB_SUFFIX, dir=target.parent)
+    fd, so_tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=LIB_SUFFIX, dir=target.parent)
     os.close(fd)
     try:
         proc = subprocess.run(
@@ -455,7 +483,7 @@ def _build(src: str, cmd: list[str], cflags: Sequence[str], target: Path) -> Non
         publish(c_tmp, target.with_suffix(".c"))  # keep the source for inspection
         publish(so_tmp, target)
         # Written last: an entry without a matching manifest is never loaded (see
-        # _cached_entry_intact), so an interrupted or damaged build is rebuilt, not loaded.
+        # cached_entry_intact), so an interrupted or damaged build is rebuilt, not loaded.
         manifest = {"size": target.stat().st_size, "sha256": sha256_of(target)}
         atomic_write_text(_manifest_path(target), json.dumps(manifest) + "\n")
     finally:
@@ -507,7 +535,7 @@ def compile_function(
     processes.
     """
     cflags = shlex.split(cflags) if isinstance(cflags, str) else [str(f) for f in cflags]
-    cmd = _find_compiler(compiler)
+    cmd = find_compiler(compiler)
     if cmd is None:
         reason = f"C compiler {compiler or os.environ.get('CC') or 'gcc/cc'!r} not found"
         return _fallback(fn, reason, float32)
@@ -515,17 +543,11 @@ def compile_function(
         src = _generate_source(fn, float32)
     except RuntimeError as exc:
         return _fallback(fn, f"code generation failed: {exc}", float32)
-    key = hashlib.sha256(
-        "\0".join(
-            [src, shlex.join(cmd), shlex.join(cflags), casadi.__version__, platform.machine()]
-        ).encode()
-    ).hexdigest()
-    cache = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
-    target = cache / f"{fn.name()}_{key[:24]}{_LIB_SUFFIX}"
+    target = library_path(fn.name(), src, cmd, cflags, cache_dir)
     if target.exists():
         # Loading a damaged library can kill the process (a truncated .so raises SIGBUS in
         # the dynamic loader), so the entry is checked against its manifest first.
-        if _cached_entry_intact(target):
+        if cached_entry_intact(target):
             try:
                 return CompiledFunction(fn, target, float32=float32)
             except (OSError, RuntimeError):
@@ -535,7 +557,7 @@ def compile_function(
                           "(damaged, incomplete or from an older rotorftc); rebuilding it",
                           RuntimeWarning, stacklevel=2)
     try:
-        _build(src, cmd, cflags, target)
+        build_library(src, cmd, cflags, target)
         return CompiledFunction(fn, target, float32=float32)
     except (OSError, RuntimeError) as exc:
         return _fallback(fn, f"build failed: {exc}", float32)
@@ -545,8 +567,9 @@ def _manifest_path(target: Path) -> Path:
     return target.with_name(target.name + ".json")
 
 
-def _cached_entry_intact(target: Path) -> bool:
-    """True if ``target`` has the size and SHA-256 its manifest recorded after the build."""
+def cached_entry_intact(target: Path) -> bool:
+    """True if ``target`` has the size and SHA-256 its manifest recorded after the build (a
+    damaged library can kill the process that loads it, so an entry is checked first)."""
     try:
         manifest = json.loads(_manifest_path(target).read_text())
         return (target.stat().st_size == manifest["size"]

@@ -1,12 +1,19 @@
-"""Control laws of rotorftc as CasADi step functions: the LQR and its Chapter 6 allocation
-variant LQRCA (``controllers.lqr``), the Chapter 3 sliding-mode laws NSMC and ASMC that command
-the motors (``controllers.smc``), the Chapter 6 sliding-mode virtual controls ASMCA and NSMCA
-that feed an allocator (``controllers.smc_allocation``), the Chapter 4 adaptive sliding-mode laws
-cASMC, ASMC4 and AFSMC with their fuzzy boundary layer and disturbance observer
-(``controllers.ch4_smc``, ``controllers.fuzzy_boundary_layer``,
-``controllers.disturbance_observer``), the CasADi controller base that runs a law compiled in the
-simulator (``controllers.base``), and the registry that names them all
-(``controllers.registry``)."""
+"""Control laws of rotorftc as CasADi step functions.
+
+Every law is ``step(t, y, r, s, dt) -> (command, s_next, diagnostics)`` (:mod:`controllers.base`,
+which also runs a law compiled, :class:`~controllers.base.CasadiController`, and defines the
+interfaces the simulator calls). The laws: LQR and its Chapter 6 allocation variant LQRCA
+(:mod:`controllers.lqr`); the sliding-mode laws, all built on one skeleton
+(:mod:`controllers.sliding_mode`): NSMC and ASMC of Chapter 3 (:mod:`controllers.smc`), cASMC,
+ASMC4 and AFSMC of Chapter 4 (:mod:`controllers.ch4_smc`, with the fuzzy boundary layer
+:mod:`controllers.fuzzy_boundary_layer` and the disturbance observer
+:mod:`controllers.disturbance_observer`), CSMC5 and ASMC5 of Chapter 5
+(:mod:`controllers.ch5_smc`) and the virtual controls ASMCA and NSMCA of Chapter 6
+(:mod:`controllers.smc_allocation`); the open loop (:mod:`controllers.open_loop`). The registry
+(:mod:`controllers.registry`) names them for studies, and :mod:`controllers.analysis` checks the
+sliding-mode laws' boundary layer against the motor lag. Laws emit motor commands or a virtual
+control; the flight-control system (:mod:`simulation`) composes them with an allocator.
+"""
 
 from .registry import LAWS, LawSpec, get_law, make_law
 

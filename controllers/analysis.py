@@ -6,61 +6,16 @@ plant with its first-order motor lag (2-11), (2-12) form a linear loop. The desi
 and (6-3), (6-4) have no motor lag. :func:`boundary_layer_stability` finds, per channel, the
 motor bandwidth below which that loop is unstable, the largest stable switching gain
 ``k = Kc3 / Phi`` (the smallest stable ``Phi``) at a given bandwidth, and, where the loop is
-unstable, the limit cycle that the describing function of the saturation predicts.
+unstable, the limit cycle that the describing function of the saturation predicts. Everything
+comes from the CasADi functions (the law's step and the vehicle's dynamics, linearised at
+hover), never from a typed polynomial; the method (operating point, time base, the path through
+the saturation, the channel reduction and its check) and the findings are in
+``docs/theory.md`` ("Boundary-layer stability analysis").
 
-Everything comes from the CasADi functions, never from a typed polynomial
-(``controllers.smc.boundary_layer_poles`` is not used):
-
-1. **Operating point.** The vehicle's hover trim, the hover reference and the law's initial
-   state (``sigma = 0``, inside the layer; checked to be an equilibrium). The law's step
-   function ``step(t, y, r, s, dt)`` and the vehicle's dynamics (motor lag included: states
-   12.. are the lagged commands) are linearised there by CasADi Jacobians. A law with a virtual
-   output is closed through the pseudo-inverse of the effectiveness, which every exact
-   allocator agrees with at a healthy hover (``B u = nu``).
-2. **Time base.** ``"continuous"`` (default): the plant is ``vehicle.dynamics`` and the law's
-   state rate is ``(s_next - s) / dt``, exact for the forward-Euler laws (their Jacobian does
-   not depend on ``dt``). This is the setting of the closed-form Routh figures, which it
-   reproduces to round-off on a drag-free plant. ``"discrete"``: the plant is ``vehicle.step``
-   (the simulator's RK4 step over the control period, command held) and the law is its own
-   step, i.e. the loop the simulator flies. Near the roll/pitch limit the loop's phase is
-   flat, so the sampling matters more than its size suggests. At 1 kHz it acts like a delay
-   of about one period and moves the Chapter 3 limit of the drag-free plant from 18.49 to
-   20.08 rad/s (and the largest stable k at 15 rad/s from 27.32 to 24.12 1/s).
-3. **The path through sat.** The law is built twice, the second time with every ``Phi``
-   doubled. Inside the layer only the path through the saturation depends on ``Phi``, as
-   ``1 / Phi``, so twice the difference of the two Jacobians is that path,
-   ``sum_i gamma_i c_i``, with ``c_i = d sigma_i / d(y, s)`` taken from the law's sigma
-   diagnostic. ``gamma_i`` (how the command and the law's state respond to ``sigma_i``
-   through the saturation) follows by least squares, and the fit is checked to be exact.
-4. **Channels.** Channel i's loop is the interconnection seen from its saturation: input
-   ``g_i`` (``gamma_i`` through the plant's input matrix), output ``sigma_i``, the other
-   channels' paths in place. The lagged commands ``u*`` are expressed as the achieved virtual
-   control ``E u*`` and its null-space part: at hover the rigid body sees ``u*`` only through
-   ``E u*``, so there the channels' decoupling becomes exact sparsity. The states reached from
-   ``g_i`` that also reach ``sigma_i`` carry the channel's modes (the matrix is block
-   triangular in that ordering). Dropped are the other channels, the free x, y drift (reached,
-   not reaching) and the law's constants (reaching, not reached): the offsets, and the
-   adaptive parameters, since (3-31) and (6-35) adapt only on ``sigma_Delta`` of (3-28) and
-   (6-34), which is zero inside the layer. The reduced loop is checked against the frequency
-   response of the full interconnection. With the sat path cut, ``H_i(s) = c_i (s I - A_i)^-1 g_i``,
-   and inside the layer the loop closes as ``psi_i = sigma_i`` (the unit-slope saturation
-   ``psi = Phi sat(sigma / Phi)``). ``L_i = -H_i`` is the loop gain in the negative-feedback
-   convention, and the switching gain is ``k_i = -d sigma_i' / d psi_i`` with the lag removed.
-
-The limits come from the eigenvalues of that loop. The smallest stable bandwidth comes from a
-logarithmic scan over :data:`BANDWIDTH_RANGE`, with the plant rebuilt at each bandwidth,
-refined by Brent's method on the largest real part. The stable range of the switching gain
-comes from scaling the sat path over :data:`GAIN_RANGE` (``k`` of (3-28), (6-30) goes as
-``1 / Phi``). The describing function of the saturation is
-``N(a) = (2 / pi)(asin(1 / a) + (1 / a) sqrt(1 - 1 / a^2))`` for ``a = A / Phi > 1``. It
-predicts a limit cycle where ``L_i(j w)`` crosses the negative real axis beyond -1: at the
-phase-crossover frequency ``w_c``, with the amplitude ``A`` of sigma_i that solves
-``N(A / Phi) |L_i(j w_c)| = 1``.
-
-A new law of :mod:`controllers.registry` (the fuzzy-boundary-layer AFSMC of Chapter 4, say)
-plugs in by name: add a :class:`BoundaryLayerLaw` to ``_known_laws`` (which builds
-:data:`BOUNDARY_LAYER_LAWS`). It says how to build the law with a scaled boundary layer, which
-diagnostics hold ``sigma`` and ``Phi``, and which rigid state each channel controls.
+The laws analysed are those of :mod:`controllers.registry` whose entry describes their boundary
+layer (:class:`~controllers.sliding_mode.BoundaryLayerInfo`: the gains whose ``Phi`` is
+scaled, which diagnostics hold ``sigma`` and ``Phi``, and which rigid state each channel
+controls); a new sliding-mode law plugs in by registering with one.
 """
 
 from __future__ import annotations
@@ -84,12 +39,7 @@ from models.validation import positive
 from models.vehicle import Vehicle, coaxial_octorotor_vehicle, qball_x4
 
 from .base import ControllerLaw
-from .ch4_smc import Ch4Gains
-from .ch5_smc import Ch5Gains
-from .quadrotor_channels import CHANNELS as QUAD_CHANNELS
-from .registry import LAWS, make_law
-from .smc import DOF, Ch3Gains
-from .smc_allocation import SUBSYSTEM_CHANNELS, Ch6Gains
+from .registry import LAWS, LawSpec, make_law
 
 __all__ = [
     "ANALYSIS_VEHICLES",
@@ -163,43 +113,23 @@ class BoundaryLayerLaw:
             raise ValueError("channels and value_rows must have the same length")
 
 
-def _ch3_layer(name: str) -> Callable[[Vehicle, float], ControllerLaw]:
-    """The Chapter 3 law ``name`` with Phi of (3-26) to (3-28) scaled."""
-    def build(vehicle: Vehicle, scale: float) -> ControllerLaw:
-        gains = Ch3Gains()
-        wider = dataclasses.replace(gains, boundary_layer=gains.boundary_layer * scale)
-        return make_law(name, vehicle, gains=wider)
+def _registered(spec: LawSpec) -> BoundaryLayerLaw:
+    """The analysis entry of a registered law whose boundary layer the registry describes."""
+    info = spec.boundary_layer
+    assert info is not None
 
-    return build
+    def with_layer(vehicle: Vehicle, scale: float) -> ControllerLaw:
+        return make_law(spec.name, vehicle, gains=info.scaled_gains(scale))
 
-
-def _per_channel_layer(name: str, gains_type: type) -> Callable[[Vehicle, float], ControllerLaw]:
-    """The law ``name`` with every Phi_i of its per-channel boundary layer (``gains_type``'s
-    ``boundary_layer``: (6-30), (4-26) (AFSMC: its starting Phi0), (5-13)) scaled."""
-    def build(vehicle: Vehicle, scale: float) -> ControllerLaw:
-        gains = gains_type()
-        wider = tuple(scale * phi for phi in gains.boundary_layer)
-        return make_law(name, vehicle, gains=dataclasses.replace(gains, boundary_layer=wider))
-
-    return build
+    return BoundaryLayerLaw(spec.name, with_layer, info.channels,
+                            tuple(RIGID_STATE_NAMES.index(c) for c in info.channels),
+                            info.vehicle, sigma=info.sigma, layer=info.layer)
 
 
 def _known_laws() -> Mapping[str, BoundaryLayerLaw]:
-    ch3_rows = tuple(RIGID_STATE_NAMES.index(c) for c in DOF)
-    ch6_rows = tuple(RIGID_STATE_NAMES.index(c) for c in SUBSYSTEM_CHANNELS)
-    # The virtual-output forms of the Chapter 3 laws close through the same allocation.
-    ch3 = [BoundaryLayerLaw(n, _ch3_layer(n), DOF, ch3_rows, "qball_x4")
-           for n in ("NSMC", "ASMC", "NSMCv", "ASMCv") if n in LAWS]
-    ch6 = [BoundaryLayerLaw(n, _per_channel_layer(n, Ch6Gains), SUBSYSTEM_CHANNELS, ch6_rows,
-                            "octorotor", layer="boundary_layer")
-           for n in ("NSMCA", "ASMCA") if n in LAWS]
-    # The quadrotor laws of Chapters 4 and 5 share their channels (controllers.quadrotor_channels).
-    quad_rows = tuple(RIGID_STATE_NAMES.index(c) for c in QUAD_CHANNELS)
-    quad = [BoundaryLayerLaw(n, _per_channel_layer(n, gains), QUAD_CHANNELS, quad_rows, "qball_x4")
-            for names, gains in ((("cASMC", "ASMC4", "AFSMC", "ASMC4-DOB", "AFSMC-DOB"), Ch4Gains),
-                                 (("ASMC5", "CSMC5"), Ch5Gains))
-            for n in names if n in LAWS]
-    return MappingProxyType({spec.name.lower(): spec for spec in (*ch3, *quad, *ch6)})
+    """Every law of the registry that says how its boundary layer is read."""
+    return MappingProxyType({spec.name.lower(): _registered(spec) for spec in LAWS.values()
+                             if spec.boundary_layer is not None})
 
 
 #: The laws with a boundary layer, by lower-case name (``"asmc"``); the registry's other laws

@@ -11,20 +11,120 @@ parameters), ``dt`` the control period, and ``diagnostics`` a vector whose named
 variables, boundary layers, adaptive parameters, demanded virtual control) the simulator logs.
 The same function is simulated (compiled through ``codegen``), differentiated and
 exported to C by the code generator.
+
+Two interfaces meet the simulator (:mod:`simulation`): :class:`Controller`, what the stepwise
+engine calls each control period, and :class:`FusableController`, what a controller adds to run
+inside the fused engine's generated loop: :meth:`~FusableController.fused_form` returns its
+CasADi step and what the loop needs of it (:class:`FusedLaw`), and the controller's state is
+read before and written back after the flight. :class:`CasadiController` implements both.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, Protocol, runtime_checkable
 
 import casadi as ca
 import numpy as np
 
 from codegen import VirtualMachineFunction, compile_function
+from codegen.loop import NotFusable
 
-__all__ = ["CasadiController", "ControllerLaw", "boundary_layer_distance", "sat"]
+__all__ = [
+    "CasadiController",
+    "Controller",
+    "ControllerLaw",
+    "FusableController",
+    "FusedLaw",
+    "NotFusable",
+    "boundary_layer_distance",
+    "sat",
+]
+
+
+class Controller(Protocol):
+    """A discrete control law, as the simulator steps it (:class:`CasadiController` is the
+    usual one).
+
+    ``output`` is ``"motor"`` if ``step`` returns motor commands, ``"virtual"`` if it returns
+    the virtual control (U_z, U_phi, U_theta, U_psi) for an allocator. A controller that
+    wants to know the actuator health has ``set_health(l_c)``.
+    """
+
+    output: Literal["motor", "virtual"]
+
+    def reset(self, t0: float, measurement: np.ndarray, reference: np.ndarray) -> None:
+        """Start a run: measurement (12,) and reference (6, 3) at ``t0``."""
+        ...
+
+    def step(
+        self, t: float, measurement: np.ndarray, reference: np.ndarray
+    ) -> tuple[np.ndarray, Mapping[str, Any]]:
+        """One control period: measurement (12,), reference (6, 3) -> command, diagnostics."""
+        ...
+
+
+@dataclass(frozen=True)
+class FusedLaw:
+    """What a controller hands to the fused engine's generated loop (:mod:`simulation.fused`).
+
+    The loop calls ``step`` once per control period exactly as :meth:`CasadiController.step`
+    does: measurement ``y`` (12, noise added), the reference row (18), the state ``s`` and
+    ``dt``; it keeps the previous state when ``s_next`` is not finite, and a non-finite command
+    is flagged and the previous one held (by the simulator, in both engines).
+
+    Attributes
+    ----------
+    step
+        ``step(t, y, r, s, dt) -> (command, s_next, diagnostics)``; its generated C is what the
+        loop runs. The loop's library is cached by this object's identity: hand out the same
+        function for the same law.
+    dt
+        Control period, s.
+    diagnostics
+        Names of the signals the loop logs and their slices of the ``diagnostics`` output.
+    notes
+        What the fused run of this part changes against its stepwise run (e.g. "ran in
+        CasADi's virtual machine when stepwise"), for the run's ``engine_note``.
+    """
+
+    step: ca.Function
+    dt: float
+    diagnostics: Mapping[str, slice]
+    notes: tuple[str, ...] = ()
+
+
+@runtime_checkable
+class FusableController(Protocol):
+    """A controller that can run inside the generated loop.
+
+    Beside :class:`Controller`'s methods: :meth:`fused_form`, and its state (``state`` after
+    :meth:`~Controller.reset` is where the loop starts; :meth:`load_state` takes the state the
+    loop ended with, so that the controller is left as the stepwise engine leaves it).
+    """
+
+    output: Literal["motor", "virtual"]
+
+    def fused_form(self) -> FusedLaw:
+        """The law's CasADi step and what the loop needs of it.
+
+        Raises
+        ------
+        codegen.loop.NotFusable
+            With the reason, if this controller cannot run in the loop (it listens to the
+            health through Python, say).
+        """
+        ...
+
+    @property
+    def state(self) -> np.ndarray:
+        """The controller state (a copy)."""
+        ...
+
+    def load_state(self, state: np.ndarray) -> None:
+        """Continue from ``state`` (what the loop ended with)."""
+        ...
 
 
 def sat(x: ca.SX | ca.MX, width: float | ca.SX) -> ca.SX | ca.MX:
@@ -111,6 +211,39 @@ class CasadiController:
     def state(self) -> np.ndarray:
         """Current controller state."""
         return self._state.copy()
+
+    def load_state(self, state: np.ndarray) -> None:
+        """Continue from ``state`` (e.g. what the fused loop ended with).
+
+        Raises
+        ------
+        ValueError
+            If ``state`` has the wrong size.
+        """
+        value = np.asarray(state, dtype=float).reshape(-1)
+        if value.shape != (self._n_state,):
+            raise ValueError(f"the state of {self.law.name} has {self._n_state} values, got "
+                             f"{value.size}")
+        self._state = value.copy()
+
+    def fused_form(self) -> FusedLaw:
+        """The law's step for the fused loop (:class:`FusedLaw`).
+
+        Raises
+        ------
+        codegen.loop.NotFusable
+            If the controller listens to the health through Python (a subclass with
+            ``set_health``), which the loop cannot tell it.
+        """
+        if callable(getattr(self, "set_health", None)):
+            raise NotFusable(f"controller {self.law.name} is told the health through Python "
+                             "(set_health), which the fused loop cannot do")
+        notes: tuple[str, ...] = ()
+        if getattr(self._fn, "library_path", None) is None:
+            notes = (f"controller {self.law.name} ran in CasADi's virtual machine when "
+                     "stepwise; the fused engine runs its generated C",)
+        return FusedLaw(step=self.law.step, dt=self.dt, diagnostics=self.law.diagnostics,
+                        notes=notes)
 
     def reset(self, t0: float, measurement: np.ndarray, reference: np.ndarray) -> None:
         """Start on the sliding surface for the first measurement and reference."""

@@ -43,36 +43,28 @@ sets the ``valid`` diagnostic to 0.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import asdict, dataclass
-from types import MappingProxyType
 from typing import Any, Literal
 
 import casadi as ca
 import numpy as np
 
-from models.dynamics import body_angular_acceleration, euler_rate_matrix, euler_rates
+from models.dynamics import body_angular_acceleration, euler_rates
 from models.subsystems import attitude_affine_function
 from models.validation import positive, positive_vector
 from models.vehicle import Vehicle
 
-from .base import ControllerLaw, boundary_layer_distance, sat
-from .disturbance_observer import (
-    ObserverGains,
-    initial_observer_state,
-    lag_model_step,
-    observer_estimate,
-    observer_step,
-)
+from .base import ControllerLaw
+from .disturbance_observer import DisturbanceObserver, ObserverGains
 from .fuzzy_boundary_layer import FuzzyBoundaryLayer
 from .quadrotor_channels import (
     CHANNEL_NAMES,
     CHANNELS,
-    all_finite,
     channel_authority,
     channel_references,
     quadrotor_pseudo_inverse,
 )
+from .sliding_mode import SlidingModeBuilder
 from .smc import PositionLoop
 
 __all__ = [
@@ -84,7 +76,6 @@ __all__ = [
     "casmc_law",
     "channel_state",
     "nominal_psi",
-    "sliding_variable",
 ]
 
 Variant = Literal["casmc", "asmc4", "afsmc"]
@@ -227,19 +218,6 @@ def channel_state(y: Symbolic, vehicle: Vehicle) -> tuple[Symbolic, Symbolic]:
             ca.vertcat(euler_rates(euler, y[9:12], vehicle.form), y[5]))
 
 
-def sliding_variable(e: Symbolic, e_dot: Symbolic, integral: Symbolic, offset: Symbolic,
-                     kc1: Symbolic, kc2: Symbolic) -> Symbolic:
-    """Integral sliding variable (4-19): ``sigma = e' + kc1 e + kc2 int e - offset``.
-
-    ``offset = kc1 e(t0) + e'(t0)`` (so ``sigma(t0) = 0``); ``sigma' = e'' + kc1 e' + kc2 e``.
-    """
-    return e_dot + kc1 * e + kc2 * integral - offset
-
-
-
-
-
-
 # --------------------------------------------------------------------------------------------
 # the laws
 # --------------------------------------------------------------------------------------------
@@ -352,25 +330,6 @@ def casmc_law(vehicle: Vehicle, gains: Ch4Gains | None = None, *,
                   observer_gains=observer_gains, loop=position_loop)
 
 
-@dataclass(frozen=True)
-class _Layout:
-    """Controller state: named slices, in order."""
-
-    sizes: Mapping[str, int]
-
-    @property
-    def slices(self) -> dict[str, slice]:
-        out, start = {}, 0
-        for name, size in self.sizes.items():
-            out[name] = slice(start, start + size)
-            start += size
-        return out
-
-    @property
-    def size(self) -> int:
-        return sum(self.sizes.values())
-
-
 def _build(vehicle: Vehicle, gains: Ch4Gains | None, variant: Variant, *,
            fuzzy: FuzzyBoundaryLayer | None = None, adapt_on: AdaptOn = "sigma_delta",
            observer: bool = False, observer_gains: ObserverGains | None = None,
@@ -379,49 +338,35 @@ def _build(vehicle: Vehicle, gains: Ch4Gains | None, variant: Variant, *,
     gains = gains if gains is not None else Ch4Gains()
     observer_gains = observer_gains if observer_gains is not None else ObserverGains()
     pinv = quadrotor_pseudo_inverse(vehicle, "the Chapter 4 laws (4 motors, Fig. 4.1)")
-    m = vehicle.n_motors
-    e_mat = vehicle.effectiveness
     psi0 = nominal_psi(vehicle)
     g = vehicle.body.gravity
     proposed = variant != "casmc"
-    lag_model = observer and observer_gains.torque_input == "lag_model"
 
     sizes: dict[str, int] = {"integral": 4, "offset": 4}
     sizes.update({"Gamma_hat": 4, "Psi_hat": 4} if proposed else {"K_hat": 4})
     if variant == "afsmc":
         sizes["Phi"] = 4  # Phi - Phi0, so that a law built with a scaled Phi0 starts on it
-    if observer:
-        sizes["observer"] = 3
-        if lag_model:
-            # The lag model's commands, stored as the virtual control E u_m they produce (E is
-            # invertible): at hover each entry then belongs to one channel, as the analysis of
-            # controllers.analysis expects of the plant's own lag states.
-            sizes["nu_model"] = 4
-    layout = _Layout(MappingProxyType(sizes))
-    sl = layout.slices
+    dob = DisturbanceObserver(vehicle, observer_gains, pinv) if observer else None
+    name = f"{vehicle.name}_{variant}" + ("_dob" if observer else "")
+    law = SlidingModeBuilder(name, sizes, hooks=(dob,) if dob is not None else ())
+    y, dt, state = law.y, law.dt, law.state
 
-    t, y, r = ca.SX.sym("t"), ca.SX.sym("y", 12), ca.SX.sym("r", 18)
-    s, dt = ca.SX.sym("s", layout.size), ca.SX.sym("dt")
     kc1, kc2, kc3 = (ca.DM(getattr(gains, k)) for k in ("kc1", "kc2", "kc3"))
     phi0 = ca.DM(gains.boundary_layer)
-    integral, offset = s[sl["integral"]], s[sl["offset"]]
-    layer = phi0 + s[sl["Phi"]] if variant == "afsmc" else phi0
+    layer = phi0 + state["Phi"] if variant == "afsmc" else phi0
 
     q, q_dot = channel_state(y, vehicle)
-    value, rate, accel, reference = channel_references(y, r, vehicle, loop)
+    value, rate, accel, reference = channel_references(y, law.r, vehicle, loop)
     e, e_dot = q - value, q_dot - rate
-    sigma = sliding_variable(e, e_dot, integral, offset, kc1, kc2)
-    switching_gain = kc3 if proposed else s[sl["K_hat"]]
-    switching = switching_gain * sat(sigma, layer)
-    sigma_delta = boundary_layer_distance(sigma, layer)
+    sigma = law.integral_surface(e, e_dot, kc1, kc2)                             # (4-19)
+    switching_gain = kc3 if proposed else state["K_hat"]
+    switching = switching_gain * law.saturation(sigma, layer)
+    sigma_delta = law.boundary_distance(sigma, layer)                            # (4-33)
 
     euler, x2 = y[6:9], y[9:12]
     w_inv = body_rate_matrix(euler, vehicle.form)
-    if observer:
-        d_hat = observer_estimate(s[sl["observer"]], x2, ca.DM(observer_gains.gain))
-        # d of (4-38) acts on x2'; in the x1'' of (4-43) it is h1 d (docs/theory.md).
-        h1 = euler_rate_matrix(euler) if vehicle.form == "full" else ca.DM.eye(3)
-        compensation = ca.vertcat(ca.mtimes(h1, d_hat), 0.0)
+    if dob is not None:
+        d_hat, compensation = dob.estimate(state, euler, x2)
     else:
         compensation = ca.DM.zeros(4)
     w = accel - kc1 * e_dot - kc2 * e - switching - compensation  # bracket of (4-30), (4-43)
@@ -429,7 +374,7 @@ def _build(vehicle: Vehicle, gains: Ch4Gains | None, variant: Variant, *,
     tilt = ca.fmax(ca.cos(euler[0]) * ca.cos(euler[1]), gains.min_tilt_cosine)
 
     if proposed:
-        gamma_hat, psi_hat = s[sl["Gamma_hat"]], s[sl["Psi_hat"]]
+        gamma_hat, psi_hat = state["Gamma_hat"], state["Psi_hat"]
     else:
         # (4-27): the model's H^-1 F in place of Gamma_hat, the nominal h2^-1 for Psi_hat.
         drift = _model_drift(vehicle, euler, x2)
@@ -447,86 +392,58 @@ def _build(vehicle: Vehicle, gains: Ch4Gains | None, variant: Variant, *,
     u = ca.mtimes(ca.DM(pinv), nu)
     u1 = ca.mtimes(ca.DM(pinv), nu1)
 
-    integral_next = integral + dt * e
-    nexts: dict[str, Symbolic] = {"integral": integral_next, "offset": offset}
-    extra: list[tuple[str, Symbolic]] = []
+    for key, val in (("sigma", sigma), ("sigma_delta", sigma_delta), ("Phi", ca.SX(layer)),
+                     ("Psi_hat", ca.SX(psi_hat)), ("Gamma_hat", gamma_hat)):
+        law.diagnose(key, val)
     if proposed:
         psi_rate = -ca.DM(gains.psi_gain) * rho * sigma_delta  # (4-32), (4-44)
         gamma_rate = ca.DM(gains.gamma_gain) * sigma_delta  # (4-31)
         lo, hi = gains.psi_bounds
         bound = ca.DM(gains.gamma_bound * channel_authority(vehicle))
-        nexts["Gamma_hat"] = ca.fmin(ca.fmax(gamma_hat + dt * gamma_rate, -bound), bound)
-        nexts["Psi_hat"] = ca.fmin(ca.fmax(psi_hat + dt * psi_rate, lo * ca.DM(psi0)),
-                                   hi * ca.DM(psi0))
-        extra.append(("Psi_hat_rate", psi_rate))
+        law.adapt("Gamma_hat", gamma_hat + dt * gamma_rate, -bound, bound)
+        law.adapt("Psi_hat", psi_hat + dt * psi_rate, lo * ca.DM(psi0), hi * ca.DM(psi0))
+        law.diagnose("Psi_hat_rate", psi_rate)
         if variant == "afsmc":
             assert fuzzy is not None
             layer_rate = fuzzy.layer_rate(layer, phi0, ca.fabs(sigma), ca.fabs(psi_rate),
                                           ca.DM(psi0))
-            nexts["Phi"] = fuzzy.next_layer(layer, phi0, layer_rate, dt) - phi0
-            extra.append(("Phi_rate", layer_rate))
+            law.adapt("Phi", fuzzy.next_layer(layer, phi0, layer_rate, dt) - phi0)    # (4-34)
+            law.diagnose("Phi_rate", layer_rate)
     else:
-        k_hat = s[sl["K_hat"]]
+        k_hat = state["K_hat"]
         drive = ca.fabs(sigma_delta if adapt_on == "sigma_delta" else sigma)
         lo, hi = gains.switching_gain_bounds
-        nexts["K_hat"] = ca.fmin(ca.fmax(k_hat + dt * ca.DM(gains.switching_gain_rate) * drive,
-                                         lo * kc3), hi * kc3)
-        extra.append(("K_hat", k_hat))
-    if observer:
-        # The torques the observer takes the rates to respond to (disturbance_observer,
-        # "The torque input"): the lag model's, or the command's as (4-39) is printed.
-        torque = s[sl["nu_model"]][1:4] if lag_model else ca.mtimes(ca.DM(e_mat[1:4]), u)
-        _, nexts["observer"] = observer_step(s[sl["observer"]], x2, torque,
-                                             ca.DM(vehicle.body.inertia),
-                                             ca.DM(observer_gains.gain), dt)
-        if lag_model:
-            u_model = ca.mtimes(ca.DM(pinv), s[sl["nu_model"]])
-            nexts["nu_model"] = ca.mtimes(ca.DM(e_mat),
-                                          lag_model_step(u_model, u, vehicle.actuators, dt))
-        extra.append(("d_hat", d_hat))
+        law.adapt("K_hat", k_hat + dt * ca.DM(gains.switching_gain_rate) * drive,
+                  lo * kc3, hi * kc3)
+        law.diagnose("K_hat", k_hat)
+    if dob is not None:
+        dob.advance(law, x2, u)
+        law.diagnose("d_hat", d_hat)
 
-    valid = all_finite([t, y, r, s, dt])
-    s_next = ca.if_else(valid, ca.vertcat(*[nexts[name] for name in sizes]), s)
-    command = ca.if_else(valid, u, ca.DM.nan(m))
     a = vehicle.actuators
-    diag = [("sigma", sigma), ("sigma_delta", sigma_delta), ("Phi", ca.SX(layer)),
-            ("Psi_hat", ca.SX(psi_hat)), ("Gamma_hat", gamma_hat), *extra,
-            ("nu", nu), ("u0", u - u1), ("u1", u1),
-            ("saturated", ca.logic_or(u < a.u_min, u > a.u_max)), ("reference", reference),
-            ("valid", valid)]
-    slices, start = {}, 0
-    for key, val in diag:
-        slices[key] = slice(start, start + val.numel())
-        start += val.numel()
+    for key, val in (("nu", nu), ("u0", u - u1), ("u1", u1),
+                     ("saturated", ca.logic_or(u < a.u_min, u > a.u_max)),
+                     ("reference", reference)):
+        law.diagnose(key, val)
+    errors = ca.Function(f"{name}_errors", [law.y, law.r], [e, e_dot], ["y", "r"],
+                         ["e", "e_dot"])
 
-    name = f"{vehicle.name}_{variant}" + ("_dob" if observer else "")
-    step = ca.Function(name, [t, y, r, s, dt], [command, s_next, ca.vertcat(*(v for _, v in diag))],
-                       ["t", "y", "r", "s", "dt"], ["command", "s_next", "diagnostics"])
-    errors = ca.Function(f"{name}_errors", [y, r], [e, e_dot], ["y", "r"], ["e", "e_dot"])
-
-    def initial_state(y0: np.ndarray, r0: np.ndarray) -> np.ndarray:
+    def initial_state(y0: np.ndarray, r0: np.ndarray) -> dict[str, np.ndarray]:
         """``sigma(t0) = 0`` (zero integral, ``offset = kc1 e(t0) + e'(t0)``), the estimates at
         their nominal values (``Gamma_hat = 0``, ``Psi_hat = Psi0``, ``K_hat = kc3``,
-        ``Phi = Phi0``), ``d_hat(t0) = 0`` and the lag model at the first command."""
-        y0 = np.asarray(y0, dtype=float).reshape(-1)[:12]
-        r0 = np.asarray(r0, dtype=float).reshape(-1)
+        ``Phi = Phi0``); the observer's hook adds ``d_hat(t0) = 0`` and the lag model at the
+        first command."""
         e0, ed0 = (np.asarray(v, dtype=float).reshape(-1) for v in errors(y0, r0))
         parts = {"integral": np.zeros(4), "offset": np.asarray(gains.kc1) * e0 + ed0,
                  "Gamma_hat": np.zeros(4), "Psi_hat": psi0, "K_hat": np.asarray(gains.kc3),
-                 "Phi": np.zeros(4), "nu_model": np.zeros(4),
-                 "observer": initial_observer_state(y0[9:12], observer_gains.gain)}
-        s0 = np.concatenate([parts[key] for key in sizes])
-        if lag_model:
-            # The command does not depend on the lag model: one evaluation gives the first one.
-            first = np.asarray(step(0.0, y0, r0, s0, 1e-3)[0], dtype=float).reshape(-1)
-            s0[sl["nu_model"]] = e_mat @ np.clip(first, a.u_min, a.u_max)
-        return s0
+                 "Phi": np.zeros(4)}
+        return {key: parts[key] for key in sizes}
 
     parameters: dict[str, Any] = {
         "law": variant, "observer": observer, "channels": list(CHANNELS),
         "gains": gains.to_dict(), "psi_nominal": psi0.tolist(),
         "position_loop": None if loop is None else asdict(loop),
-        "state_layout": {key: [v.start, v.stop] for key, v in sl.items()},
+        "state_layout": law.layout.to_dict(),
     }
     if fuzzy is not None:
         parameters["fuzzy"] = fuzzy.to_dict()
@@ -534,8 +451,8 @@ def _build(vehicle: Vehicle, gains: Ch4Gains | None, variant: Variant, *,
         parameters["observer_gains"] = observer_gains.to_dict()
     if variant == "casmc":
         parameters["adapt_on"] = adapt_on
-    return ControllerLaw(name=name, step=step, output="motor", initial_state=initial_state,
-                         diagnostics=MappingProxyType(slices), parameters=parameters)
+    return law.build(u, output="motor", initial_state=initial_state, parameters=parameters,
+                     guard=True)
 
 
 def _model_drift(vehicle: Vehicle, euler: Symbolic, x2: Symbolic) -> Symbolic:

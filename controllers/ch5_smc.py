@@ -41,10 +41,7 @@ the state unchanged and the ``valid`` diagnostic 0.
 
 from __future__ import annotations
 
-import math
-from collections.abc import Mapping
 from dataclasses import asdict, dataclass
-from types import MappingProxyType
 from typing import Any
 
 import casadi as ca
@@ -55,15 +52,15 @@ from models.subsystems import channel_affine_function
 from models.validation import positive, positive_vector
 from models.vehicle import Vehicle
 
-from .base import CasadiController, ControllerLaw, boundary_layer_distance, sat
+from .base import CasadiController, ControllerLaw
 from .quadrotor_channels import (
     CHANNEL_NAMES,
     CHANNELS,
-    all_finite,
     channel_authority,
     channel_references,
     quadrotor_pseudo_inverse,
 )
+from .sliding_mode import SlidingModeBuilder, StateLayout
 from .smc import PositionLoop
 
 __all__ = [
@@ -72,30 +69,16 @@ __all__ = [
     "Ch5Controller",
     "Ch5Gains",
     "NominalParameters",
-    "SampledEstimator",
     "asmc5_law",
     "csmc5_law",
     "inside_layer_min_bandwidth",
     "nominal_parameters",
-    "period_means",
 ]
 
 #: The law's state, in order: the integral of (5-5), its offset, the three estimates of (5-12),
 #: and the actuator health L_hat_c of (5-20) the law was told.
-STATE_LAYOUT: Mapping[str, int] = MappingProxyType({
+STATE_LAYOUT = StateLayout({
     "integral": 4, "offset": 4, "Gamma1_hat": 4, "Gamma2_hat": 4, "Psi_hat": 4, "health": 4})
-
-
-def _slices(sizes: Mapping[str, int]) -> dict[str, slice]:
-    out, start = {}, 0
-    for name, size in sizes.items():
-        out[name] = slice(start, start + size)
-        start += size
-    return out
-
-
-_STATE = _slices(STATE_LAYOUT)
-_N_STATE = sum(STATE_LAYOUT.values())
 
 
 @dataclass(frozen=True)
@@ -331,26 +314,24 @@ def _build(vehicle: Vehicle, gains: Ch5Gains | None, *, adaptive: bool,
     pinv = quadrotor_pseudo_inverse(vehicle, "the Chapter 5 laws (4 motors, Fig. 5.1)")
     nominal = nominal_parameters(vehicle)
     g = vehicle.body.gravity
-    sl = _STATE
-
-    t, y, r = ca.SX.sym("t"), ca.SX.sym("y", 12), ca.SX.sym("r", 18)
-    s, dt = ca.SX.sym("s", _N_STATE), ca.SX.sym("dt")
+    name = f"{vehicle.name}_{'asmc5' if adaptive else 'csmc5'}"
+    law = SlidingModeBuilder(name, STATE_LAYOUT.sizes)
+    y, dt = law.y, law.dt
     kc1, kc2, kc3 = (ca.DM(getattr(gains, k)) for k in ("kc1", "kc2", "kc3"))
     layer = ca.DM(gains.boundary_layer)
-    integral, offset = s[sl["integral"]], s[sl["offset"]]
-    gamma1, gamma2, psi = s[sl["Gamma1_hat"]], s[sl["Gamma2_hat"]], s[sl["Psi_hat"]]
-    health = s[sl["health"]]
+    gamma1, gamma2, psi = (law.state[k] for k in ("Gamma1_hat", "Gamma2_hat", "Psi_hat"))
+    health = law.state["health"]
 
     euler = y[6:9]
     # (5-1) is written on the Euler-angle rates; measured here from the body rates by (2-3).
     angle_rates = euler_rates(euler, y[9:12], vehicle.form)
     q = ca.vertcat(euler, y[2])
     q_dot = ca.vertcat(angle_rates, y[5])
-    value, rate, accel, reference = channel_references(y, r, vehicle, loop)
+    value, rate, accel, reference = channel_references(y, law.r, vehicle, loop)
     e, e_dot = q - value, q_dot - rate
-    sigma = e_dot + kc2 * e + kc1 * integral - offset                        # (5-5)
-    switching = kc3 * sat(sigma, layer)                                      # (5-9)
-    sigma_delta = boundary_layer_distance(sigma, layer)                      # (5-13)
+    sigma = law.integral_surface(e, e_dot, kc2, kc1)                         # (5-5)
+    switching = kc3 * law.saturation(sigma, layer)                           # (5-9)
+    sigma_delta = law.boundary_distance(sigma, layer)                        # (5-13)
     w = accel - kc2 * e_dot - kc1 * e - switching                            # bracket of (5-11)
     rho = w + ca.DM([0.0, 0.0, 0.0, g])  # the height's gravity is known
     p_, q_, r_ = angle_rates[0], angle_rates[1], angle_rates[2]
@@ -369,64 +350,54 @@ def _build(vehicle: Vehicle, gains: Ch5Gains | None, *, adaptive: bool,
     u = ca.mtimes(ca.DM(pinv), nu) / l_used                                  # (5-20)
     u1 = ca.mtimes(ca.DM(pinv), nu1) / l_used
 
-    nexts: dict[str, ca.SX] = {"integral": integral + dt * e, "offset": offset,
-                               "health": health}
-    if adaptive:
+    law.hold("health")
+    if adaptive:                                                             # (5-12)
         lo, hi = gains.psi_bounds
         psi0 = ca.DM(nominal.psi)
         b1, b2 = ca.DM(gains.gamma1_bound), ca.DM(gains.gamma2_bound)
-        g1_next = gamma1 + dt * ca.DM(gains.gamma1_gain) * g1 * sigma_delta       # (5-12)
-        g2_next = gamma2 + dt * ca.DM(gains.gamma2_gain) * x2 * sigma_delta
-        psi_next = psi - dt * ca.DM(gains.psi_gain) * rho * sigma_delta
-        nexts["Gamma1_hat"] = ca.fmin(ca.fmax(g1_next, -b1), b1)
-        nexts["Gamma2_hat"] = ca.fmin(ca.fmax(g2_next, -b2), b2)
-        nexts["Psi_hat"] = ca.fmin(ca.fmax(psi_next, lo * psi0), hi * psi0)
+        law.adapt("Gamma1_hat", gamma1 + dt * ca.DM(gains.gamma1_gain) * g1 * sigma_delta,
+                  -b1, b1)
+        law.adapt("Gamma2_hat", gamma2 + dt * ca.DM(gains.gamma2_gain) * x2 * sigma_delta,
+                  -b2, b2)
+        law.adapt("Psi_hat", psi - dt * ca.DM(gains.psi_gain) * rho * sigma_delta,
+                  lo * psi0, hi * psi0)
     else:
-        nexts.update({"Gamma1_hat": gamma1, "Gamma2_hat": gamma2, "Psi_hat": psi})
+        law.hold("Gamma1_hat", "Gamma2_hat", "Psi_hat")
 
-    valid = all_finite([t, y, r, s, dt])
-    s_next = ca.if_else(valid, ca.vertcat(*[nexts[name] for name in STATE_LAYOUT]), s)
-    command = ca.if_else(valid, u, ca.DM.nan(4))
     a = vehicle.actuators
-    diag = [("sigma", sigma), ("sigma_delta", sigma_delta), ("Phi", ca.SX(layer)),
-            ("Psi_hat", psi), ("Gamma1_hat", gamma1), ("Gamma2_hat", gamma2), ("nu", nu),
-            ("u0", u - u1), ("u1", u1), ("saturated", ca.logic_or(u < a.u_min, u > a.u_max)),
-            ("health_used", l_used), ("reference", reference), ("valid", valid)]
-    slices = _slices({key: int(val.numel()) for key, val in diag})
+    for key, val in (("sigma", sigma), ("sigma_delta", sigma_delta), ("Phi", ca.SX(layer)),
+                     ("Psi_hat", psi), ("Gamma1_hat", gamma1), ("Gamma2_hat", gamma2),
+                     ("nu", nu), ("u0", u - u1), ("u1", u1),
+                     ("saturated", ca.logic_or(u < a.u_min, u > a.u_max)),
+                     ("health_used", l_used), ("reference", reference)):
+        law.diagnose(key, val)
+    yr = [law.y, law.r]
+    errors = ca.Function(f"{name}_errors", yr, [e, e_dot], ["y", "r"], ["e", "e_dot"])
 
-    name = f"{vehicle.name}_{'asmc5' if adaptive else 'csmc5'}"
-    step = ca.Function(name, [t, y, r, s, dt],
-                       [command, s_next, ca.vertcat(*(v for _, v in diag))],
-                       ["t", "y", "r", "s", "dt"], ["command", "s_next", "diagnostics"])
-    errors = ca.Function(f"{name}_errors", [y, r], [e, e_dot], ["y", "r"], ["e", "e_dot"])
-
-    def initial_state(y0: np.ndarray, r0: np.ndarray) -> np.ndarray:
+    def initial_state(y0: np.ndarray, r0: np.ndarray) -> dict[str, np.ndarray]:
         """``sigma(t0) = 0`` (zero integral, ``offset = kc2 e(t0) + e'(t0)``), the estimates at
         their nominal values, and ``L_hat = I``."""
-        y0 = np.asarray(y0, dtype=float).reshape(-1)[:12]
-        r0 = np.asarray(r0, dtype=float).reshape(-1)
         e0, ed0 = (np.asarray(v, dtype=float).reshape(-1) for v in errors(y0, r0))
-        parts = {"integral": np.zeros(4), "offset": np.asarray(gains.kc2) * e0 + ed0,
-                 "Gamma1_hat": nominal.gamma1, "Gamma2_hat": nominal.gamma2,
-                 "Psi_hat": nominal.psi, "health": np.ones(4)}
-        return np.concatenate([parts[key] for key in STATE_LAYOUT])
+        return {"integral": np.zeros(4), "offset": np.asarray(gains.kc2) * e0 + ed0,
+                "Gamma1_hat": nominal.gamma1, "Gamma2_hat": nominal.gamma2,
+                "Psi_hat": nominal.psi, "health": np.ones(4)}
 
     parameters: dict[str, Any] = {
         "law": "asmc5" if adaptive else "csmc5", "channels": list(CHANNELS),
         "gains": gains.to_dict(), "nominal": nominal.to_dict(),
         "authority": channel_authority(vehicle).tolist(),
         "position_loop": None if loop is None else asdict(loop),
-        "state_layout": {key: [v.start, v.stop] for key, v in sl.items()},
+        "state_layout": law.layout.to_dict(),
     }
-    return ControllerLaw(name=name, step=step, output="motor", initial_state=initial_state,
-                         diagnostics=MappingProxyType(slices), parameters=parameters)
+    return law.build(u, output="motor", initial_state=initial_state, parameters=parameters,
+                     guard=True)
 
 
 class Ch5Controller(CasadiController):
     """A Chapter 5 law that listens to the actuator health: the active FTC of (5-20).
 
     ``set_health(l_c)`` writes ``L_hat_c`` into the law's state; the law holds it there and
-    divides its pseudo-inverse command by it. A :class:`~models.flight_control.
+    divides its pseudo-inverse command by it. A :class:`~simulation.flight_control.
     FlightControlSystem` tells it the estimate of its estimator (combined with the reported
     health by the minimum) or, without one, the reported health.
 
@@ -439,141 +410,9 @@ class Ch5Controller(CasadiController):
         value = np.asarray(l_c, dtype=float).reshape(-1)
         if value.shape != (4,) or not np.all(np.isfinite(value)):
             return
-        self._state[_STATE["health"]] = np.clip(value, 0.0, 1.0)
+        self._state[STATE_LAYOUT.slices["health"]] = np.clip(value, 0.0, 1.0)
 
     @property
     def health(self) -> np.ndarray:
         """The ``L_hat_c`` the law currently holds."""
-        return self._state[_STATE["health"]].copy()
-
-
-# --------------------------------------------------------------------------------------------
-# the estimator's own sampling period
-# --------------------------------------------------------------------------------------------
-
-
-class SampledEstimator:
-    """An estimator run every ``every`` control periods on the period means of its inputs.
-
-    The bank of RNNs of Section 5.3.2 is trained on 8000 data points per network (Section
-    5.4.3); at the 1 kHz control rate that would be 8 s of flight. The data of the Chapter 5
-    studies are therefore sampled at a period of its own (``studies.fdd_data``: 20 ms, 8000
-    points are 160 s of flight), and in the loop the estimator is run at that period too. Its
-    inputs are the means over the period of what it would have seen every control period
-    (the measurement, the reference and the previous command): a box-car anti-alias filter,
-    the same one :func:`period_means` applies to the training data, so the two agree. The
-    estimate is held between samples.
-
-    Parameters
-    ----------
-    inner
-        The estimator (``models.flight_control.Estimator``), e.g.
-        ``controllers.rnn_estimator.RNNEstimator``.
-    every
-        Control periods per estimator sample (>= 1; 1 passes every period through unchanged).
-    warmup
-        Samples after a reset whose estimates are not believed: ``inner`` steps, but the
-        estimate stays healthy (1). A recurrent network starts from a zero context, and its
-        first outputs are off (Algorithm 1 likewise runs the network twice before it
-        trains); 0 by default.
-    smoothing
-        Time constant, s, of a first-order filter on the reported estimate (0: none). Inside
-        the active FTC the bank's input ``u_j`` carries the controller's own reaction to the
-        estimate; a reported estimate slower than the attitude loop lets the loop restore the
-        balance ``l_j u_j = u_hover`` that the bank reads before the estimate moves on
-        (``docs/theory.md``).
-
-    Notes
-    -----
-    A non-finite input of one control period is left out of the mean (the period counts; a
-    sample whose periods were all bad is given to ``inner`` as NaN, which the RNN estimator
-    holds over). Diagnostics: ``inner``'s, held between samples, and ``estimator_sampled`` (1
-    in the periods where ``inner`` stepped).
-    """
-
-    def __init__(self, inner: Any, every: int, *, warmup: int = 0,
-                 smoothing: float = 0.0) -> None:
-        if isinstance(every, bool) or not isinstance(every, int | np.integer) or every < 1:
-            raise ValueError(f"every must be a positive integer, got {every!r}")
-        if isinstance(warmup, bool) or not isinstance(warmup, int | np.integer) or warmup < 0:
-            raise ValueError(f"warmup must be a non-negative integer, got {warmup!r}")
-        for name in ("reset", "step"):
-            if not callable(getattr(inner, name, None)):
-                raise ValueError(f"the estimator needs {name}() (models.flight_control."
-                                 "Estimator)")
-        self.inner = inner
-        if not (math.isfinite(smoothing) and smoothing >= 0.0):
-            raise ValueError(f"smoothing must be a non-negative time constant, got {smoothing!r}")
-        self.every = int(every)
-        self.warmup = int(warmup)
-        self.smoothing = float(smoothing)
-        self._t_sample: float | None = None
-        self._samples = 0
-        self._m = 0
-        self._reset_sums()
-        self._l_hat = np.ones(0)
-        self._diag: dict[str, Any] = {}
-
-    def _reset_sums(self) -> None:
-        self._count = 0
-        self._good = 0
-        self._sum_y = np.zeros(12)
-        self._sum_r = np.zeros((6, 3))
-        self._sum_u = np.zeros(self._m)
-
-    def reset(self, t0: float, measurement: np.ndarray, reference: np.ndarray,
-              n_motors: int) -> None:
-        """Reset ``inner`` and the period's sums; the estimate is healthy until the first
-        sample."""
-        self.inner.reset(t0, measurement, reference, n_motors)
-        self._m = int(n_motors)
-        self._reset_sums()
-        self._l_hat = np.ones(self._m)
-        self._diag = {}
-        self._samples = 0
-        self._t_sample = None
-
-    def step(self, t: float, measurement: np.ndarray, reference: np.ndarray,
-             u_prev: np.ndarray) -> tuple[np.ndarray, Mapping[str, Any]]:
-        """Add this period to the means; every ``every`` periods, step ``inner`` on them."""
-        y = np.asarray(measurement, dtype=float).reshape(-1)[:12]
-        r = np.asarray(reference, dtype=float).reshape(6, 3)
-        u = np.asarray(u_prev, dtype=float).reshape(-1)
-        self._count += 1
-        if (u.shape == (self._m,) and np.isfinite(y.sum()) and np.isfinite(r.sum())
-                and np.isfinite(u.sum())):
-            self._sum_y += y
-            self._sum_r += r
-            self._sum_u += u
-            self._good += 1
-        sampled = self._count >= self.every
-        if sampled:
-            n = self._good if self._good else math.nan
-            l_hat, diag = self.inner.step(t, self._sum_y / n, self._sum_r / n, self._sum_u / n)
-            self._samples += 1
-            if self._samples > self.warmup:
-                l_new = np.asarray(l_hat, dtype=float)
-                if self.smoothing > 0.0 and self._t_sample is not None \
-                        and l_new.shape == self._l_hat.shape and np.all(np.isfinite(l_new)):
-                    gain = -math.expm1(-(float(t) - self._t_sample) / self.smoothing)
-                    l_new = self._l_hat + gain * (l_new - self._l_hat)
-                self._l_hat = l_new.copy()
-                self._t_sample = float(t)
-            self._diag = dict(diag)
-            self._reset_sums()
-        return self._l_hat.copy(), {**self._diag, "estimator_sampled": float(sampled)}
-
-    def describe(self) -> dict[str, Any]:
-        """JSON-able description for run metadata."""
-        describe = getattr(self.inner, "describe", None)
-        inner = describe() if describe is not None else {"type": type(self.inner).__name__}
-        return {"type": "sampled", "every": self.every, "warmup": self.warmup,
-                "smoothing": self.smoothing, "inner": inner}
-
-
-def period_means(values: np.ndarray, every: int) -> np.ndarray:
-    """Means of ``values`` (N, ...) over consecutive windows of ``every`` rows (complete windows
-    only): what :class:`SampledEstimator` gives its estimator, for the training data."""
-    values = np.asarray(values, dtype=float)
-    n = (values.shape[0] // every) * every
-    return values[:n].reshape(n // every, every, *values.shape[1:]).mean(axis=1)
+        return self._state[STATE_LAYOUT.slices["health"]].copy()

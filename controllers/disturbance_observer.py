@@ -43,13 +43,14 @@ from typing import Any, Literal
 import casadi as ca
 import numpy as np
 
-from models.dynamics import body_angular_acceleration
+from models.dynamics import body_angular_acceleration, euler_rate_matrix
 from models.parameters import ActuatorParams
 from models.validation import positive, positive_vector
 from models.vehicle import Vehicle
 
 __all__ = [
     "TORQUE_INPUTS",
+    "DisturbanceObserver",
     "ObserverGains",
     "commanded_input_actuator_poles",
     "initial_observer_state",
@@ -143,6 +144,77 @@ def lag_model_step(u_model: Symbolic, command: Symbolic, actuators: ActuatorPara
     """
     held = ca.fmin(ca.fmax(command, actuators.u_min), actuators.u_max)
     return held + (u_model - held) * ca.exp(-actuators.bandwidth * dt)
+
+
+class DisturbanceObserver:
+    """The observer (4-39) to (4-42) as a part of a sliding-mode law with a state of its own
+    (a :class:`~controllers.sliding_mode.StateHook`): the Chapter 4 laws with an observer.
+
+    Its state is ``observer`` (``z``, 3) and, with the lag model, ``nu_model`` (the lag model's
+    commands stored as the virtual control ``E u_m`` they produce: ``E`` is invertible, so at
+    hover each entry belongs to one channel, as :mod:`controllers.analysis` expects of the
+    plant's own lag states).
+
+    Parameters
+    ----------
+    vehicle
+        The plant (nominal inertia, effectiveness ``E``, motor lag).
+    gains
+        :class:`ObserverGains`.
+    pinv
+        ``E^+``, the law's map from virtual control to motor commands.
+    """
+
+    def __init__(self, vehicle: Vehicle, gains: ObserverGains, pinv: np.ndarray) -> None:
+        self.vehicle = vehicle
+        self.gains = gains
+        self.pinv = np.asarray(pinv, dtype=float)
+        self.lag_model = gains.torque_input == "lag_model"
+
+    @property
+    def sizes(self) -> dict[str, int]:
+        """``observer`` (3), then ``nu_model`` (4) with the lag model."""
+        return {"observer": 3, **({"nu_model": 4} if self.lag_model else {})}
+
+    def estimate(self, state: dict[str, Symbolic], euler: Symbolic, x2: Symbolic
+                 ) -> tuple[Symbolic, Symbolic]:
+        """``(d_hat, compensation)``: the estimate of (4-39) (body axes) and what the law
+        (4-43) subtracts per channel ``(phi, theta, psi, z)``: ``h1 d_hat`` (the ``d`` of (4-38)
+        acts on ``x2'``; in ``x1''`` it is ``h1 d``, ``docs/theory.md``), none on the height."""
+        d_hat = observer_estimate(state["observer"], x2, ca.DM(self.gains.gain))
+        h1 = euler_rate_matrix(euler) if self.vehicle.form == "full" else ca.DM.eye(3)
+        return d_hat, ca.vertcat(ca.mtimes(h1, d_hat), 0.0)
+
+    def advance(self, law: Any, x2: Symbolic, command: Symbolic) -> None:
+        """The observer's next state (and the lag model's) for the law's ``command``.
+
+        The torques the observer takes the rates to respond to ("The torque input" above):
+        the lag model's, or the command's as (4-39) is printed.
+        """
+        e_mat = self.vehicle.effectiveness
+        state = law.state
+        torque = (state["nu_model"][1:4] if self.lag_model
+                  else ca.mtimes(ca.DM(e_mat[1:4]), command))
+        _, z_next = observer_step(state["observer"], x2, torque,
+                                  ca.DM(self.vehicle.body.inertia), ca.DM(self.gains.gain),
+                                  law.dt)
+        law.set_next("observer", z_next)
+        if self.lag_model:
+            u_model = ca.mtimes(ca.DM(self.pinv), state["nu_model"])
+            law.set_next("nu_model", ca.mtimes(ca.DM(e_mat), lag_model_step(
+                u_model, command, self.vehicle.actuators, law.dt)))
+
+    def initial_state(self, y0: np.ndarray, r0: np.ndarray,
+                      command: Any) -> dict[str, np.ndarray]:
+        """``d_hat(t0) = 0`` and the lag model at the first command (which does not depend on
+        the lag model's state: one evaluation gives it)."""
+        z0 = initial_observer_state(y0[9:12], self.gains.gain)
+        if not self.lag_model:
+            return {"observer": z0}
+        a = self.vehicle.actuators
+        first = command({"observer": z0})
+        return {"observer": z0,
+                "nu_model": self.vehicle.effectiveness @ np.clip(first, a.u_min, a.u_max)}
 
 
 def observer_function(vehicle: Vehicle, gains: ObserverGains | None = None) -> ca.Function:

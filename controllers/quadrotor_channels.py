@@ -4,7 +4,7 @@ Both chapters' laws act on the attitude (roll, pitch, yaw) and the height of a q
 four motors set thrust and the three moments independently, ``u = E^+ nu``. What they share is
 here, written once: the channel order and its rows in the reference and the virtual control,
 the channels' references (with the optional x, y position loop), the quadrotor checks and
-``E^+``, each channel's control authority, and the input guard.
+``E^+``, and each channel's control authority.
 """
 
 from __future__ import annotations
@@ -22,7 +22,6 @@ __all__ = [
     "CHANNEL_NAMES",
     "REFERENCE_ROWS",
     "VIRTUAL_ROWS",
-    "all_finite",
     "channel_authority",
     "channel_references",
     "quadrotor_pseudo_inverse",
@@ -63,12 +62,6 @@ def channel_references(y: Symbolic, r: Symbolic, vehicle: Vehicle, loop: Positio
         accel = ca.vertcat(accel[0:3], 0.0, 0.0, accel[5])
     rows = list(REFERENCE_ROWS)
     return value[rows], rate[rows], accel[rows], value
-
-
-def all_finite(values: list[Symbolic]) -> Symbolic:
-    """1 when every entry of every value is finite (``|x| < inf`` is false for NaN and inf)."""
-    flags = ca.vertcat(*[ca.fabs(v) < ca.inf for v in values])
-    return ca.sum1(1 - flags) == 0
 
 
 def quadrotor_pseudo_inverse(vehicle: Vehicle, laws: str) -> np.ndarray:

@@ -1,8 +1,13 @@
-"""The control laws by name: the one mapping from "NSMC", "ASMC" (and their virtual-output
-forms "NSMCv", "ASMCv"), "ASMCA", "NSMCA", "LQRCA" to their factories, so that a study can name
-a design as a string ("ASMCA/wls"). Each entry knows
-whether its law outputs motor commands or a virtual control, so a design that pairs a law with
-an allocator (or forgets one) is rejected when it is declared, before any law is built.
+"""The control laws by name: the one mapping from a name to its factory, so that a study can
+name a design as a string ("ASMCA/wls").
+
+The laws: Chapter 3's "NSMC", "ASMC" and their virtual-output forms "NSMCv", "ASMCv"; Chapter
+4's "cASMC", "ASMC4", "AFSMC" and the observer forms "ASMC4-DOB", "AFSMC-DOB"; Chapter 5's
+"ASMC5", "CSMC5"; Chapter 6's "ASMCA", "NSMCA" and "LQRCA". Each entry knows whether its law
+outputs motor commands or a virtual control, so a design that pairs a law with an allocator (or
+forgets one) is rejected when it is declared, before any law is built; a sliding-mode law's
+entry also says how its boundary layer is read (:class:`~controllers.sliding_mode.
+BoundaryLayerInfo`), from which :mod:`controllers.analysis` lists the laws it analyses.
 """
 
 from __future__ import annotations
@@ -16,11 +21,13 @@ from typing import Any, Literal
 from models.vehicle import Vehicle
 
 from .base import ControllerLaw
-from .ch4_smc import afsmc_law, asmc4_law, casmc_law
-from .ch5_smc import asmc5_law, csmc5_law
+from .ch4_smc import Ch4Gains, afsmc_law, asmc4_law, casmc_law
+from .ch5_smc import Ch5Gains, asmc5_law, csmc5_law
 from .lqr import lqrca_law
-from .smc import asmc_law, nsmc_law
-from .smc_allocation import asmca_law, nsmca_law
+from .quadrotor_channels import CHANNELS as QUADROTOR_CHANNELS
+from .sliding_mode import BoundaryLayerInfo
+from .smc import DOF, Ch3Gains, asmc_law, nsmc_law
+from .smc_allocation import SUBSYSTEM_CHANNELS, Ch6Gains, asmca_law, nsmca_law
 
 __all__ = ["LAWS", "LawSpec", "get_law", "make_law"]
 
@@ -39,59 +46,68 @@ class LawSpec:
         ``"motor"`` (the law commands the motors) or ``"virtual"`` (it needs an allocator).
     description
         One line: what the law is and where the thesis has it.
+    boundary_layer
+        For a sliding-mode law, how its boundary layer is read (None for the others).
     """
 
     name: str
     factory: Callable[..., ControllerLaw]
     output: Literal["motor", "virtual"]
     description: str
+    boundary_layer: BoundaryLayerInfo | None = None
 
     def build(self, vehicle: Vehicle, **options: Any) -> ControllerLaw:
         """The law for ``vehicle``; ``options`` go to the factory (e.g. ``position_loop``)."""
         return self.factory(vehicle, **options)
 
 
+_CH3 = BoundaryLayerInfo(DOF, Ch3Gains, "qball_x4")
+_CH4 = BoundaryLayerInfo(QUADROTOR_CHANNELS, Ch4Gains, "qball_x4")
+_CH5 = BoundaryLayerInfo(QUADROTOR_CHANNELS, Ch5Gains, "qball_x4")
+_CH6 = BoundaryLayerInfo(SUBSYSTEM_CHANNELS, Ch6Gains, "octorotor", layer="boundary_layer")
+
 LAWS: Mapping[str, LawSpec] = MappingProxyType({
     spec.name: spec
     for spec in (
         LawSpec("NSMC", nsmc_law, "motor",
                 "integral sliding-mode control with a bounded-uncertainty gain, (3-27); "
-                "option position_loop for x, y tracking (Section 3.4.3)"),
+                "option position_loop for x, y tracking (Section 3.4.3)", _CH3),
         LawSpec("ASMC", asmc_law, "motor",
                 "adaptive integral sliding-mode control, (3-29) to (3-31); options "
-                "adaptation_gain, adapt_unactuated, position_loop"),
+                "adaptation_gain, adapt_unactuated, position_loop", _CH3),
         LawSpec("NSMCv", partial(nsmc_law, output="virtual"), "virtual",
                 "NSMC emitting the virtual control nu = E u of its command, for an allocator "
-                "(e.g. yawlast-wls: yaw given up when the demand is unattainable)"),
+                "(e.g. yawlast-wls: yaw given up when the demand is unattainable)", _CH3),
         LawSpec("ASMCv", partial(asmc_law, output="virtual"), "virtual",
-                "ASMC emitting the virtual control nu = E u of its command, for an allocator"),
+                "ASMC emitting the virtual control nu = E u of its command, for an allocator",
+                _CH3),
         LawSpec("ASMCA", asmca_law, "virtual",
-                "adaptive sliding-mode virtual control for allocation, (6-33) to (6-35)"),
+                "adaptive sliding-mode virtual control for allocation, (6-33) to (6-35)", _CH6),
         LawSpec("NSMCA", nsmca_law, "virtual",
-                "sliding-mode virtual control for allocation without adaptation, (6-31)"),
+                "sliding-mode virtual control for allocation without adaptation, (6-31)", _CH6),
         LawSpec("LQRCA", lqrca_law, "virtual",
                 "LQR with integral action for allocation (Section 6.4); options Q, R, "
                 "bandwidth"),
         LawSpec("cASMC", casmc_law, "motor",
                 "the compared adaptive SMC of [39] (Section 4.6): (4-27) with an adaptive "
                 "switching gain only; options gains, adapt_on, observer, observer_gains, "
-                "position_loop"),
+                "position_loop", _CH4),
         LawSpec("ASMC4", asmc4_law, "motor",
                 "proposed adaptive integral SMC of Chapter 4, (4-30) to (4-33), fixed boundary "
-                "layer; options gains, observer, observer_gains, position_loop"),
+                "layer; options gains, observer, observer_gains, position_loop", _CH4),
         LawSpec("AFSMC", afsmc_law, "motor",
                 "proposed adaptive fuzzy SMC: ASMC4 with the fuzzy boundary layer (4-34), "
-                "Table 4.2; options gains, fuzzy, observer, observer_gains, position_loop"),
+                "Table 4.2; options gains, fuzzy, observer, observer_gains, position_loop", _CH4),
         LawSpec("ASMC4-DOB", partial(asmc4_law, observer=True), "motor",
-                "ASMC4 with the nonlinear disturbance observer, (4-39) to (4-44)"),
+                "ASMC4 with the nonlinear disturbance observer, (4-39) to (4-44)", _CH4),
         LawSpec("AFSMC-DOB", partial(afsmc_law, observer=True), "motor",
-                "AFSMC with the nonlinear disturbance observer, (4-39) to (4-44)"),
+                "AFSMC with the nonlinear disturbance observer, (4-39) to (4-44)", _CH4),
         LawSpec("ASMC5", asmc5_law, "motor",
                 "adaptive integral SMC of Chapter 5, (5-5), (5-11) to (5-13); told the health "
-                "(controllers.ch5_smc.Ch5Controller) it is the active FTC (5-20)"),
+                "(controllers.ch5_smc.Ch5Controller) it is the active FTC (5-20)", _CH5),
         LawSpec("CSMC5", csmc5_law, "motor",
                 "conventional model-based SMC of Chapter 5, (5-10): nominal parameters, no "
-                "adaptation"),
+                "adaptation", _CH5),
     )
 })
 

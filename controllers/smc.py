@@ -9,7 +9,6 @@ adaptation gain and the motor-lag finding are in ``docs/theory.md`` ("Chapter 3 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Literal
 
@@ -21,7 +20,8 @@ from models.trim import hover_trim, linearize_rigid_body
 from models.validation import positive, positive_vector
 from models.vehicle import Vehicle
 
-from .base import ControllerLaw, boundary_layer_distance, sat
+from .base import ControllerLaw
+from .sliding_mode import SlidingModeBuilder
 
 __all__ = [
     "Ch3Gains",
@@ -306,19 +306,6 @@ def _saturated(u: ca.SX, vehicle: Vehicle) -> ca.SX:
     return ca.logic_or(u < a.u_min, u > a.u_max)
 
 
-def _diagnostic_slices(sizes: Sequence[tuple[str, int]]) -> dict[str, slice]:
-    out, start = {}, 0
-    for name, size in sizes:
-        out[name] = slice(start, start + size)
-        start += size
-    return out
-
-
-def _symbols(n_state: int) -> tuple[ca.SX, ...]:
-    return (ca.SX.sym("t"), ca.SX.sym("y", 12), ca.SX.sym("r", 18), ca.SX.sym("s", n_state),
-            ca.SX.sym("dt"))
-
-
 def _parameters(
     gains: Ch3Gains, model: DesignModel, loop: PositionLoop | None, **extra: object
 ) -> dict:
@@ -436,57 +423,52 @@ def _build_law(
         raise ValueError(f"output must be 'motor' or 'virtual', got {output!r}")
     m, n = vehicle.n_motors, len(DOF)
     b0_pinv = model.B0_pinv
-    n_state = n + (m * n if adaptation is not None else 0)
-    t, y, r, s, dt = _symbols(n_state)
-    z = s[:n]
-    srf = _surface(y, r, model, loop)
-    sigma = sliding_variable(srf.e, srf.e_dot, z)
-    switching = ca.DM(gains.kc3) * sat(sigma, gains.boundary_layer)
+    if output == "virtual":
+        name = f"{name}_virtual"
+    sizes = {"z": n, **({"B_pinv_hat": m * n} if adaptation is not None else {})}
+    law = SlidingModeBuilder(name, sizes)
+    z = law.state["z"]
+    srf = _surface(law.y, law.r, model, loop)
+    sigma = sliding_variable(srf.e, srf.e_dot, z)                                # (3-11)
+    switching = ca.DM(gains.kc3) * law.saturation(sigma, gains.boundary_layer)   # (3-27)
     v = _nominal_acceleration(srf.xdd_d, srf.e, srf.e_dot, srf.x, model, gains)
-    sigma_delta = boundary_layer_distance(sigma, gains.boundary_layer)
-    z_next = z + dt * surface_integrand(srf.e, srf.e_dot, ca.DM(gains.kc1), ca.DM(gains.kc2))
+    sigma_delta = law.boundary_distance(sigma, gains.boundary_layer)             # (3-28)
+    law.set_next("z", z + law.dt * surface_integrand(srf.e, srf.e_dot, ca.DM(gains.kc1),
+                                                     ca.DM(gains.kc2)))          # (3-13)
 
     if adaptation is None:
         gain_matrix = ca.DM(b0_pinv)
-        state_next = z_next
         extra: list[tuple[str, ca.SX]] = []
         parameters = _parameters(gains, model, loop, law="nsmc")
-        s0_tail = np.zeros(0)
     else:
         gamma, adapt_unactuated = adaptation
-        gain_matrix = ca.reshape(s[n:], n, m).T  # row-major (m, 6)
+        gain_matrix = ca.reshape(law.state["B_pinv_hat"], n, m).T  # row-major (m, 6)
         regressor = v - switching
         if not adapt_unactuated:
             regressor = ca.DM(model.actuated) * regressor
-        rate = -gamma * ca.mtimes(ca.mtimes(ca.DM(model.B0.T), sigma_delta), regressor.T)
-        b_next = gain_matrix + dt * rate
-        state_next = ca.vertcat(z_next, ca.reshape(b_next.T, m * n, 1))
+        rate = -gamma * ca.mtimes(ca.mtimes(ca.DM(model.B0.T), sigma_delta), regressor.T)  # (3-31)
+        b_next = gain_matrix + law.dt * rate
+        law.adapt("B_pinv_hat", ca.reshape(b_next.T, m * n, 1))
         extra = [("B_pinv_hat", ca.reshape(gain_matrix.T, m * n, 1)),
                  ("adaptive_parameter", gain_matrix[0, _THETA])]
         parameters = _parameters(gains, model, loop, law="asmc", adaptation_gain=gamma,
                                  adapt_unactuated=adapt_unactuated)
-        s0_tail = b0_pinv.reshape(-1)
 
     u0 = ca.mtimes(gain_matrix, v)
     u1 = -ca.mtimes(gain_matrix, switching)
     u = u0 + u1
-    diag = [("sigma", sigma), ("sigma_delta", sigma_delta),
-            ("Phi", ca.SX(gains.boundary_layer)), ("u0", u0), ("u1", u1),
-            ("saturated", _saturated(u, vehicle)), ("reference", srf.reference), *extra]
-    slices = _diagnostic_slices([(key, value.numel()) for key, value in diag])
+    for key, value in [("sigma", sigma), ("sigma_delta", sigma_delta),
+                       ("Phi", ca.SX(gains.boundary_layer)), ("u0", u0), ("u1", u1),
+                       ("saturated", _saturated(u, vehicle)), ("reference", srf.reference),
+                       *extra]:
+        law.diagnose(key, value)
     command = u if output == "motor" else ca.mtimes(ca.DM(vehicle.effectiveness), u)
-    if output == "virtual":
-        name = f"{name}_virtual"
-    step = ca.Function(name, [t, y, r, s, dt],
-                       [command, state_next, ca.vertcat(*(d for _, d in diag))],
-                       ["t", "y", "r", "s", "dt"], ["command", "s_next", "diagnostics"])
     z0 = _initial_z(vehicle, model, loop)
 
-    def initial_state(y0: np.ndarray, r0: np.ndarray) -> np.ndarray:
+    def initial_state(y0: np.ndarray, r0: np.ndarray) -> dict[str, np.ndarray]:
         """``z(t0) = -e(t0) - e'(t0)`` (so sigma(t0) = 0), then ``B^+_hat(t0) = B0^+``."""
-        y0 = np.asarray(y0, dtype=float).reshape(-1)[:12]
-        r0 = np.asarray(r0, dtype=float).reshape(-1)
-        return np.concatenate([np.asarray(z0(y0, r0)).reshape(-1), s0_tail])
+        parts = {"z": np.asarray(z0(y0, r0)).reshape(-1), "B_pinv_hat": b0_pinv.reshape(-1)}
+        return {key: parts[key] for key in sizes}
 
-    return ControllerLaw(name=name, step=step, output=output, initial_state=initial_state,
-                         diagnostics=slices, parameters=parameters)
+    return law.build(command, output=output, initial_state=initial_state,
+                     parameters=parameters)

@@ -22,67 +22,26 @@ Per channel, with ``e1 = x_{2i-1} - x_{2i-1}^d`` and ``e2 = x_{2i} - x_{2i}^d``:
 
 Here ``g(x) = h_i(x) / h_i(0)`` is the state-dependent part of ``h_i``: ``cos phi cos theta`` for
 height and 1 for the attitude channels, so ``Upsilon_hat`` estimates ``m`` and ``I_xx``,
-``I_yy``, ``I_zz`` (see Deviations).
+``I_yy``, ``I_zz``.
 
 Discretisation (forward Euler at the control period ``dt``): the integral of ``e1`` and
 ``Upsilon_hat`` at step k+1 are those at step k plus ``dt`` times their rates at step k, so the
 command at t_k uses the integral up to t_{k-1}, and ``sigma(t0) = 0`` exactly.
 
-Controller state ``s`` (12 values, slices in :data:`STATE_SLICES`): ``integral`` (the integral of
-``e1`` per channel), ``offset`` (``k2 e1(t0) + e2(t0)``, held constant) and ``upsilon``
-(``Upsilon_hat`` per channel, in kg and kg m^2).
+Controller state ``s`` (12 values, :data:`STATE_LAYOUT`): ``integral`` (the integral of ``e1``
+per channel), ``offset`` (``k2 e1(t0) + e2(t0)``, held constant) and ``upsilon``
+(``Upsilon_hat`` per channel, in kg and kg m^2). The law is built on the sliding-mode skeleton
+(:mod:`controllers.sliding_mode`).
 
-Actuator lag
-------------
-The design model (6-3), (6-4) has no actuator dynamics. Inside the boundary layer (6-31) is a
-linear loop whose switching part has the gain ``b = kc / Phi`` (100 1/s for roll and pitch);
-with a first-order motor lag of bandwidth ``w`` the characteristic polynomial per channel is
-``s^4 + w s^3 + w (k2 + b) s^2 + w (k1 + b k2) s + w b k1``. For the Section 6.4.1 gains it is
-unstable for ``w`` below 18.22 rad/s (roots ``1.5 +- 42j`` at the 15 rad/s of Table 3.1), and
-the pitch steps then excite a limit cycle of about 1 degree that (6-35) turns into a drift of
-``Upsilon_hat`` to its upper bound. Chapter 6 runs therefore need faster motors (100 rad/s:
-roots ``-40 +- 93j``, ``-9.8 +- 1j``) or a thicker roll/pitch boundary layer
-(``Phi >= 0.366`` at 15 rad/s).
-
-Deviations
-----------
-1. **Height channel parametrisation.** (6-33) writes ``Upsilon_hat = h_hat^-1`` for a constant
-   ``h``, but ``h_1 = cos phi cos theta / m`` depends on the state. The toolkit factors
-   ``h_i(x) = g_i(x) / Upsilon_i`` with ``g_1 = cos phi cos theta`` (``g_2..4 = 1``) and lets
-   ``Upsilon_hat_1`` estimate the effective mass, so that
-   ``nu_1 = Upsilon_hat_1 / (cos phi cos theta) (a_1 - kc_1 sat(sigma_1 / Phi_1))``.
-   The virtual-control error (6-32) is taken as a change of that constant,
-   ``x_2' = f_1 + g_1 nu_1d / Upsilon_1 + d_1``. Then
-   ``sigma_1' = (Upsilon_hat_1 / Upsilon_1 - 1)(a_1 - kc_1 sat) - kc_1 sat + d_1``,
-   the factor ``g_1`` cancels, and the Lyapunov function (6-36) gives the same (6-37), (6-38)
-   and the same adaptive law (6-35) for every channel; nothing else changes.
-2. **Sign of (6-35).** With ``V_i = sigma_Delta^2 / 2 + (Upsilon_hat - Upsilon)^2 / (2 gamma
-   Upsilon)``, ``V_i' = (Upsilon_hat / Upsilon - 1)[Upsilon_hat' / gamma + (a - kc sat)
-   sigma_Delta] - kc sat sigma_Delta + d sigma_Delta``. The bracket vanishes for
-   ``Upsilon_hat' = -gamma (a - kc sat) sigma_Delta
-   = gamma (-x_2d' + k2 e2 + k1 e1 + f + kc sat) sigma_Delta``, which is (6-35) as printed
-   (for ``gamma = 1``); the sign is right. The last lines of (6-37) contain typos
-   (``- f_i(x) - f_i(x)``, a missing ``Upsilon_i^-1`` factor), which do not affect the result.
-3. **Adaptation gain.** (6-35) has no gain: ``gamma = 1`` in the units of
-   ``Upsilon`` s^3 / (unit of x)^2, i.e. kg s / m^2 for height and kg m^2 s / rad^2 for the
-   attitude channels. The toolkit adds ``Ch6Gains.adaptation_gain`` (one per channel, default
-   1 as printed) and the extra ``1 / gamma`` in (6-36) above.
-4. **Projection.** ``Upsilon_hat`` is clipped after each update to
-   ``[lo, hi] * Upsilon_nominal`` (``Ch6Gains.upsilon_bounds``, default ``(0.2, 10)``) so that
-   the law stays defined and of the right sign; this is the standard projection modification,
-   which keeps (6-38) whenever the true ``Upsilon`` lies in the range.
-5. **Tilt guard.** ``g_1 = cos phi cos theta`` is bounded below by ``Ch6Gains.min_tilt_cosine``
-   (0.1, about 84 degrees of tilt) so that ``nu_1`` stays finite.
-6. **Rates.** The transformed state (6-6) uses Euler-angle rates; they are formed from the
-   measured body rates with ``T_B^I`` of (2-3) (equal to the body rates at hover). For a
-   ``small_angle`` vehicle the measured rates already are Euler rates.
+The consistent forms of the printed equations (the height channel's parametrisation, the sign
+and gain of (6-35), the projection, the tilt guard, the rates) and the motor-lag finding are
+derived in ``docs/theory.md`` ("Chapter 6 controllers").
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
-from types import MappingProxyType
 from typing import Any
 
 import casadi as ca
@@ -94,10 +53,12 @@ from models.subsystems import channel_affine_function
 from models.validation import positive_vector
 from models.vehicle import Vehicle
 
-from .base import ControllerLaw, boundary_layer_distance, sat
+from .base import ControllerLaw
+from .sliding_mode import SlidingModeBuilder, StateLayout
 
 __all__ = [
     "DIAGNOSTICS",
+    "STATE_LAYOUT",
     "STATE_SLICES",
     "SUBSYSTEM_CHANNELS",
     "Ch6Gains",
@@ -108,23 +69,21 @@ __all__ = [
     "nominal_upsilon",
     "nsmca_law",
     "smc_virtual_control",
-    "switching_function",
     "tracking_errors",
 ]
 
 #: Reference channels of the four subsystems (height, roll, pitch, yaw), in ``CHANNELS``.
 SUBSYSTEM_CHANNELS: tuple[str, ...] = ("z", "phi", "theta", "psi")
 
+#: The controller state: the integral of ``e1`` per channel, ``offset`` (``k2 e1(t0) + e2(t0)``,
+#: held constant) and ``Upsilon_hat`` per channel (kg and kg m^2).
+STATE_LAYOUT = StateLayout({"integral": 4, "offset": 4, "upsilon": 4})
 #: Slices of the controller state.
-STATE_SLICES: Mapping[str, slice] = MappingProxyType(
-    {"integral": slice(0, 4), "offset": slice(4, 8), "upsilon": slice(8, 12)}
-)
+STATE_SLICES: Mapping[str, slice] = STATE_LAYOUT.slices
 
 #: Slices of the diagnostics vector.
-DIAGNOSTICS: Mapping[str, slice] = MappingProxyType(
-    {"sigma": slice(0, 4), "boundary_layer": slice(4, 8), "upsilon": slice(8, 12),
-     "v_demand": slice(12, 16)}
-)
+DIAGNOSTICS: Mapping[str, slice] = StateLayout(
+    {"sigma": 4, "boundary_layer": 4, "upsilon": 4, "v_demand": 4}).slices
 
 Symbolic = ca.SX | ca.MX
 
@@ -222,15 +181,6 @@ def tracking_errors(x: Symbolic, r: Symbolic) -> tuple[Symbolic, Symbolic, Symbo
     return position - value, velocity - rate, accel
 
 
-def switching_function(e1: Symbolic, e2: Symbolic, integral: Symbolic, offset: Symbolic,
-                     k1: Symbolic, k2: Symbolic) -> Symbolic:
-    """Integral switching function (6-24).
-
-    ``sigma = e2 + k2 e1 + k1 int e1 - offset`` with ``offset = k2 e1(t0) + e2(t0)``.
-    """
-    return e2 + k2 * e1 + k1 * integral - offset
-
-
 def nominal_acceleration(e1: Symbolic, e2: Symbolic, x2d_dot: Symbolic, f: Symbolic,
                          k1: Symbolic, k2: Symbolic) -> Symbolic:
     """``a = x_{2i}^d' - k2 e2 - k1 e1 - f_i(x)``, the bracket of (6-27), (6-31) and (6-33)."""
@@ -274,20 +224,6 @@ def _error_function(vehicle: Vehicle) -> ca.Function:
     return ca.Function("ch6_errors", [y, r], [e1, e2], ["y", "r"], ["e1", "e2"])
 
 
-def _initial_state_factory(vehicle: Vehicle, gains: Ch6Gains, upsilon0: np.ndarray):
-    errors = _error_function(vehicle)
-    k2 = np.asarray(gains.k2)
-
-    def initial_state(y0: np.ndarray, r0: np.ndarray) -> np.ndarray:
-        """``[0, k2 e1(t0) + e2(t0), Upsilon_nominal]``: ``sigma(t0) = 0`` in (6-24)."""
-        y0 = np.asarray(y0, dtype=float).reshape(-1)[:12]
-        r0 = np.asarray(r0, dtype=float).reshape(-1)
-        e1, e2 = (np.asarray(v, dtype=float).reshape(-1) for v in errors(y0, r0))
-        return np.concatenate([np.zeros(4), k2 * e1 + e2, upsilon0])
-
-    return initial_state
-
-
 def asmca_law(vehicle: Vehicle, gains: Ch6Gains | None = None, *, adaptive: bool = True,
               name: str | None = None) -> ControllerLaw:
     """Adaptive (ASMCA, (6-33) to (6-35)) or normal (NSMCA, (6-31)) sliding-mode virtual control.
@@ -317,40 +253,36 @@ def asmca_law(vehicle: Vehicle, gains: Ch6Gains | None = None, *, adaptive: bool
     k1, k2, kc = (ca.DM(getattr(gains, key)) for key in ("k1", "k2", "kc"))
     layer, gamma = ca.DM(gains.boundary_layer), ca.DM(gains.adaptation_gain)
 
-    t, y, r = ca.SX.sym("t"), ca.SX.sym("y", 12), ca.SX.sym("r", 18)
-    s, dt = ca.SX.sym("s", 12), ca.SX.sym("dt")
-    integral, offset = s[STATE_SLICES["integral"]], s[STATE_SLICES["offset"]]
-    upsilon = s[STATE_SLICES["upsilon"]]
-
-    x = channel_state(y, vehicle)
+    law = SlidingModeBuilder(name, STATE_LAYOUT.sizes)
+    upsilon = law.state["upsilon"]
+    x = channel_state(law.y, vehicle)
     f, h, _ = channel_affine_function(vehicle)(x, 0.0, ca.DM.zeros(6), vehicle.nominal_uncertain)
     gain_shape = ca.fmax(h * ca.DM(upsilon0), gains.min_tilt_cosine)
-    e1, e2, x2d_dot = tracking_errors(x, r)
-    sigma = switching_function(e1, e2, integral, offset, k1, k2)
-    switching = sat(sigma, layer)
+    e1, e2, x2d_dot = tracking_errors(x, law.r)
+    sigma = law.integral_surface(e1, e2, k2, k1)                                    # (6-24)
     accel = nominal_acceleration(e1, e2, x2d_dot, f, k1, k2)
+    switching = law.saturation(sigma, layer)
     nu = smc_virtual_control(upsilon, gain_shape, accel, kc, switching)
-
-    integral_next = integral + dt * e1
     if adaptive:
-        rate = adaptation_rate(accel, kc, switching, boundary_layer_distance(sigma, layer), gamma)
-        upsilon_next = ca.fmin(ca.fmax(upsilon + dt * rate, lo * ca.DM(upsilon0)),
-                               hi * ca.DM(upsilon0))
+        rate = adaptation_rate(accel, kc, switching, law.boundary_distance(sigma, layer), gamma)
+        law.adapt("upsilon", upsilon + law.dt * rate, lo * ca.DM(upsilon0), hi * ca.DM(upsilon0))
     else:
-        upsilon_next = upsilon
-    s_next = ca.vertcat(integral_next, offset, upsilon_next)
-    diagnostics = ca.vertcat(sigma, layer, upsilon, nu)
-    step = ca.Function(name, [t, y, r, s, dt], [nu, s_next, diagnostics],
-                       ["t", "y", "r", "s", "dt"], ["command", "s_next", "diagnostics"])
-    return ControllerLaw(
-        name=name,
-        step=step,
-        output="virtual",
-        initial_state=_initial_state_factory(vehicle, gains, upsilon0),
-        diagnostics=DIAGNOSTICS,
-        parameters={"scheme": "ASMCA" if adaptive else "NSMCA", "adaptive": adaptive,
-                    "upsilon_nominal": upsilon0.tolist(), **gains.to_dict()},
-    )
+        law.hold("upsilon")
+    for key, value in (("sigma", sigma), ("boundary_layer", layer), ("upsilon", upsilon),
+                       ("v_demand", nu)):
+        law.diagnose(key, value)
+    errors = _error_function(vehicle)
+
+    def initial_state(y0: np.ndarray, r0: np.ndarray) -> dict[str, np.ndarray]:
+        """``offset = k2 e1(t0) + e2(t0)``, so ``sigma(t0) = 0`` in (6-24); ``Upsilon_hat`` at
+        its nominal value."""
+        e1_0, e2_0 = (np.asarray(v, dtype=float).reshape(-1) for v in errors(y0, r0))
+        return {"integral": np.zeros(4), "offset": np.asarray(gains.k2) * e1_0 + e2_0,
+                "upsilon": upsilon0}
+
+    return law.build(nu, output="virtual", initial_state=initial_state, parameters={
+        "scheme": "ASMCA" if adaptive else "NSMCA", "adaptive": adaptive,
+        "upsilon_nominal": upsilon0.tolist(), **gains.to_dict()})
 
 
 def nsmca_law(vehicle: Vehicle, gains: Ch6Gains | None = None, *,

@@ -1,6 +1,9 @@
-"""Vehicle models: CasADi dynamics, actuators, faults, disturbances, trim and simulation.
+"""The plant: CasADi models of the vehicles, their actuators, faults, disturbances, references,
+sensors, trim and linearisation.
 
-The lowest layer of rotorftc (``models`` <- ``allocation`` <- ``controllers`` <- ``studies``).
+Above ``codegen`` only (``codegen`` <- ``models`` <- {``allocation``, ``controllers``,
+``estimation``} <- ``simulation`` <- ``studies``): everything here describes the vehicle and
+what happens to it; flying it is :mod:`simulation`'s business.
 """
 
 from .fault_information import NoInformation, PartialInformation, PerfectInformation
@@ -22,9 +25,7 @@ from .geometry import (
 )
 from .parameters import ActuatorParams, RigidBodyParams
 from .references import CHANNELS, Reference
-from .results import SimulationResult
 from .sensors import MeasurementNoise
-from .simulator import OpenLoop, SimulationConfig, simulate
 from .trim import LinearModel, Trim, hover_trim, linearize, linearize_rigid_body
 from .vehicle import Vehicle, coaxial_octorotor_vehicle, make_vehicle, qball_x4
 
@@ -39,14 +40,11 @@ __all__ = [
     "LossOfEffectiveness",
     "MeasurementNoise",
     "NoInformation",
-    "OpenLoop",
     "PartialInformation",
     "PerfectInformation",
     "Reference",
     "RigidBodyParams",
     "RotorGeometry",
-    "SimulationConfig",
-    "SimulationResult",
     "StuckAt",
     "Trim",
     "Vehicle",
@@ -61,5 +59,4 @@ __all__ = [
     "parse_fault",
     "qball_x4",
     "qball_x4_cross",
-    "simulate",
 ]

@@ -8,7 +8,8 @@ disturbances, payload changes and parametric uncertainty inputs rather than rebu
     [0, 1], health ``l_c`` (1 healthy, 0 failed), disturbance ``d`` (navigation-frame force,
     body-frame torque) and uncertain parameters ``theta = [m, I_xx, I_yy, I_zz]``.
 ``step(x, u, l_c, d, theta, dt) -> x_next``
-    ``substeps`` classical RK4 steps over ``dt`` with the inputs held (zero-order hold).
+    ``substeps`` classical RK4 steps over ``dt`` with the inputs held (zero-order hold);
+    :meth:`Vehicle.compiled_step` is the same function compiled, as the simulator runs it.
 ``rigid_body(x12, nu, Omega, d, theta) -> x12'``
     the rigid body driven by the virtual control nu = (U_z, U_phi, U_theta, U_psi).
 ``outputs(x, l_c) -> (nu, thrust)``
@@ -21,6 +22,8 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
+
+from codegen import CompiledFunction, VirtualMachineFunction, compile_function
 
 from .dynamics import ModelForm, motor_lag, rigid_body_rhs, rotor_speed_residual, virtual_control
 from .geometry import RotorGeometry, coaxial_octorotor, effectiveness_matrix, qball_x4_cross
@@ -173,6 +176,16 @@ class Vehicle:
         key = ("step", substeps)
         if key not in self._cache:
             self._cache[key] = rk4_step(self.dynamics, 4, substeps, f"{self.name}_step")
+        return self._cache[key]
+
+    def compiled_step(self, substeps: int = 1, *, compiled: bool = True
+                      ) -> CompiledFunction | VirtualMachineFunction:
+        """:meth:`step` as generated C (``compiled``) or in CasADi's virtual machine, built
+        once per vehicle: what the simulator's stepwise engine calls each control period."""
+        key = ("plant_step", substeps, bool(compiled))
+        if key not in self._cache:
+            fn = self.step(substeps)
+            self._cache[key] = compile_function(fn) if compiled else VirtualMachineFunction(fn)
         return self._cache[key]
 
     @property

@@ -39,9 +39,9 @@ import numpy as np
 
 from allocation.attainability import check_vehicle_hover
 from codegen.files import atomic_write_text
+from codegen.provenance import package_versions
 from controllers.registry import LAWS
 from models.faults import FaultSchedule
-from models.results import package_versions
 
 from .campaign import run_campaign
 from .campaign_spec import CampaignSpec, parse_spec

@@ -4,7 +4,7 @@ batches, on Dask.
 :func:`run_campaign` cuts the spec's flights into chunks (one design, ``chunk_size`` points:
 :func:`studies.campaign_spec.chunks`), and runs each chunk as one task: the task builds the
 vehicle and the design's control system once, and flies its points as one
-:func:`models.batch.simulate_batch` (the whole loop as generated C) reducing each flight to
+:func:`simulation.batch.simulate_batch` (the whole loop as generated C) reducing each flight to
 its row of ``results.csv`` at once, so a worker holds one flight's time series at a time. The
 tasks go to
 
@@ -40,12 +40,14 @@ import numpy as np
 from tqdm import tqdm
 
 from codegen.files import atomic_write_text
+from codegen.provenance import package_versions
 from controllers.base import CasadiController
-from models.batch import simulate_batch
 from models.faults import FaultSchedule
-from models.flight_control import FlightControlSystem
-from models.results import SimulationResult, package_versions
-from models.simulator import ENGINES, SimulationConfig
+from simulation.batch import simulate_batch
+from simulation.flight import SimulationConfig
+from simulation.flight_control import FlightControlSystem
+from simulation.results import SimulationResult
+from simulation.simulator import ENGINES
 
 from .campaign_spec import CampaignSpec, chunks, parse_spec
 from .metrics import loss_columns, run_metrics

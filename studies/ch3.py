@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from controllers.smc import PositionLoop
-from models.loss import LossCriteria
+from simulation.loss import LossCriteria
 
 from .claims import (
     CHATTERING_AFTER_FAULT,

@@ -25,7 +25,7 @@ from types import MappingProxyType
 from controllers.fuzzy_boundary_layer import FuzzyBoundaryLayer
 from models.disturbances import ParametricUncertainty, StepDisturbance
 from models.fault_information import NoInformation
-from models.loss import LossCriteria
+from simulation.loss import LossCriteria
 
 from .ch3 import CALIBRATION, PLANTS, on_plants, plant_description
 from .claims import Above, Below, Claim, Completed, Lower, Quantity, for_each

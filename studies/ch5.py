@@ -4,10 +4,10 @@ and the active FTC that uses the estimates, on the Qball-X4 (8 N motors, 15 rad/
 - ``ch5-estimation`` (Section 5.4.4, Table 5.2): the adaptive SMC of Chapter 5 (``ASMC5``,
   without fault information) flies each fault scenario once; both estimators watch the same
   flight (replayed period by period, :func:`studies.fdd_data.replay_estimator`): the RNN
-  bank (the shipped model, ``controllers/data/fdd_default``, sampled every 20 ms) and the
-  augmented-state Kalman filter (:mod:`controllers.kalman_estimator`, beyond the thesis).
+  bank (the shipped model, ``estimation/data/fdd_default``, sampled every 20 ms) and the
+  augmented-state Kalman filter (:mod:`estimation.kalman_estimator`, beyond the thesis).
   Estimation error after settling, settling time, detection delay and false alarms on the
-  healthy motors (:func:`studies.metrics.estimation_metrics`); a fourth scenario, beyond
+  healthy motors (:func:`estimation.metrics.estimation_metrics`); a fourth scenario, beyond
   Table 5.2, flies the abrupt fault with the mass and inertia 10 % above the nominal values
   the controller and the Kalman filter are designed with (Section 5.1's argument against
   model-based estimation).
@@ -37,19 +37,24 @@ from typing import Any, Literal
 import numpy as np
 from tqdm import tqdm
 
-import controllers
+from codegen.files import atomic_write_text
+from codegen.provenance import package_versions
 from controllers.base import CasadiController
-from controllers.ch5_smc import Ch5Controller, SampledEstimator
-from controllers.kalman_estimator import KalmanEstimator, KalmanSettings
+from controllers.ch5_smc import Ch5Controller
 from controllers.registry import make_law
+from estimation.fdd_model import DEFAULT_MODEL
+from estimation.kalman_estimator import KalmanEstimator, KalmanSettings
+from estimation.metrics import EstimationCriteria, estimation_metrics
+from estimation.sampled import SampledEstimator
 from models.disturbances import ParametricUncertainty
 from models.fault_information import NoInformation, PerfectInformation
-from models.flight_control import ESTIMATE_SIGNAL, FlightControlSystem
-from models.loss import LossCriteria
 from models.references import Reference, pitch_prefilter_steps
-from models.results import SimulationResult, atomic_write_text, package_versions
 from models.sensors import MeasurementNoise
-from models.simulator import SimulationConfig, simulate
+from simulation.flight import SimulationConfig
+from simulation.flight_control import ESTIMATE_SIGNAL, FlightControlSystem
+from simulation.loss import LossCriteria
+from simulation.results import SimulationResult
+from simulation.simulator import simulate
 
 from .claims import (
     PITCH_RMSE_AFTER_FAULT,
@@ -64,14 +69,7 @@ from .claims import (
 )
 from .fdd_data import NOISE_STD, PLANT, replay_estimator
 from .figures import plot_health_estimates, plot_motor_commands, plot_tracking
-from .metrics import (
-    UNITS,
-    EstimationCriteria,
-    estimation_metrics,
-    loss_columns,
-    rmse,
-    run_metrics,
-)
+from .metrics import UNITS, loss_columns, rmse, run_metrics
 from .output import write_table
 from .scenario import Scenario
 from .study import Study
@@ -82,7 +80,6 @@ __all__ = [
     "CH5_ESTIMATION",
     "CH5_STUDIES",
     "CRITERIA",
-    "DEFAULT_MODEL",
     "ESTIMATORS",
     "FAULT_END",
     "FAULT_START",
@@ -105,17 +102,15 @@ __all__ = [
 FAULT_START, FAULT_END = 5.0, 20.0
 #: ``alpha`` of (5-26) for the incipient faults, 1/s (not given): 95 % of the loss after 10 s.
 INCIPIENT_RATE = 0.3
-#: The shipped model of the RNN bank (``rotorftc fdd train`` with the seed in its model.json).
-DEFAULT_MODEL = Path(controllers.__file__).resolve().parent / "data" / "fdd_default"
 #: Estimator samples after a reset whose estimates are not believed (0.1 s at 20 ms): the
-#: bank starts from a zero context (``controllers.ch5_smc.SampledEstimator``).
+#: bank starts from a zero context (``estimation.sampled.SampledEstimator``).
 RNN_WARMUP = 5
 #: Time constant of the filter on the bank's estimate before the active FTC is told it, s
-#: (``controllers.ch5_smc.SampledEstimator``). Without it the bank and the reconfiguration
+#: (``estimation.sampled.SampledEstimator``). Without it the bank and the reconfiguration
 #: form a fast loop (the bank reads ``u_j``, which (5-20) divides by the estimate) that
 #: oscillates between motors 1 and 2 (``docs/theory.md``).
 RNN_SMOOTHING = 0.3
-#: How the estimates are judged (:class:`studies.metrics.EstimationCriteria`).
+#: How the estimates are judged (:class:`estimation.metrics.EstimationCriteria`).
 CRITERIA = EstimationCriteria()
 #: The estimators by name.
 ESTIMATORS: Mapping[str, str] = MappingProxyType({
@@ -180,7 +175,7 @@ def load_rnn(model_dir: str | Path | None = None) -> tuple[Any, dict[str, Any]]:
         ``model <dir>: ...`` for a missing, truncated or other-architecture model, or one
         without the sample period of its training data.
     """
-    from controllers.fdd_model import load_model
+    from estimation.fdd_model import load_model
 
     where = Path(model_dir) if model_dir is not None else DEFAULT_MODEL
     bank, meta = load_model(where)
@@ -196,7 +191,7 @@ def rnn_estimator(bank: Any, meta: Mapping[str, Any], control_rate: float,
                   vehicle: Any = None) -> SampledEstimator:
     """The bank as an estimator, sampled at its training data's period (held in between),
     with :data:`RNN_WARMUP` warm-up samples and the :data:`RNN_SMOOTHING` filter."""
-    from controllers.rnn_estimator import RNNEstimator
+    from estimation.rnn_estimator import RNNEstimator
 
     period = float(meta["data"]["sample_period"])
     every = round(period * control_rate)

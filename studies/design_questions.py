@@ -37,9 +37,11 @@ import numpy as np
 from tqdm import tqdm
 
 from allocation import check_vehicle_hover
+from codegen.files import atomic_write_text
+from codegen.provenance import package_versions
 from controllers.smc import PositionLoop
-from models.results import SimulationResult, atomic_write_text, package_versions
 from models.vehicle import Vehicle
+from simulation.results import SimulationResult
 
 from .ch3 import CIRCLE, PITCH, PLANTS, plant_description
 from .claims import (

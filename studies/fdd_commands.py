@@ -2,11 +2,11 @@
 
 ``rotorftc fdd train --out MODEL_DIR [--quick] [--seed N] [--data-cache DIR]``
     Flies (or reuses, from the cache) the training data of :mod:`studies.fdd_data`, trains the
-    four networks with the EKF of :mod:`controllers.ekf_training` (progress bars) and writes
-    ``weights.npz`` and ``model.json`` atomically (:func:`controllers.fdd_model.save_model`).
+    four networks with the EKF of :mod:`estimation.ekf_training` (progress bars) and writes
+    ``weights.npz`` and ``model.json`` atomically (:func:`estimation.fdd_model.save_model`).
     ``--quick``: :meth:`~studies.fdd_data.DataSettings.quick` data and
-    :meth:`~controllers.ekf_training.TrainingSettings.quick` training. ``--seed`` seeds both
-    the data and the initial weights; the shipped model (``controllers/data/fdd_default``) is
+    :meth:`~estimation.ekf_training.TrainingSettings.quick` training. ``--seed`` seeds both
+    the data and the initial weights; the shipped model (``estimation/data/fdd_default``) is
     ``fdd train --seed`` of the seed recorded in its ``model.json``.
 
 ``rotorftc fdd evaluate [--model MODEL_DIR] --fault SPEC [--fault SPEC ...] [--duration T]
@@ -17,7 +17,7 @@
     estimator only watching), and writes ``DIR/estimates.csv`` (``t``, ``true_1`` ..
     ``true_4``, ``est_1`` .. ``est_4``), ``DIR/metrics.json`` (per motor ``"1"`` .. ``"4"``:
     ``rmse_after_settle``, ``detection_delay_s``, ``false_alarm`` and the other metrics of
-    :func:`studies.metrics.estimation_metrics`; NaN as null) and ``DIR/estimates.png`` (true
+    :func:`estimation.metrics.estimation_metrics`; NaN as null) and ``DIR/estimates.png`` (true
     against estimated effectiveness). Without ``--model`` it uses the shipped model.
 
 Every argument is checked before any long work: a bad one is one line on stderr
@@ -112,8 +112,8 @@ def _train_request(args: argparse.Namespace) -> dict[str, Any]:
 def train(out: Path, quick: bool = False, seed: int = 0, data_cache: Path | None = None,
           progress: bool = True) -> int:
     """Generate (or reuse) the data, train the bank, save it; print what was done."""
-    from controllers.ekf_training import TrainingSettings, train_bank
-    from controllers.fdd_model import save_model
+    from estimation.ekf_training import TrainingSettings, train_bank
+    from estimation.fdd_model import save_model
 
     from .fdd_data import DataSettings, load_or_generate
 
@@ -187,10 +187,11 @@ def _number(value: Any) -> Any:
 def evaluate(faults: tuple[str, ...], duration: float, estimator: str, loop: str, out: Path,
              rnn: tuple[Any, dict[str, Any]] | None = None) -> int:
     """Fly the faults with the estimator, write the estimates, the metrics and the figure."""
+    from estimation.metrics import estimation_metrics
+
     from .ch5 import CRITERIA, SCENARIOS, Ch5Design, fly, make_estimator, scenario_noise
     from .fdd_data import replay_estimator
     from .figures import plot_health_estimates
-    from .metrics import estimation_metrics
 
     base = SCENARIOS["abrupt25"]
     scenario = base.variant("evaluate", faults=faults, duration=duration,

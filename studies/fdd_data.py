@@ -19,9 +19,9 @@ magnitudes" of faults, losses from 0 to 0.8, and says nothing more. Here (every 
   MEMS gyro at 1 kHz. Each episode has its own noise seed.
 - **Samples.** The networks are sampled every :attr:`DataSettings.sample_period` (20 ms), on
   the means over that period of the previous command and the tracking errors (5-4)
-  (:func:`controllers.ch5_smc.period_means`, the same means
-  :class:`controllers.ch5_smc.SampledEstimator` gives the bank in the loop), formed by
-  :func:`controllers.rnn_estimator.bank_inputs`. The target is the true health at the end of
+  (:func:`estimation.sampled.period_means`, the same means
+  :class:`estimation.sampled.SampledEstimator` gives the bank in the loop), formed by
+  :func:`estimation.rnn_estimator.bank_inputs`. The target is the true health at the end of
   the period.
 - **Lost flights.** With 8 N motors a loss beyond about 0.57 on one motor leaves no hover
   (``docs/theory.md``); such an episode is kept up to :data:`LOSS_MARGIN` s before the loss of
@@ -47,21 +47,23 @@ from tqdm.auto import tqdm
 
 from codegen import atomic_write_bytes, atomic_write_text, default_cache_dir
 from controllers.base import CasadiController
-from controllers.ch5_smc import Ch5Controller, asmc5_law, period_means
-from controllers.rnn_estimator import RNNArchitecture, bank_inputs
+from controllers.ch5_smc import Ch5Controller, asmc5_law
+from estimation.rnn_estimator import RNNArchitecture, bank_inputs
+from estimation.sampled import period_means
 from models.fault_information import NoInformation, PerfectInformation
 from models.faults import FaultSchedule, LossOfEffectiveness, format_fault
-from models.flight_control import FlightControlSystem
-from models.loss import LossCriteria
 from models.references import PrefilteredSteps, Reference
-from models.results import SimulationResult
 from models.sensors import MeasurementNoise
-from models.simulator import SimulationConfig, simulate
+from simulation.flight import SimulationConfig
+from simulation.flight_control import FlightControlSystem
+from simulation.loss import LossCriteria
+from simulation.results import SimulationResult
+from simulation.simulator import simulate
 
 from .scenario import Plant
 
 if TYPE_CHECKING:
-    from controllers.ekf_training import TrainingData
+    from estimation.ekf_training import TrainingData
 
 __all__ = [
     "CALIBRATION",
@@ -404,7 +406,7 @@ def episode_samples(result: SimulationResult, noise: MeasurementNoise | None, ev
     Returns
     -------
     inputs, targets, times
-        ``(K, m, 2)`` (:func:`controllers.rnn_estimator.bank_inputs` of the period means of
+        ``(K, m, 2)`` (:func:`estimation.rnn_estimator.bank_inputs` of the period means of
         the previous command and of the roll and pitch tracking errors), ``(K, m)`` (the true
         health at the last period of each sample) and ``(K,)`` (that period's time).
     """
@@ -441,11 +443,11 @@ def generate_training_data(settings: DataSettings | None = None, *, progress: bo
     Returns
     -------
     data, info
-        ``controllers.ekf_training.TrainingData`` (episode starts where each flight begins)
+        ``estimation.ekf_training.TrainingData`` (episode starts where each flight begins)
         and a JSON-able description (settings, their digest, every episode's faults and
         samples, which were lost and when), for ``model.json``'s ``data``.
     """
-    from controllers.ekf_training import TrainingData
+    from estimation.ekf_training import TrainingData
 
     settings = settings if settings is not None else DataSettings()
     vehicle = PLANT.build()
@@ -503,7 +505,7 @@ def load_or_generate(settings: DataSettings | None = None, *, cache_dir: Path | 
     data, info, reused
         The data, their description, and whether they came from the cache.
     """
-    from controllers.ekf_training import TrainingData
+    from estimation.ekf_training import TrainingData
 
     settings = settings if settings is not None else DataSettings()
     npz_path, json_path = _cache_paths(settings, cache_dir)

@@ -21,7 +21,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from models.geometry import VIRTUAL_AXES
-from models.results import SimulationResult
+from simulation.results import SimulationResult
 
 from .metrics import identical_runs
 from .output import save_figure

@@ -18,11 +18,12 @@ import matplotlib.pyplot as plt
 import numpy as np
 from tqdm import tqdm
 
+from controllers.open_loop import OpenLoop
 from models.faults import FaultSchedule
-from models.results import SimulationResult
-from models.simulator import OpenLoop, SimulationConfig
 from models.trim import hover_trim
 from models.vehicle import Vehicle, coaxial_octorotor_vehicle, qball_x4
+from simulation.flight import SimulationConfig
+from simulation.results import SimulationResult
 
 from .output import save_figure, write_table
 from .runner import fly

@@ -16,11 +16,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from tqdm import tqdm
 
+from codegen.files import atomic_write_text
+from codegen.provenance import package_versions
 from controllers.base import CasadiController
-from models.flight_control import Controller, FlightControlSystem
-from models.results import SimulationResult, atomic_write_text, package_versions
-from models.simulator import Engine, SimulationConfig, simulate
 from models.vehicle import Vehicle
+from simulation.flight import SimulationConfig
+from simulation.flight_control import Controller, FlightControlSystem
+from simulation.results import SimulationResult
+from simulation.simulator import Engine, simulate
 
 from .claims import MetricsTable, Row
 from .designs import Design
@@ -40,7 +43,7 @@ def fly(vehicle: Vehicle, controller: Controller, allocator: Allocator | None,
         config: SimulationConfig, **conditions: Any) -> SimulationResult:
     """Simulate ``vehicle`` under ``controller`` (and ``allocator`` for a virtual-output law).
 
-    The single call of :func:`models.simulator.simulate` in the studies.
+    The single call of :func:`simulation.simulate` in the studies.
 
     Parameters
     ----------
@@ -52,7 +55,7 @@ def fly(vehicle: Vehicle, controller: Controller, allocator: Allocator | None,
         Allocator of a virtual-output law, else None.
     **conditions
         ``reference``, ``faults``, ``information``, ``initial_state``, ``metadata``,
-        ``engine`` ... of :func:`models.simulator.simulate`.
+        ``engine`` ... of :func:`simulation.simulate`.
     """
     return simulate(vehicle, FlightControlSystem(controller, allocator), config, **conditions)
 
@@ -72,7 +75,7 @@ def run_design(scenario: Scenario, design: Design, *, quick: bool = False,
     engine
         ``"stepwise"`` or ``"fused"`` (the loop as generated C; a design that is not made of
         CasADi functions is flown stepwise with a note), see
-        :func:`models.simulator.simulate`.
+        :func:`simulation.simulate`.
     """
     vehicle = scenario.vehicle.build()
     controller = CasadiController(design.build_law(vehicle), 1.0 / control_rate)

@@ -25,11 +25,11 @@ from models.disturbances import (
 )
 from models.fault_information import HealthInformation, PerfectInformation
 from models.faults import FaultSchedule, parse_fault
-from models.loss import LossCriteria
 from models.parameters import ActuatorParams, qball_x4_max_thrust
 from models.references import CHANNELS, Reference
 from models.validation import positive
 from models.vehicle import Vehicle, coaxial_octorotor_vehicle, qball_x4
+from simulation.loss import LossCriteria
 
 from .timelines import REFERENCES, reference_named
 
@@ -128,7 +128,7 @@ class Scenario:
         One line for figure titles.
     loss
         When the flight counts as lost (ground plane, tilt, error envelope); see
-        :class:`models.loss.LossCriteria`. The thesis' attitude-only scenarios leave x and y
+        :class:`simulation.loss.LossCriteria`. The thesis' attitude-only scenarios leave x and y
         free.
     disturbances
         External disturbances (:class:`models.disturbances.StepDisturbance`,

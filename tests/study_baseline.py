@@ -10,21 +10,32 @@ The runs are deterministic, so in the environment that made a baseline every num
 to :data:`REL_TOL`. Another CasADi, numpy or SciPy changes the last digits of a trajectory
 (generated code, BLAS, root finding), and in the boundary-layer limit cycles of the 15 rad/s
 plants those differences grow to percents (ch3-case1's roll RMSE moved 2.2 % between casadi
-releases): no tolerance separates that from a regression. ``make venv`` installs the locked
-versions (``requirements-lock.txt``) the baselines were made with; in another environment the
-comparison is skipped, saying which versions differ.
+releases): no tolerance separates that from a regression. So does another CPU with the same
+versions: glibc's libm and numpy pick SIMD and FMA variants of ``sin``, ``exp`` and the like by
+CPU, and OpenBLAS its kernels (seen here: on an AVX-512 machine ch3-case1's 15 rad/s height
+RMSE moved by 1e-4 and the open loop's round-off tilt by 25 %). ``make venv`` installs the
+locked versions (``requirements-lock.txt``) the baselines were made with, and every baseline
+records those versions and a fingerprint of the floating-point environment
+(:func:`floating_point_fingerprint`); in another environment the comparison is skipped, saying
+what differs.
 """
 
 from __future__ import annotations
 
 import csv
+import functools
+import hashlib
 import json
 import math
 from pathlib import Path
 
+import casadi as ca
+import numpy as np
 import pytest
 
-from models.results import SimulationResult, package_versions
+from codegen import compile_function
+from codegen.provenance import package_versions
+from simulation.results import SimulationResult
 from studies import get_study
 from studies.runner import metrics_row
 
@@ -47,9 +58,34 @@ def _number(text: str) -> float | None:
         return None
 
 
+@functools.cache
+def floating_point_fingerprint() -> str:
+    """A hash of what the last bits of a trajectory depend on besides the package versions.
+
+    The math functions the generated C calls (glibc's libm, through a compiled CasADi
+    function), numpy's own, and a BLAS product and solve, each on a fixed grid: equal on two
+    machines when their CPUs take the same variants of these kernels.
+    """
+    x = np.linspace(-20.0, 20.0, 2001)
+    a = np.random.default_rng(0).standard_normal((64, 64))
+    parts = [np.sin(x), np.cos(x), np.exp(x / 4.0), np.log1p(np.abs(x)), np.arctan2(x, 1.3),
+             np.tanh(x), np.power(np.abs(x), 1.7), a @ a, np.linalg.solve(a, a[:, 0])]
+    s = ca.SX.sym("x")
+    probe = compile_function(ca.Function("fp_fingerprint", [s], [ca.vertcat(
+        ca.sin(s), ca.cos(s), ca.exp(s / 4.0), ca.atan2(s, 1.3), ca.tanh(s),
+        ca.sqrt(ca.fabs(s)), ca.fabs(s) ** 1.7)]))
+    parts += [np.asarray(probe.call_flat(np.array([v])), dtype=float).copy() for v in x]
+    digest = hashlib.sha256()
+    for part in parts:
+        digest.update(np.ascontiguousarray(part, dtype=np.float64).tobytes())
+    return digest.hexdigest()[:16]
+
+
 def environment() -> dict[str, str]:
-    """The versions a study's numbers depend on (those of the run record, less rotorftc's)."""
-    return {k: v for k, v in package_versions().items() if k != "rotorftc"}
+    """What a study's numbers depend on: the versions of the run record (less rotorftc's) and
+    the :func:`floating_point_fingerprint`."""
+    return {**{k: v for k, v in package_versions().items() if k != "rotorftc"},
+            "floating_point": floating_point_fingerprint()}
 
 
 def stored_environment(stored: Path) -> dict[str, str] | None:
@@ -68,8 +104,10 @@ def skip_unless_same_environment(stored: Path) -> None:
         pytest.skip(f"{stored.name}: the baseline records no versions; regenerate it")
     differ = ", ".join(f"{k} {made.get(k)} (here {here.get(k)})" for k in sorted(here)
                        if made.get(k) != here.get(k))
-    pytest.skip(f"{stored.name}: the baseline was made with {differ}; `make venv` installs "
-                "the locked versions")
+    note = ("`make venv` installs the locked versions" if any(
+        made.get(k) != here.get(k) for k in here if k != "floating_point")
+        else "another CPU's math kernels; the numbers are checked on the machine that made it")
+    pytest.skip(f"{stored.name}: the baseline was made with {differ}; {note}")
 
 
 def compare_rows(actual: list[dict[str, str]], expected: list[dict[str, str]]) -> float:

@@ -43,11 +43,12 @@ from controllers.base import CasadiController
 from controllers.registry import LAWS, make_law
 from controllers.smc import Ch3Gains, boundary_layer_poles, nsmc_law
 from controllers.smc_allocation import nsmca_law
-from models.flight_control import FlightControlSystem
-from models.loss import LossCriteria
-from models.simulator import SimulationConfig, simulate
 from models.trim import hover_trim
 from models.vehicle import qball_x4
+from simulation.flight import SimulationConfig
+from simulation.flight_control import FlightControlSystem
+from simulation.loss import LossCriteria
+from simulation.simulator import simulate
 from studies.cli import main
 from studies.timelines import ch3_pitch_reference, ch6_reference
 

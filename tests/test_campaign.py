@@ -16,10 +16,11 @@ import numpy as np
 import pytest
 
 from controllers.base import CasadiController
-from models.batch import simulate_batch
 from models.faults import FaultSchedule
-from models.flight_control import FlightControlSystem
-from models.simulator import SimulationConfig, simulate
+from simulation.batch import simulate_batch
+from simulation.flight import SimulationConfig
+from simulation.flight_control import FlightControlSystem
+from simulation.simulator import simulate
 from studies.campaign import METRIC_COLUMNS, run_campaign
 from studies.campaign_spec import load_spec, parse_spec
 from studies.ch6 import CASE2

@@ -7,11 +7,12 @@ from doubles import FixedVirtual
 from allocation import AllocationProblem, WLSActiveSet, make_allocator
 from models.fault_information import PerfectInformation
 from models.faults import Failure, FaultSchedule
-from models.flight_control import FlightControlSystem
-from models.loss import LossCriteria
-from models.simulator import SimulationConfig, simulate
 from models.trim import hover_trim
 from models.vehicle import coaxial_octorotor_vehicle
+from simulation.flight import SimulationConfig
+from simulation.flight_control import FlightControlSystem
+from simulation.loss import LossCriteria
+from simulation.simulator import simulate
 
 
 @pytest.mark.parametrize("method", ["wpi", "rpi", "wls", "qp", "seqdesat"])

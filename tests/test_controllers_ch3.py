@@ -29,11 +29,12 @@ from controllers.smc import (
     nsmc_law,
 )
 from models.faults import FaultSchedule, LossOfEffectiveness
-from models.loss import LossCriteria
 from models.parameters import ActuatorParams
-from models.simulator import SimulationConfig, simulate
 from models.trim import hover_trim
 from models.vehicle import qball_x4
+from simulation.flight import SimulationConfig
+from simulation.loss import LossCriteria
+from simulation.simulator import simulate
 from studies.timelines import ch3_circle_reference, ch3_pitch_reference
 
 FAULT_TIME = 14.0

@@ -53,11 +53,12 @@ from models.disturbances import (
 )
 from models.faults import FaultSchedule, LossOfEffectiveness
 from models.geometry import flat_multirotor
-from models.loss import LossCriteria
 from models.parameters import qball_x4_actuators, qball_x4_rigid_body
-from models.simulator import SimulationConfig, simulate
 from models.trim import hover_trim
 from models.vehicle import coaxial_octorotor_vehicle, make_vehicle, qball_x4
+from simulation.flight import SimulationConfig
+from simulation.loss import LossCriteria
+from simulation.simulator import simulate
 from studies.timelines import ch3_pitch_reference, ch4_flight_reference, ch4_payload_mission
 
 needs_make = pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc") is None,

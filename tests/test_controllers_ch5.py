@@ -20,28 +20,24 @@ from controllers.ch5_smc import (
     STATE_LAYOUT,
     Ch5Controller,
     Ch5Gains,
-    SampledEstimator,
     asmc5_law,
     csmc5_law,
     inside_layer_min_bandwidth,
     nominal_parameters,
-    period_means,
 )
 from controllers.registry import LAWS
+from estimation.sampled import SampledEstimator, period_means
 from models.fault_information import NoInformation, PerfectInformation
 from models.faults import FaultSchedule
-from models.flight_control import FlightControlSystem
-from models.loss import LossCriteria
 from models.references import Reference, pitch_prefilter_steps
-from models.simulator import SimulationConfig, simulate
 from models.trim import hover_trim
+from simulation.flight import SimulationConfig
+from simulation.flight_control import FlightControlSystem
+from simulation.loss import LossCriteria
+from simulation.simulator import simulate
 from studies.fdd_data import PLANT
 
-SLICES = {}
-_start = 0
-for _name, _size in STATE_LAYOUT.items():
-    SLICES[_name] = slice(_start, _start + _size)
-    _start += _size
+SLICES = STATE_LAYOUT.slices
 
 
 @pytest.fixture(scope="module")

@@ -27,11 +27,12 @@ from controllers.lqr import (
 from controllers.smc_allocation import STATE_SLICES, Ch6Gains, asmca_law, nsmca_law
 from models.fault_information import PartialInformation
 from models.faults import Failure, FaultSchedule, LossOfEffectiveness
-from models.flight_control import FlightControlSystem
 from models.parameters import ActuatorParams
-from models.results import SimulationResult
-from models.simulator import SimulationConfig, simulate
 from models.vehicle import Vehicle, coaxial_octorotor_vehicle
+from simulation.flight import SimulationConfig
+from simulation.flight_control import FlightControlSystem
+from simulation.results import SimulationResult
+from simulation.simulator import simulate
 from studies.metrics import rmse, virtual_error_rms
 from studies.timelines import ch6_reference
 

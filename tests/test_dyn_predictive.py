@@ -469,10 +469,11 @@ def test_the_estimate_follows_the_plants_lagged_state_in_flight():
     plant's lagged state (states 12..) to the RK4 error."""
     from controllers.base import CasadiController
     from controllers.smc import nsmc_law
-    from models.flight_control import FlightControlSystem
     from models.references import Reference, pitch_prefilter_steps
-    from models.simulator import SimulationConfig, simulate
     from models.vehicle import qball_x4
+    from simulation.flight import SimulationConfig
+    from simulation.flight_control import FlightControlSystem
+    from simulation.simulator import simulate
 
     vehicle = qball_x4()
     a = vehicle.actuators

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from codegen import VirtualMachineFunction, compile_function
-from controllers.ekf_training import (
+from estimation.ekf_training import (
     TrainingData,
     TrainingSettings,
     annealed,
@@ -17,7 +17,7 @@ from controllers.ekf_training import (
     train_bank,
     update_mask,
 )
-from controllers.rnn_estimator import RNNArchitecture, RNNBank, network_output
+from estimation.rnn_estimator import RNNArchitecture, RNNBank, network_output
 
 ARCH = RNNArchitecture()
 

@@ -14,11 +14,11 @@ from pathlib import Path
 import pytest
 
 import studies.ch5 as ch5
-from controllers.fdd_model import load_model
+from estimation.fdd_model import DEFAULT_MODEL, load_model
 from studies.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
-SHIPPED = ch5.DEFAULT_MODEL
+SHIPPED = DEFAULT_MODEL
 FAULT = "loe:motor=2,loss=0.3,start=1"
 
 

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controllers.ekf_training import TrainingSettings, train_bank
-from controllers.fdd_model import MODEL_FORMAT, load_model, save_model
-from controllers.rnn_estimator import RNNArchitecture, RNNBank
-from models.results import package_versions
+from codegen.provenance import package_versions
+from estimation.ekf_training import TrainingSettings, train_bank
+from estimation.fdd_model import MODEL_FORMAT, load_model, save_model
+from estimation.rnn_estimator import RNNArchitecture, RNNBank
 from tests.test_ekf_training import synthetic_data
 
 DATA_INFO = {"seed": 11, "generator": "tests.test_ekf_training.synthetic_data", "flights": 2}

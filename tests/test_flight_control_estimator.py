@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from allocation import AllocationProblem, WeightedPseudoInverse
-from models import FaultSchedule, NoInformation, SimulationConfig, parse_fault, simulate
-from models.flight_control import ESTIMATE_SIGNAL, FlightControlSystem
+from models import FaultSchedule, NoInformation, parse_fault
 from models.vehicle import coaxial_octorotor_vehicle
+from simulation import SimulationConfig, simulate
+from simulation.flight_control import ESTIMATE_SIGNAL, FlightControlSystem
 from tests.doubles import FixedVirtual
 
 

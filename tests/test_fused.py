@@ -1,4 +1,4 @@
-"""The fused engine (``simulate(..., engine="fused")``, :mod:`models.fused`) flies what the
+"""The fused engine (``simulate(..., engine="fused")``, :mod:`simulation.fused`) flies what the
 stepwise engine flies with the compiled allocator and controller, bit for bit.
 
 Every array of the result and every logged signal is compared for equality, except
@@ -26,17 +26,19 @@ from allocation.compiled_allocator import CompiledAllocator
 from codegen import compile_function
 from codegen.loop import FIELDS, LoopBuildError, LoopIO, compile_loop
 from controllers.base import CasadiController, ControllerLaw
+from controllers.open_loop import OpenLoop
 from controllers.smc import PositionLoop
 from models.disturbances import DisturbanceSet, ParameterSchedule, PayloadEvent, StepDisturbance
 from models.fault_information import PerfectInformation
-from models.flight_control import FlightControlSystem
-from models.fused import NotFusable, fused_parts
-from models.loss import LossCriteria
 from models.references import Constant, Reference
 from models.sensors import MeasurementNoise
-from models.simulator import OpenLoop, SimulationConfig, simulate
 from models.trim import hover_trim
 from models.vehicle import coaxial_octorotor_vehicle, qball_x4
+from simulation.flight import SimulationConfig
+from simulation.flight_control import FlightControlSystem
+from simulation.fused import NotFusable, fused_parts
+from simulation.loss import LossCriteria
+from simulation.simulator import simulate
 from studies.ch3 import PITCH
 from studies.ch6 import CASE2
 from studies.design_questions import CIRCLE_SCENARIOS
@@ -408,7 +410,7 @@ def test_other_systems_are_not_fusable():
         def step(self, t, y, r):
             return np.zeros(8), {}
 
-    with pytest.raises(NotFusable, match="not a CasADi control law"):
+    with pytest.raises(NotFusable, match="has no fused form"):
         fused_parts(FlightControlSystem(Custom()))
     with pytest.warns(RuntimeWarning, match="virtual machine"):
         result = simulate(vehicle, OpenLoop(np.full(8, 0.5)),

@@ -7,16 +7,17 @@ import pytest
 
 from controllers.base import CasadiController
 from controllers.ch5_smc import Ch5Controller, asmc5_law
-from controllers.kalman_estimator import KalmanEstimator, KalmanSettings, kalman_step_function
+from estimation.kalman_estimator import KalmanEstimator, KalmanSettings, kalman_step_function
+from estimation.metrics import estimation_metrics
 from models.fault_information import NoInformation
 from models.faults import FaultSchedule
-from models.flight_control import FlightControlSystem
-from models.loss import LossCriteria
 from models.sensors import MeasurementNoise
-from models.simulator import SimulationConfig, simulate
 from models.trim import hover_trim
+from simulation.flight import SimulationConfig
+from simulation.flight_control import FlightControlSystem
+from simulation.loss import LossCriteria
+from simulation.simulator import simulate
 from studies.fdd_data import NOISE_STD, PLANT
-from studies.metrics import estimation_metrics
 
 
 @pytest.fixture(scope="module")

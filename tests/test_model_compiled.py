@@ -4,10 +4,12 @@ import numpy as np
 import pytest
 
 from codegen import CompiledFunction, VirtualMachineFunction, compile_function
-from models.simulator import OpenLoop, SimulationConfig, simulate
+from controllers.open_loop import OpenLoop
 from models.subsystems import attitude_affine_function, channel_affine_function
 from models.trim import hover_trim
 from models.vehicle import coaxial_octorotor_vehicle, qball_x4
+from simulation.flight import SimulationConfig
+from simulation.simulator import simulate
 
 VEHICLES = {"qball_x4": qball_x4, "octorotor": coaxial_octorotor_vehicle}
 

@@ -12,7 +12,8 @@ import pytest
 
 from codegen import VirtualMachineFunction, compile_function, export_function
 from controllers.base import CasadiController
-from controllers.rnn_estimator import (
+from controllers.smc import asmc_law
+from estimation.rnn_estimator import (
     RNNArchitecture,
     RNNBank,
     RNNEstimator,
@@ -20,11 +21,11 @@ from controllers.rnn_estimator import (
     estimator_step_function,
     flight_inputs,
 )
-from controllers.smc import asmc_law
-from models.flight_control import ESTIMATE_SIGNAL, FlightControlSystem
 from models.references import Constant, Reference
-from models.simulator import SimulationConfig, simulate
 from models.vehicle import qball_x4
+from simulation.flight import SimulationConfig
+from simulation.flight_control import ESTIMATE_SIGNAL, FlightControlSystem
+from simulation.simulator import simulate
 
 ARCH = RNNArchitecture()
 

@@ -7,17 +7,19 @@ import numpy as np
 import pytest
 from doubles import FixedVirtual
 
+from controllers.open_loop import OpenLoop
 from models.disturbances import DisturbanceSet, ParameterSchedule, PayloadEvent, StepDisturbance
 from models.fault_information import PartialInformation
 from models.faults import FaultSchedule, LossOfEffectiveness, StuckAt
-from models.flight_control import FlightControlSystem
-from models.loss import LossCriteria
 from models.references import Constant, Reference, hover_reference
-from models.results import SimulationResult
 from models.sensors import MeasurementNoise
-from models.simulator import OpenLoop, SimulationConfig, simulate
 from models.trim import hover_trim
 from models.vehicle import coaxial_octorotor_vehicle, qball_x4
+from simulation.flight import SimulationConfig
+from simulation.flight_control import FlightControlSystem
+from simulation.loss import LossCriteria
+from simulation.results import SimulationResult
+from simulation.simulator import simulate
 
 
 @pytest.fixture(scope="module")

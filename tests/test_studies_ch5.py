@@ -12,13 +12,15 @@ import numpy as np
 import pytest
 
 import studies
-from controllers.ch5_smc import SampledEstimator
-from controllers.rnn_estimator import RNNArchitecture, bank_inputs
+from estimation.metrics import EstimationCriteria, estimation_metrics
+from estimation.rnn_estimator import RNNArchitecture, bank_inputs
+from estimation.sampled import SampledEstimator
 from models.fault_information import NoInformation
 from models.faults import FaultSchedule, parse_fault
-from models.flight_control import FlightControlSystem
 from models.sensors import MeasurementNoise
-from models.simulator import SimulationConfig, simulate
+from simulation.flight import SimulationConfig
+from simulation.flight_control import FlightControlSystem
+from simulation.simulator import simulate
 from studies.ch5 import (
     ACTIVE_CLAIMS,
     CH5_ACTIVE_FTC,
@@ -35,7 +37,6 @@ from studies.fdd_data import (
     plan_episodes,
     replay_estimator,
 )
-from studies.metrics import EstimationCriteria, estimation_metrics
 
 
 def test_the_studies_are_registered_with_table_5_2():

@@ -8,8 +8,10 @@ import zipfile
 import numpy as np
 import pytest
 
-from models import OpenLoop, SimulationConfig, coaxial_octorotor_vehicle, hover_trim, simulate
-from models.loss import LossCriteria
+from controllers.open_loop import OpenLoop
+from models import coaxial_octorotor_vehicle, hover_trim
+from simulation import SimulationConfig, simulate
+from simulation.loss import LossCriteria
 from studies import Claim, Plant, Scenario, Study
 from studies.claims import PITCH_RMSE_AFTER_FAULT, Lower
 from studies.figures import CH6_FIGURES

@@ -1,36 +1,41 @@
-"""The fused engine: the whole closed loop of :func:`models.simulator.simulate` as generated C.
+"""The fused engine: the whole closed loop of :func:`simulation.simulate` as generated C.
 
-``simulate(..., engine="fused")`` flies a :class:`~models.flight_control.FlightControlSystem`
-whose controller is a CasADi control law (``controllers.base.CasadiController``, or an
-``OpenLoop`` hold) and whose allocator, if any, is generated C
-(``allocation.compiled_allocator.CompiledAllocator``) or has a CasADi form
-(``casadi_function()``). :func:`codegen.loop.compile_loop` puts the controller step, the
-allocator and the plant's RK4 step (``Vehicle.step``), each generated exactly as
-:func:`codegen.compile_function` generates it for the stepwise engine, into one library with a
-small C driver that runs the N steps; the time-only tables of
-:class:`~models.simulator.Tabulated` go to the driver as they are (contiguous numpy arrays,
-passed by address), and the driver writes the states, commands and every log straight into the
-result's arrays. The result is the stepwise engine's with the compiled allocator and the
-compiled controller, bit for bit: the same generated functions on the same inputs, and the
-per-step bookkeeping of the simulator, the flight-control system and the allocator base class
-(bounds and pinning, hold of an invalid demand, statuses, saturation mask) done by the driver
-with the same floating-point operations. The one exception is the logged ``v_allocated``
-(``B_eff u``), which numpy computes with BLAS and the driver with a plain loop: equal to
-round-off (1e-16 relative), and the status test that reads it can differ only for a demand
-error within round-off of the tolerance.
+``simulate(..., engine="fused")`` flies a :class:`~simulation.flight_control.FlightControlSystem`
+whose parts run inside the generated loop: each says so through its ``fused_form()`` (the
+controller: :class:`controllers.base.FusableController`, returning a
+:class:`~controllers.base.FusedLaw`; the allocator, if any: :meth:`allocation.base.Allocator.
+fused_form`, returning a :class:`~allocation.base.FusedAllocation`), or raises
+:class:`~codegen.loop.NotFusable` with the reason. No class is recognised by its name and no
+private attribute is read: a part written outside the package fuses if it implements that
+interface.
 
-What stays in Python: tabulation, the controller's initial state (``initial_state`` of the
-law), the allocator's data per reported-health segment (its own ``set_health``, once per
-distinct reported health), and the rare allocation the generated code cannot do (a qrqp
-failure of the QP: the allocator base class's redistributed pseudo-inverse fallback), for
-which the driver hands the step back and resumes after it. Loss detection (ground, tilt,
-envelope, non-finite state) runs in the loop and stops it at the first violation, the one
-:func:`models.loss.first_loss` finds on the stepwise trajectory.
+:func:`codegen.loop.compile_loop` puts the controller step, the allocator and the plant's RK4
+step (``Vehicle.step``), each generated exactly as :func:`codegen.compile_function` generates it
+for the stepwise engine, into one library with a small C driver that runs the N steps; the
+time-only tables of :class:`~simulation.flight.Tabulated` go to the driver as they are
+(contiguous numpy arrays, passed by address), and the driver writes the states, commands and
+every log straight into the result's arrays. The result is the stepwise engine's with the
+compiled allocator and the compiled controller, bit for bit: the same generated functions on the
+same inputs, and the per-step bookkeeping of the simulator, the flight-control system and the
+allocator base class (bounds and pinning, hold of an invalid demand, statuses, saturation mask;
+:class:`~allocation.base.FusedAllocation` states it) done by the driver with the same
+floating-point operations. The one exception is the logged ``v_allocated`` (``B_eff u``), which
+numpy computes with BLAS and the driver with a plain loop: equal to round-off (1e-16 relative),
+and the status test that reads it can differ only for a demand error within round-off of the
+tolerance.
 
-A system that is not made of CasADi functions (a QP solved by OSQP or another Python solver,
+What stays in Python: tabulation, the controller's initial state (its ``state`` after reset),
+the allocator's data per reported-health segment (its ``segment``, once per distinct reported
+health), and the rare allocation the generated code cannot do (a qrqp failure of the QP: the
+allocator's ``fallback``), for which the driver hands the step back and resumes after it. Loss
+detection (ground, tilt, envelope, non-finite state) runs in the loop and stops it at the first
+violation, the one :func:`simulation.loss.first_loss` finds on the stepwise trajectory.
+
+A system with a part that is not fusable (a QP solved by OSQP or another Python solver,
 sequential desaturation, yaw-last, a Python control law, a controller that listens to the
-health) raises :class:`NotFusable`; :func:`~models.simulator.simulate` then flies the stepwise
-engine and says why in ``metadata["engine_note"]``.
+health, a fault estimator) raises :class:`~codegen.loop.NotFusable`;
+:func:`~simulation.simulate` then flies the stepwise engine and says why in
+``metadata["engine_note"]``.
 """
 
 from __future__ import annotations
@@ -44,17 +49,27 @@ import casadi as ca
 import numpy as np
 from tqdm import tqdm
 
-from codegen.loop import LoopBuildError, LoopCode, LoopIO, LoopLibrary, address, compile_loop
+from allocation.base import FusedAllocation, HealthSegment
+from allocation.status import AllocationStatus
+from codegen.loop import (
+    LoopBuildError,
+    LoopCode,
+    LoopIO,
+    LoopLibrary,
+    NotFusable,
+    address,
+    compile_loop,
+)
+from controllers.base import FusedLaw
 
+from .flight import Flown, SimulationConfig, Tabulated
 from .flight_control import ALLOCATION_SIGNALS, FlightControlSystem
-from .loss import GROUND_TOLERANCE, LossCriteria
-from .statuses import ALLOCATION_STATUSES, AllocationStatus, LossReason
+from .loss import GROUND_TOLERANCE, LossCriteria, LossReason
 
 if TYPE_CHECKING:
-    from .simulator import Flown, SimulationConfig, Tabulated
-    from .vehicle import Vehicle
+    from models.vehicle import Vehicle
 
-__all__ = ["FusedFlight", "NotFusable", "fly_fused", "fused_parts"]
+__all__ = ["FusedFlight", "FusedParts", "NotFusable", "fly_fused", "fused_parts"]
 
 #: Steps per driver call when a progress bar is shown.
 _CHUNK = 2000
@@ -66,125 +81,72 @@ _LOSS_CODES = {LoopCode.TILT: LossReason.TILT, LoopCode.NON_FINITE: LossReason.N
                LoopCode.GROUND: LossReason.GROUND, LoopCode.ENVELOPE: LossReason.ENVELOPE}
 
 
-class NotFusable(Exception):
-    """The system cannot be flown by the fused engine; the message says why."""
-
-
 @dataclass
 class FusedParts:
-    """The CasADi functions of a fusable system and what the driver needs to know of them."""
+    """The fused forms of a system's parts (:func:`fused_parts`)."""
 
     controller: Any
-    controller_fn: ca.Function
-    controller_dt: float
+    law: FusedLaw
     allocator: Any | None
-    allocator_fn: ca.Function | None
-    diagnostics: tuple[tuple[str, Any], ...]
-    key: tuple
+    allocation: FusedAllocation | None
     notes: tuple[str, ...]
 
 
-def _class_is(obj: Any, module: str, name: str) -> bool:
-    """``obj`` is exactly the class ``module.name`` (no subclass: it could add Python logic)."""
-    cls = type(obj)
-    return cls.__module__ == module and cls.__qualname__ == name
-
-
-def _controller_function(controller: Any) -> tuple[ca.Function, float, tuple, Any, list[str]]:
-    from .simulator import OpenLoop  # the simulator imports this module lazily
-
-    notes: list[str] = []
-    if type(controller) is OpenLoop:
-        command = np.asarray(controller.command, dtype=float).reshape(-1)
-        t, y, r = ca.SX.sym("t"), ca.SX.sym("y", 12), ca.SX.sym("r", 18)
-        s, dt = ca.SX.sym("s", 0, 1), ca.SX.sym("dt")
-        fn = ca.Function("open_loop_step", [t, y, r, s, dt],
-                         [ca.DM(command), ca.SX(0, 1), ca.SX(0, 1)],
-                         ["t", "y", "r", "s", "dt"], ["command", "s_next", "diagnostics"])
-        return fn, 1.0, ("open_loop", command.tobytes()), (), notes
-    if not _class_is(controller, "controllers.base", "CasadiController"):
-        raise NotFusable(f"the controller ({type(controller).__name__}) is not a CasADi control "
-                         "law (controllers.base.CasadiController)")
-    law = controller.law
-    fn = law.step
-    if not isinstance(fn, ca.Function):
-        raise NotFusable(f"controller law {law.name} has no CasADi step function")
-    if getattr(controller._fn, "library_path", None) is None:
-        notes.append(f"controller {law.name} ran in CasADi's virtual machine when stepwise; the "
-                     "fused engine runs its generated C")
-    return fn, float(controller.dt), ("law", id(controller)), tuple(law.diagnostics.items()), \
-        notes
-
-
-def _allocation_function(allocator: Any) -> tuple[ca.Function, tuple, list[str]]:
-    cls = type(allocator)
-    method = getattr(allocator, "method", cls.__name__)
-    for name in ("problem", "tol", "exact", "_B_eff", "_healthy", "_any_failed",
-                 "_static_bounds", "_at_limit", "_health", "_fallback", "set_health"):
-        if not hasattr(allocator, name):
-            raise NotFusable(f"the allocator ({cls.__name__}) is not an allocation.Allocator "
-                             f"(no {name})")
-    if _class_is(allocator, "allocation.compiled_allocator", "CompiledAllocator"):
-        if allocator.float32:
-            raise NotFusable("the generated allocator is single precision; the fused loop is "
-                             "double precision")
-        return allocator.function, ("compiled", id(allocator)), []
-    if not getattr(cls, "has_casadi_form", False):
-        raise NotFusable(f"allocator {method} ({cls.__name__}) is not a CasADi function (it has "
-                         "no CasADi form)")
-    settings = allocator.settings() if hasattr(allocator, "settings") else {}
-    solver = settings.get("solver")
-    if solver is not None:
-        raise NotFusable(f"allocator {method} solves with {solver}, which is not a CasADi "
-                         f"function (compiled-{method} is)")
-    try:
-        fn = allocator.casadi_function()
-    except (NotImplementedError, ValueError) as exc:
-        raise NotFusable(f"allocator {method} has no usable CasADi form: {exc}") from exc
-    note = (f"allocator {method} ran as its generated CasADi form, i.e. as compiled-{method} "
-            f"(equal to the Python {method} to round-off, not bit for bit)")
-    return fn, ("form", id(allocator)), [note]
+def _fused_form(part: Any, what: str, interface: str) -> Any:
+    form = getattr(part, "fused_form", None)
+    if not callable(form):
+        raise NotFusable(f"the {what} ({type(part).__name__}) has no fused form (it does not "
+                         f"implement {interface})")
+    return form()
 
 
 def fused_parts(system: Any) -> FusedParts:
-    """The CasADi functions of ``system`` for the fused loop.
+    """The fused forms of the parts of ``system``, through their public ``fused_form()``.
 
     Raises
     ------
     NotFusable
-        With the reason, if a part is not a CasADi function (or not one the driver knows).
+        With the reason, if a part is not fusable.
     """
     if type(system) is not FlightControlSystem:
+        # A subclass could add Python logic to the step that the loop would skip.
         raise NotFusable(f"the control system ({type(system).__name__}) is not a "
-                         "models.flight_control.FlightControlSystem")
+                         "simulation.flight_control.FlightControlSystem")
     controller, allocator = system.controller, system.allocator
-    if getattr(system, "estimator", None) is not None:
-        raise NotFusable("the system has a fault estimator, which the fused loop does not run")
-    if hasattr(controller, "set_health"):
-        raise NotFusable("the controller is told the health through Python (set_health)")
-    ctrl_fn, ctrl_dt, ctrl_key, diagnostics, notes = _controller_function(controller)
-    alloc_fn, alloc_key = None, None
+    if system.estimator is not None:
+        raise NotFusable(f"the system has a fault estimator "
+                         f"({type(system.estimator).__name__}), which the fused loop does not "
+                         "run")
+    law = _fused_form(controller, "controller", "controllers.base.FusableController")
+    if not isinstance(law, FusedLaw):
+        raise NotFusable(f"the controller's fused form is a {type(law).__name__}, not a "
+                         "controllers.base.FusedLaw")
+    allocation = None
     if allocator is not None:
-        alloc_fn, alloc_key, more = _allocation_function(allocator)
-        notes += more
-    return FusedParts(controller=controller, controller_fn=ctrl_fn, controller_dt=ctrl_dt,
-                      allocator=allocator, allocator_fn=alloc_fn, diagnostics=diagnostics,
-                      key=(ctrl_key, alloc_key), notes=tuple(notes))
+        allocation = _fused_form(allocator, "allocator", "allocation.base.Allocator.fused_form")
+        if not isinstance(allocation, FusedAllocation):
+            raise NotFusable(f"the allocator's fused form is a {type(allocation).__name__}, "
+                             "not an allocation.base.FusedAllocation")
+    notes = law.notes + (allocation.notes if allocation is not None else ())
+    return FusedParts(controller=controller, law=law, allocator=allocator,
+                      allocation=allocation, notes=tuple(notes))
 
 
-def _library(parts: FusedParts, plant: ca.Function, substeps: int) -> LoopLibrary:
-    """The compiled loop of ``parts`` (built once per process and controller/allocator)."""
-    key = (*parts.key, id(plant), substeps)
+def _library(parts: FusedParts, plant: ca.Function) -> LoopLibrary:
+    """The compiled loop of ``parts`` (built once per process and set of functions)."""
+    functions = (parts.law.step, None if parts.allocation is None else parts.allocation.function,
+                 plant)
+    key = tuple(id(fn) for fn in functions)
     hit = _LIBRARIES.get(key)
     if hit is not None:
         _LIBRARIES.move_to_end(key)
         return hit[1]
     try:
-        lib = compile_loop(parts.controller_fn, plant, parts.allocator_fn)
+        lib = compile_loop(parts.law.step, plant, functions[1])
     except LoopBuildError as exc:
         raise NotFusable(str(exc)) from exc
-    # The entry keeps the objects alive, so that their ids stay theirs.
-    _LIBRARIES[key] = ((parts.controller, parts.allocator, parts.controller_fn, plant), lib)
+    # The entry keeps the functions alive, so that their ids stay theirs.
+    _LIBRARIES[key] = (functions, lib)
     while len(_LIBRARIES) > _MAX_LIBRARIES:
         _LIBRARIES.popitem(last=False)
     return lib
@@ -204,25 +166,22 @@ class _Segments:
     any_failed: np.ndarray
 
 
-def _segments(allocator: Any, run: Tabulated) -> _Segments:
-    """Tell the allocator each reported health (its own ``set_health``: validation, effective
-    matrix, pinned bounds), once per distinct value, and keep what it computed."""
+def _segments(allocation: FusedAllocation, run: Tabulated) -> _Segments:
+    """Tell the allocator each reported health (its ``segment``: validation, effective matrix,
+    pinned bounds), once per distinct value, and keep what it computed."""
     changes = np.flatnonzero(run.report_changes)
     segment = (np.cumsum(run.report_changes) - 1).astype(np.int32)
-    seen: dict[bytes, tuple] = {}
+    seen: dict[bytes, HealthSegment] = {}
     data = []
     for j in changes:
         row = run.reported[j]
         key = row.tobytes()
         if key not in seen:
-            allocator.set_health(row)
-            seen[key] = (allocator._health.copy(), np.array(allocator._B_eff, dtype=float),
-                         np.array(allocator._static_bounds[0], dtype=float),
-                         np.array(allocator._static_bounds[1], dtype=float),
-                         np.asarray(allocator._healthy, dtype=bool).copy(),
-                         bool(allocator._any_failed))
+            seen[key] = allocation.segment(row)
         data.append(seen[key])
-    health, b, lo, hi, working, failed = zip(*data, strict=True)
+    health = [d.health for d in data]
+    b, lo, hi = [d.effectiveness for d in data], [d.lower for d in data], [d.upper for d in data]
+    working, failed = [d.working for d in data], [d.any_failed for d in data]
     return _Segments(segment=np.ascontiguousarray(segment),
                      rows=[run.reported[j] for j in changes],
                      health=np.ascontiguousarray(health, dtype=float),
@@ -239,7 +198,7 @@ def _f64(array: np.ndarray) -> np.ndarray:
 
 class FusedFlight:
     """One flight of the fused loop in three phases, so that a batch can run the C loops of
-    several flights at once (:func:`models.batch.simulate_batch`):
+    several flights at once (:func:`simulation.batch.simulate_batch`):
 
     - construction (Python, touches the control system: ``start``, the allocator's
       ``set_health`` per reported-health segment) fills the driver's record and the result
@@ -247,10 +206,10 @@ class FusedFlight:
     - :meth:`advance` runs the compiled loop (ctypes releases the GIL, so flights on
       independent records run in parallel threads); only the rare allocator fallback comes
       back to Python, under ``lock``;
-    - :meth:`finish` (Python) packs the run into a :class:`~models.simulator.Flown`.
+    - :meth:`finish` (Python) packs the run into a :class:`~simulation.flight.Flown`.
 
     ``parts`` (:func:`fused_parts` of ``system``, computed once for the flights of a batch)
-    saves building the allocator's CasADi form again.
+    saves asking the parts for their fused forms again.
 
     Raises
     ------
@@ -273,7 +232,7 @@ class FusedFlight:
                 parts.allocator is not getattr(system, "allocator", None):
             raise ValueError("parts are not those of this system")
         plant_fn = vehicle.step(config.substeps)
-        lib = _library(parts, plant_fn, config.substeps)
+        lib = _library(parts, plant_fn)
         layout = lib.layout
         n, m, nx = run.n, vehicle.n_motors, vehicle.n_states
         if (layout.nx, layout.m, layout.nr) != (nx, m, run.ref[0].size):
@@ -281,8 +240,8 @@ class FusedFlight:
 
         t0 = float(run.t[0])
         system.start(n, t0, run.x0[:12] + run.meas_noise[0], run.ref[0], m)
-        controller, allocator = parts.controller, parts.allocator
-        s0 = (np.asarray(controller.state, dtype=float) if layout.ns
+        controller, allocation = parts.controller, parts.allocation
+        s0 = (np.asarray(controller.state, dtype=float).reshape(-1) if layout.ns
               else np.zeros(0))
         if s0.shape != (layout.ns,):
             raise NotFusable(f"the controller state has {s0.size} values, its law {layout.ns}")
@@ -307,7 +266,7 @@ class FusedFlight:
         io.stuck_mask = ptr(np.ascontiguousarray(run.stuck_mask, dtype=bool).view(np.uint8),
                             np.uint8)
         io.stuck_value = ptr(_f64(run.stuck_value))
-        io.ctrl_dt, io.plant_dt = parts.controller_dt, run.dt
+        io.ctrl_dt, io.plant_dt = parts.law.dt, run.dt
         io.has_ground = int(loss.ground is not None)
         io.ground_level = loss.ground - GROUND_TOLERANCE if loss.ground is not None else 0.0
         io.max_tilt = loss.max_tilt
@@ -330,25 +289,23 @@ class FusedFlight:
         self.fb_v, self.fb_lo, self.fb_hi = np.zeros(max(layout.k, 1)), np.zeros(m), np.zeros(m)
         io.override_k, io.override_u = -1, ptr(self.override_u)
         io.fb_v, io.fb_lo, io.fb_hi = ptr(self.fb_v), ptr(self.fb_lo), ptr(self.fb_hi)
-        if allocator is not None:
-            problem = allocator.problem
-            segments = _segments(allocator, run)
+        if allocation is not None:
+            segments = _segments(allocation, run)
             io.segment = ptr(segments.segment, np.int32)
             io.seg_health, io.seg_B = ptr(segments.health), ptr(segments.B)
             io.seg_lo, io.seg_hi = ptr(segments.lo), ptr(segments.hi)
             io.seg_working = ptr(segments.working, np.uint8)
             io.seg_any_failed = ptr(segments.any_failed, np.uint8)
-            io.umin, io.umax = ptr(_f64(problem.umin)), ptr(_f64(problem.umax))
-            io.u_pref, io.at_limit = ptr(_f64(problem.u_pref)), ptr(_f64(allocator._at_limit))
-            io.rate_step = (ptr(_f64(problem.rate_limit * problem.dt))
-                            if problem.rate_limit is not None else None)
-            io.tol, io.exact = float(allocator.tol), int(bool(allocator.exact))
-            index = {status: i for i, status in enumerate(ALLOCATION_STATUSES)}
-            io.st_optimal = index[AllocationStatus.OPTIMAL]
-            io.st_saturated = index[AllocationStatus.SATURATED]
-            io.st_infeasible = index[AllocationStatus.INFEASIBLE_DEMAND]
-            io.st_failed = index[AllocationStatus.SOLVER_FAILED]
-            io.st_invalid = index[AllocationStatus.INVALID_INPUT]
+            io.umin, io.umax = ptr(_f64(allocation.umin)), ptr(_f64(allocation.umax))
+            io.u_pref, io.at_limit = ptr(_f64(allocation.u_pref)), ptr(_f64(allocation.at_limit))
+            io.rate_step = (ptr(_f64(allocation.rate_step))
+                            if allocation.rate_step is not None else None)
+            io.tol, io.exact = float(allocation.tol), int(bool(allocation.exact))
+            io.st_optimal = AllocationStatus.OPTIMAL.index
+            io.st_saturated = AllocationStatus.SATURATED.index
+            io.st_infeasible = AllocationStatus.INFEASIBLE_DEMAND.index
+            io.st_failed = AllocationStatus.SOLVER_FAILED.index
+            io.st_invalid = AllocationStatus.INVALID_INPUT.index
             k = layout.k
             log = {"v_demand": np.zeros((n, k)), "v_allocated": np.zeros((n, k)),
                    "alloc_status": np.zeros(n, dtype=np.int8),
@@ -371,6 +328,11 @@ class FusedFlight:
         """Control periods of the flight."""
         return self._run.n
 
+    @property
+    def reentrant(self) -> bool:
+        """Whether this flight's compiled loop may run beside others in threads."""
+        return self._lib.reentrant
+
     def advance(self, *, chunk: int | None = None, progress: Any = None,
                 lock: Any = None) -> None:
         """Run the compiled loop to the end of the flight or its loss.
@@ -392,7 +354,7 @@ class FusedFlight:
         """
         io, lib, n = self._io, self._lib, self._run.n
         layout = lib.layout
-        allocator, segments = self._parts.allocator, self._segments
+        allocation, segments = self._parts.allocation, self._segments
         chunk = n if chunk is None else chunk
         done = 0
         k0, code = 0, LoopCode.RANGE_DONE
@@ -407,12 +369,11 @@ class FusedFlight:
                 k0 = io.end
                 continue
             if code == LoopCode.FALLBACK:
-                # The allocator base class's fallback for a failed solve, at the segment's
-                # health.
+                # The allocator's own fallback for a failed solve, at the segment's health.
                 step = int(io.stop_k)
                 with lock if lock is not None else nullcontext():
-                    allocator.set_health(segments.rows[segments.segment[step]])
-                    self.override_u[:] = allocator._fallback(
+                    allocation.segment(segments.rows[segments.segment[step]])
+                    self.override_u[:] = allocation.fallback(
                         self.fb_v[:layout.k].copy(), self.fb_lo.copy(), self.fb_hi.copy(),
                         self._u_prev.copy())
                 io.override_k, io.override_iter = step, io.fb_iter
@@ -420,7 +381,7 @@ class FusedFlight:
                 k0 = step
                 continue
             if code == LoopCode.EVAL_ERROR:
-                what = {1: self._parts.controller_fn.name(),
+                what = {1: self._parts.law.step.name(),
                         3: self._plant_fn.name()}.get(io.fb_iter, "?")
                 raise RuntimeError(f"evaluation of {what} failed at step {io.stop_k}")
             if code not in _LOSS_CODES:
@@ -429,16 +390,14 @@ class FusedFlight:
         self._code = code
 
     def finish(self, *, leave_state: bool = True) -> Flown:
-        """The flight as the simulator's :class:`~models.simulator.Flown`.
+        """The flight as the simulator's :class:`~simulation.flight.Flown`.
 
         ``leave_state``: leave the allocator and the controller as the stepwise engine leaves
         them (the last health told, the last command, the controller's last state).
         """
-        from .simulator import Flown
-
         io, run, code = self._io, self._run, self._code
         parts, segments = self._parts, self._segments
-        controller, allocator = parts.controller, parts.allocator
+        controller, allocation = parts.controller, parts.allocation
         end = int(io.end)
         completed, lost_at, reason = True, None, None
         if code in _LOSS_CODES:
@@ -450,15 +409,15 @@ class FusedFlight:
                 lost_at = float(run.t[stop])
 
         if leave_state:
-            if allocator is not None and end > 0:
-                allocator.set_health(segments.rows[segments.segment[end - 1]])
-                allocator._last_u = self.commands[end - 1].copy()
-            if self._lib.layout.ns and hasattr(controller, "_state"):
-                controller._state = self._s.copy()
+            if allocation is not None and end > 0:
+                allocation.resume(segments.rows[segments.segment[end - 1]],
+                                  self.commands[end - 1].copy())
+            if self._lib.layout.ns:
+                controller.load_state(self._s.copy())
 
         signals = {key: value[:end] for key, value in self._log.items()}
-        owned = frozenset(ALLOCATION_SIGNALS if allocator is not None else ())
-        for key, sl in parts.diagnostics:
+        owned = frozenset(ALLOCATION_SIGNALS if allocation is not None else ())
+        for key, sl in parts.law.diagnostics.items():
             if key not in owned:
                 signals[key] = np.ascontiguousarray(self.diag[:end, sl])
         notes: dict[str, Any] = {"engine_library": str(self._lib.library_path)}
@@ -475,7 +434,7 @@ class FusedFlight:
 
 def fly_fused(vehicle: Vehicle, system: Any, config: SimulationConfig, run: Tabulated,
               loss: LossCriteria) -> Flown:
-    """Fly ``run`` with the fused loop (the fused engine of :func:`~models.simulator.simulate`).
+    """Fly ``run`` with the fused loop (the fused engine of :func:`~simulation.simulate`).
 
     Raises
     ------

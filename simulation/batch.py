@@ -1,16 +1,16 @@
 """Many independent flights of one vehicle and control system, the compiled loops in parallel.
 
 :func:`simulate_batch` flies a sequence of flight conditions (the keywords of
-:func:`models.simulator.simulate`: faults, reference, information, disturbances, ...) with one
+:func:`simulation.simulate`: faults, reference, information, disturbances, ...) with one
 control system, the way a campaign or a sweep needs it: each flight is tabulated and prepared
-in Python, its whole loop runs as the fused engine's generated C (:class:`models.fused.
+in Python, its whole loop runs as the fused engine's generated C (:class:`simulation.fused.
 FusedFlight`) on its own contiguous buffers, and ctypes releases the GIL for the run, so
 ``threads`` flights run at once on as many cores. Only what ``reduce`` keeps of each
-:class:`~models.results.SimulationResult` is returned (a metrics row, say): the time series of
+:class:`~simulation.results.SimulationResult` is returned (a metrics row, say): the time series of
 a flight are dropped as soon as it is reduced, so memory grows with ``threads``, not with the
 number of flights.
 
-The results are those of :func:`~models.simulator.simulate` flight by flight, bit for bit (the
+The results are those of :func:`~simulation.simulate` flight by flight, bit for bit (the
 same preparation, the same compiled loop); the control system is shared, so its Python-side
 work (``start``, the allocator's ``set_health`` per segment, a rare allocator fallback) is
 serialised by a lock, and only the compiled loop runs concurrently. A system that cannot be
@@ -28,14 +28,18 @@ from dataclasses import dataclass
 from functools import partial
 from typing import Any, Generic, TypeVar
 
+from models.vehicle import Vehicle
+
+from .flight import SimulationConfig, prepare_flight
 from .flight_control import Controller, ControlSystem, as_control_system
+from .fused import FusedFlight, NotFusable, fused_parts
 from .results import SimulationResult
-from .simulator import ENGINES, Engine, SimulationConfig, _fly_stepwise, prepare_flight
-from .vehicle import Vehicle
+from .simulator import ENGINES, Engine
+from .stepwise import fly_stepwise
 
 __all__ = ["FLIGHT_KEYS", "BatchResult", "simulate_batch"]
 
-#: The keywords of :func:`~models.simulator.simulate` a flight of a batch may set.
+#: The keywords of :func:`~simulation.simulate` a flight of a batch may set.
 FLIGHT_KEYS: tuple[str, ...] = ("reference", "faults", "information", "disturbances",
                                 "parameters", "noise", "initial_state", "loss", "metadata")
 
@@ -94,12 +98,12 @@ def simulate_batch(
         The plant and the time base, shared by the flights.
     system
         The control system (shared: it is restarted for each flight, as
-        :func:`~models.simulator.simulate` restarts it).
+        :func:`~simulation.simulate` restarts it).
     flights
-        One mapping per flight of :func:`~models.simulator.simulate`'s condition keywords
+        One mapping per flight of :func:`~simulation.simulate`'s condition keywords
         (:data:`FLIGHT_KEYS`).
     reduce
-        What to keep of each :class:`~models.results.SimulationResult` (None: the result).
+        What to keep of each :class:`~simulation.results.SimulationResult` (None: the result).
     threads
         Flights whose compiled loops run at once (>= 1); the fused engine only.
     engine
@@ -129,8 +133,6 @@ def simulate_batch(
     if not flights:
         return BatchResult([], engine, int(threads))
     if engine == "fused":
-        from .fused import FusedFlight, NotFusable, fused_parts
-
         try:
             parts = fused_parts(system)
             flight_of = partial(FusedFlight, parts=parts)
@@ -142,7 +144,7 @@ def simulate_batch(
             return _stepwise(vehicle, system, config, flights, keep, progress, note)
         threads = int(threads)
         note = None
-        if threads > 1 and not first[1]._lib.reentrant:
+        if threads > 1 and not first[1].reentrant:
             note = "the generated loop is not reentrant (static solver memory): one thread"
             threads = 1
         values = _fused(flight_of, vehicle, system, config, flights, first, keep, threads,
@@ -197,7 +199,7 @@ def _stepwise(vehicle: Vehicle, system: ControlSystem, config: SimulationConfig,
     samples: dict = {}
     for flight in flights:
         prepared = prepare_flight(vehicle, config, samples=samples, **flight)
-        flown = _fly_stepwise(vehicle, system, config, prepared.run, prepared.loss)
+        flown = fly_stepwise(vehicle, system, config, prepared.run, prepared.loss)
         values.append(keep(prepared.result(vehicle, system, config, flown, meta)))
         if progress is not None:
             progress.update(1)

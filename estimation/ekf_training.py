@@ -43,7 +43,7 @@ Choices and readings (``docs/theory.md``, "Chapter 5: RNN estimator bank and EKF
 - **Initial weights:** "small random values", ``N(0, 0.1^2)`` from
   ``numpy.random.default_rng(seed)``, network 1's vector first.
 - **Input normalisation:** offset and scale per network and input from the training points
-  (mean and standard deviation), kept in the bank (``controllers.rnn_estimator``).
+  (mean and standard deviation), kept in the bank (``estimation.rnn_estimator``).
 - **Points:** the first ``settings.points`` samples of the data (all if there are fewer).
 
 Speed: per sample one compiled CasADi call gives the output, the Jacobian and the context
@@ -102,7 +102,7 @@ class TrainingData:
     ----------
     inputs
         ``(N, n_networks, 2)``: per sample and network the raw inputs ``[u_j, tracking
-        error]`` (``controllers.rnn_estimator.bank_inputs`` forms them).
+        error]`` (``estimation.rnn_estimator.bank_inputs`` forms them).
     targets
         ``(N, n_networks)``: the true remaining effectiveness ``l_cj`` of each motor.
     episode_starts

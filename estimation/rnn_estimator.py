@@ -30,7 +30,7 @@ Input normalisation: the command enters as the project's normalised motor comman
 Qball-X4's ESCs (``models.parameters.ActuatorParams``); tracking errors in rad. Before the
 network each input is standardised, ``(x - offset) / scale``, with an offset and scale per
 network and input that the training takes from the training data (mean and standard deviation;
-``controllers.ekf_training``) and that travel with the weights. The thesis does not say how its
+``estimation.ekf_training``) and that travel with the weights. The thesis does not say how its
 inputs are scaled; without this the 0.01 rad tracking errors would need weights a hundred times
 larger than the command's, against an isotropic initial covariance ``P_1|0`` (5-19).
 
@@ -501,7 +501,7 @@ def estimator_step_function(bank: RNNBank) -> ca.Function:
 class RNNEstimator:
     """The bank as the fault estimator of a flight-control system (Fig. 5.2).
 
-    Implements ``models.flight_control.Estimator``: per control period the inputs are the
+    Implements ``estimation.base.Estimator``: per control period the inputs are the
     previous motor command ``u_prev`` (the command applied over the period just ended, the
     thesis' PWM input ``u_j``, normalised to [0, 1] and clipped to it, see the module
     docstring) and the pitch and roll tracking errors ``theta - theta_d`` (measurement row 7

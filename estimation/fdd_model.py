@@ -29,17 +29,20 @@ from typing import Any
 import numpy as np
 
 from codegen import atomic_write_bytes, atomic_write_text
-from models.results import package_versions
+from codegen.provenance import package_versions
 
 from .ekf_training import TrainingReport, TrainingSettings
 from .rnn_estimator import RNNArchitecture, RNNBank
 
-__all__ = ["MODEL_FORMAT", "MODEL_VERSION", "load_model", "save_model"]
+__all__ = ["DEFAULT_MODEL", "MODEL_FORMAT", "MODEL_VERSION", "load_model", "save_model"]
 
 #: ``model.json``'s ``format`` field.
 MODEL_FORMAT = "rotorftc-fdd-model"
 #: ``model.json``'s ``version`` field (bumped when the layout changes).
 MODEL_VERSION = 1
+#: The shipped model of the RNN bank (package data; ``rotorftc fdd train`` with the seed in
+#: its model.json reproduces it).
+DEFAULT_MODEL = Path(__file__).resolve().parent / "data" / "fdd_default"
 
 _WEIGHTS = "weights.npz"
 _META = "model.json"

@@ -1,15 +1,18 @@
 """The outcome codes of one allocation, defined once for allocators, the simulator and tables.
 
 An allocator reports an :class:`AllocationStatus`; the simulator logs its index
-(``signals["alloc_status"]``) and the run's metadata lists the names in index order
-(:data:`ALLOCATION_STATUSES`), so a logged run can be read without the package.
+(``signals["alloc_status"]``, :attr:`AllocationStatus.index`) and the run's metadata lists the
+names in index order (:data:`ALLOCATION_STATUSES`), so a logged run can be read without the
+package.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from enum import StrEnum
+from types import MappingProxyType
 
-__all__ = ["ALLOCATION_STATUSES", "AllocationStatus", "LossReason"]
+__all__ = ["ALLOCATION_STATUSES", "STATUS_INDEX", "AllocationStatus"]
 
 
 class AllocationStatus(StrEnum):
@@ -39,28 +42,12 @@ class AllocationStatus(StrEnum):
     @property
     def index(self) -> int:
         """Position in :data:`ALLOCATION_STATUSES` (the code logged per step)."""
-        return _INDEX[self.value]
+        return STATUS_INDEX[self]
 
 
 #: The status names in code order (index = logged code).
 ALLOCATION_STATUSES: tuple[str, ...] = tuple(s.value for s in AllocationStatus)
-_INDEX = {name: i for i, name in enumerate(ALLOCATION_STATUSES)}
-
-
-class LossReason(StrEnum):
-    """Why a flight was lost (``metadata["lost_control_reason"]``).
-
-    ``GROUND``
-        The vehicle went through the ground plane, moving down.
-    ``TILT``
-        Roll or pitch beyond the tilt limit.
-    ``ENVELOPE``
-        A position or attitude tracking error beyond the scenario's envelope.
-    ``NON_FINITE``
-        The state became NaN or infinite.
-    """
-
-    GROUND = "ground"
-    TILT = "tilt"
-    ENVELOPE = "envelope"
-    NON_FINITE = "non_finite"
+#: The logged code of each status, looked up by member or by name (a StrEnum member hashes and
+#: compares as its name).
+STATUS_INDEX: Mapping[str, int] = MappingProxyType(
+    {status: i for i, status in enumerate(AllocationStatus)})

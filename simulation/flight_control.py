@@ -3,10 +3,10 @@
 A :class:`FlightControlSystem` composes a control law, the allocator that turns its virtual
 control into motor commands (when the law outputs one) and a fault estimator (when there is
 one: fault diagnosis as the third stage), behind the one interface the simulator uses
-(:class:`ControlSystem`). It keeps the allocation log, so
-the simulator only steps it, tells it what is known of actuator health, and stores what it
-reports. The parts are duck-typed protocols, so this module imports nothing from the layers
-above (``controllers`` and ``allocation`` provide the parts).
+(:class:`ControlSystem`). It keeps the allocation log, so the simulator only steps it, tells
+it what is known of actuator health, and stores what it reports. The parts meet it through the
+protocols of the layers below: :class:`controllers.base.Controller`,
+:class:`allocation.base.AllocatorLike` and :class:`estimation.base.Estimator`.
 
 >>> system = FlightControlSystem(CasadiController(asmca_law(octo), 1e-3),     # doctest: +SKIP
 ...                              WLSActiveSet(AllocationProblem(octo.effectiveness, 0, 1)))
@@ -16,18 +16,19 @@ above (``controllers`` and ``allocation`` provide the parts).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, Literal, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from .statuses import ALLOCATION_STATUSES, AllocationStatus
+from allocation.base import AllocatorLike
+from allocation.status import ALLOCATION_STATUSES, STATUS_INDEX, AllocationStatus
+from controllers.base import Controller
+from estimation.base import Estimator
 
 __all__ = [
     "ALLOCATION_SIGNALS",
-    "AllocatorLike",
+    "ESTIMATE_SIGNAL",
     "ControlSystem",
-    "Controller",
-    "Estimator",
     "FlightControlSystem",
     "as_control_system",
 ]
@@ -39,60 +40,7 @@ ALLOCATION_SIGNALS: tuple[str, ...] = (
     "v_demand", "v_allocated", "alloc_status", "alloc_iterations", "alloc_saturated",
 )
 
-_INVALID = AllocationStatus.INVALID_INPUT.value
-_STATUS_CODE = {name: i for i, name in enumerate(ALLOCATION_STATUSES)}
-
-
-class Controller(Protocol):
-    """A discrete control law (``controllers.base.CasadiController`` is the usual one).
-
-    ``output`` is ``"motor"`` if ``step`` returns motor commands, ``"virtual"`` if it returns
-    the virtual control (U_z, U_phi, U_theta, U_psi) for an allocator. A controller that
-    wants to know the actuator health has ``set_health(l_c)``.
-    """
-
-    output: Literal["motor", "virtual"]
-
-    def reset(self, t0: float, measurement: np.ndarray, reference: np.ndarray) -> None:
-        """Start a run: measurement (12,) and reference (6, 3) at ``t0``."""
-        ...
-
-    def step(
-        self, t: float, measurement: np.ndarray, reference: np.ndarray
-    ) -> tuple[np.ndarray, Mapping[str, Any]]:
-        """One control period: measurement (12,), reference (6, 3) -> command, diagnostics."""
-        ...
-
-
-class AllocatorLike(Protocol):
-    """Maps a demanded virtual control to motor commands (``allocation.Allocator``)."""
-
-    def allocate(self, v_d: np.ndarray, u_prev: np.ndarray | None = None) -> Any:
-        """An object with ``u``, ``v``, ``status``, ``iterations`` and ``saturated``."""
-        ...
-
-    def set_health(self, l_c: np.ndarray) -> None:
-        """Use fault-updated weights for health ``l_c``."""
-        ...
-
-
-class Estimator(Protocol):
-    """Fault diagnosis: estimates the actuator health from what the control system sees.
-
-    Per control period it gets the measurement, the reference and the previous motor command
-    (what was applied, as far as the control system knows) and returns the estimated health
-    ``l_hat`` (m,) in [0, 1] (1 healthy) and its diagnostics (logged like a controller's).
-    """
-
-    def reset(self, t0: float, measurement: np.ndarray, reference: np.ndarray,
-              n_motors: int) -> None:
-        """Start a run."""
-        ...
-
-    def step(self, t: float, measurement: np.ndarray, reference: np.ndarray,
-             u_prev: np.ndarray) -> tuple[np.ndarray, Mapping[str, Any]]:
-        """One control period: the health estimate and diagnostics."""
-        ...
+_INVALID = AllocationStatus.INVALID_INPUT
 
 
 #: What a flight-control system with an estimator logs of it: the health it told its parts.
@@ -145,15 +93,15 @@ class FlightControlSystem:
     Parameters
     ----------
     controller
-        The control law (see :class:`Controller`).
+        The control law (see :class:`controllers.base.Controller`).
     allocator
         Required when ``controller.output == "virtual"``; must be None for a law that outputs
         motor commands.
     estimator
-        Fault diagnosis (see :class:`Estimator`), or None. With one, the health the parts are
-        told each period is the elementwise minimum of what the simulator reports (the fault
-        information: nothing with ``NoInformation``) and the estimate, and it is logged as
-        ``health_estimate``.
+        Fault diagnosis (see :class:`estimation.base.Estimator`), or None. With one, the health
+        the parts are told each period is the elementwise minimum of what the simulator
+        reports (the fault information: nothing with ``NoInformation``) and the estimate, and
+        it is logged as ``health_estimate``.
 
     Notes
     -----
@@ -175,7 +123,7 @@ class FlightControlSystem:
             raise ValueError("the controller outputs motor commands: it takes no allocator")
         if estimator is not None and not all(callable(getattr(estimator, name, None))
                                              for name in ("reset", "step")):
-            raise ValueError("the estimator needs reset() and step() (models.flight_control."
+            raise ValueError("the estimator needs reset() and step() (estimation.base."
                              "Estimator)")
         self.controller = controller
         self.allocator = allocator
@@ -238,7 +186,7 @@ class FlightControlSystem:
             valid = res.status != _INVALID
             self._log_demand[k] = command if valid else res.v
             self._log_allocated[k] = res.v
-            self._log_status[k] = _STATUS_CODE[res.status]
+            self._log_status[k] = STATUS_INDEX[res.status]
             self._log_iterations[k] = res.iterations
             self._log_saturated[k] = res.saturated
             command = res.u

@@ -161,7 +161,7 @@ def kalman_step_function(vehicle: Vehicle, settings: KalmanSettings | None = Non
 
 
 class KalmanEstimator:
-    """The augmented-state Kalman filter as a :class:`models.flight_control.Estimator`.
+    """The augmented-state Kalman filter as a :class:`estimation.base.Estimator`.
 
     Parameters
     ----------

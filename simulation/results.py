@@ -2,44 +2,23 @@
 
 from __future__ import annotations
 
-import functools
 import json
 import os
-import platform
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from codegen import atomic_write_bytes, atomic_write_text, atomic_writer
+from codegen import atomic_write_text, atomic_writer
+from models.dynamics import RIGID_STATE_NAMES
+from models.references import CHANNELS
 
-from .dynamics import RIGID_STATE_NAMES
-from .references import CHANNELS
-
-__all__ = ["SimulationResult", "atomic_write_bytes", "atomic_write_text", "package_versions"]
+__all__ = ["SimulationResult"]
 
 _ARRAYS = ("t", "state", "command", "applied", "health", "reported_health", "reference",
            "disturbance", "uncertain", "invalid_command")
-
-
-def package_versions() -> dict[str, str]:
-    """Versions of Python and of the packages a result depends on (a fresh copy)."""
-    return dict(_package_versions())
-
-
-@functools.cache
-def _package_versions() -> dict[str, str]:
-    # Reading the installed distributions costs about 9 ms: once per process is enough.
-    versions = {"python": platform.python_version()}
-    for name in ("rotorftc", "casadi", "numpy", "scipy", "osqp", "qpsolvers", "cvxpy"):
-        try:
-            versions[name] = importlib_metadata.version(name)
-        except importlib_metadata.PackageNotFoundError:
-            versions[name] = "not installed"
-    return versions
 
 
 def _json_default(value: Any) -> Any:

@@ -2,7 +2,7 @@
 
 A run that looks complete must be one: a vehicle that falls through the ground plane, tilts
 over, or leaves the envelope of position and attitude error around its reference is lost, with
-the time and the :class:`~models.statuses.LossReason`. The simulator checks tilt and
+the time and the :class:`LossReason`. The simulator checks tilt and
 finiteness in its loop (they stop the integration); ground and envelope are checked on the
 stored trajectory, which gives the same first violation because the trajectory up to it does
 not depend on what comes after.
@@ -12,13 +12,33 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 
-from .statuses import LossReason
-from .validation import finite, positive
+from models.validation import finite, positive
 
-__all__ = ["GROUND_TOLERANCE", "LossCriteria", "first_loss"]
+__all__ = ["GROUND_TOLERANCE", "LossCriteria", "LossReason", "first_loss"]
+
+
+class LossReason(StrEnum):
+    """Why a flight was lost (``metadata["lost_control_reason"]``).
+
+    ``GROUND``
+        The vehicle went through the ground plane, moving down.
+    ``TILT``
+        Roll or pitch beyond the tilt limit.
+    ``ENVELOPE``
+        A position or attitude tracking error beyond the scenario's envelope.
+    ``NON_FINITE``
+        The state became NaN or infinite.
+    """
+
+    GROUND = "ground"
+    TILT = "tilt"
+    ENVELOPE = "envelope"
+    NON_FINITE = "non_finite"
+
 
 #: A vehicle this far below the ground plane, moving down, has hit it (no contact model: a
 #: hover trim at ground level may dip by round-off).

@@ -1,0 +1,371 @@
+"""The skeleton every sliding-mode law of rotorftc is built on (Chapters 3, 4, 5 and 6).
+
+A sliding-mode law here is a :class:`~controllers.base.ControllerLaw` whose state holds an
+integral of the tracking error (and its offset, so that the sliding variable starts at zero),
+perhaps adaptive parameters, a varying boundary layer or an observer's state. What all of them
+share is written once in this module:
+
+* :class:`StateLayout`: the named slices of the law's state (and of its diagnostics);
+* the integral sliding variable of (4-19), (5-5) and (6-24),
+  ``sigma = e' + k_e e + k_i int e - offset`` (:meth:`SlidingModeBuilder.integral_surface`);
+* the saturation of the switching term ``k sat(sigma / Phi)`` of (3-27), (4-30), (5-9) and
+  (6-30) and the boundary-layer distance ``sigma_Delta`` of (3-28), (4-33), (5-13) and (6-34)
+  (:meth:`~SlidingModeBuilder.saturation`, :meth:`~SlidingModeBuilder.boundary_distance`):
+  the one place where how the boundary layer is read is decided;
+* adaptation by forward Euler with projection onto bounds (:meth:`~SlidingModeBuilder.adapt`);
+* observers and other parts with a state of their own (:class:`StateHook`);
+* the input guard (a non-finite input leaves the state unchanged and gives a NaN command, which
+  the simulator flags and holds), the diagnostics vector and the assembly of the step function
+  and its initial state (:meth:`~SlidingModeBuilder.build`).
+
+A law is then a short declaration of its own equations: see :mod:`controllers.smc` (Chapter 3),
+:mod:`controllers.ch4_smc`, :mod:`controllers.ch5_smc` and :mod:`controllers.smc_allocation`
+(Chapter 6). Every law is discretised by forward Euler at the control period: a state at step
+k+1 is the state at step k plus ``dt`` times its rate at step k.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any, Literal, Protocol
+
+import casadi as ca
+import numpy as np
+
+from .base import ControllerLaw
+
+__all__ = [
+    "BoundaryLayerInfo",
+    "SlidingModeBuilder",
+    "StateHook",
+    "StateLayout",
+    "all_finite",
+    "boundary_layer_distance",
+    "sat",
+]
+
+Symbolic = ca.SX | ca.MX
+
+
+def sat(x: Symbolic, width: float | Symbolic) -> Symbolic:
+    """Saturation ``sat(x / width)`` of (3-28) and (6-30): ``x / width`` clipped to [-1, 1]."""
+    return ca.fmin(ca.fmax(x / width, -1.0), 1.0)
+
+
+def boundary_layer_distance(sigma: Symbolic, width: float | Symbolic) -> Symbolic:
+    """``sigma_Delta = sigma - Phi sat(sigma / Phi)``, Theorem 3.2 and (6-34).
+
+    Zero inside the boundary layer ``|sigma| <= Phi``, the distance to it outside; channel by
+    channel. The adaptive laws (3-31), (4-31), (4-32), (5-12) and (6-35) adapt only while it is
+    nonzero.
+    """
+    return sigma - width * sat(sigma, width)
+
+
+def all_finite(values: Iterable[Symbolic]) -> Symbolic:
+    """1 when every entry of every value is finite (``|x| < inf`` is false for NaN and inf)."""
+    flags = ca.vertcat(*[ca.fabs(v) < ca.inf for v in values])
+    return ca.sum1(1 - flags) == 0
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """Named consecutive slices of a vector (a law's state, or its diagnostics), in order.
+
+    Parameters
+    ----------
+    sizes
+        Name and number of entries of each slice, in order.
+
+    Raises
+    ------
+    ValueError
+        For a negative or non-integer size.
+    """
+
+    sizes: Mapping[str, int]
+
+    def __post_init__(self) -> None:
+        checked = {}
+        for name, size in dict(self.sizes).items():
+            if isinstance(size, bool) or int(size) != size or size < 0:
+                raise ValueError(f"the size of {name!r} must be a non-negative integer, got "
+                                 f"{size!r}")
+            checked[str(name)] = int(size)
+        object.__setattr__(self, "sizes", MappingProxyType(checked))
+
+    @property
+    def slices(self) -> Mapping[str, slice]:
+        """The slice of each name."""
+        out, start = {}, 0
+        for name, size in self.sizes.items():
+            out[name] = slice(start, start + size)
+            start += size
+        return MappingProxyType(out)
+
+    @property
+    def size(self) -> int:
+        """Total number of entries."""
+        return sum(self.sizes.values())
+
+    def split(self, vector: Any) -> dict[str, Any]:
+        """The slices of ``vector`` (symbolic or numeric) by name."""
+        return {name: vector[sl] for name, sl in self.slices.items()}
+
+    def join(self, parts: Mapping[str, Symbolic]) -> Symbolic:
+        """The symbolic vector of ``parts``, one per name, in order."""
+        return ca.vertcat(*[parts[name] for name in self.sizes])
+
+    def pack(self, parts: Mapping[str, Any]) -> np.ndarray:
+        """The numeric vector of ``parts`` (each of its slice's size), in order.
+
+        Raises
+        ------
+        ValueError
+            If a part is missing or has the wrong size.
+        """
+        arrays = []
+        for name, size in self.sizes.items():
+            if name not in parts:
+                raise ValueError(f"no value for {name!r}")
+            value = np.asarray(parts[name], dtype=float).reshape(-1)
+            if value.size != size:
+                raise ValueError(f"{name!r} needs {size} values, got {value.size}")
+            arrays.append(value)
+        return np.concatenate(arrays) if arrays else np.zeros(0)
+
+    def to_dict(self) -> dict[str, list[int]]:
+        """``{name: [start, stop]}``, JSON-able."""
+        return {name: [sl.start, sl.stop] for name, sl in self.slices.items()}
+
+
+@dataclass(frozen=True)
+class BoundaryLayerInfo:
+    """What a registered sliding-mode law says of its boundary layer, for the analysis of
+    :mod:`controllers.analysis` (:class:`controllers.registry.LawSpec` carries it).
+
+    Attributes
+    ----------
+    channels
+        Rigid-state name (:data:`models.dynamics.RIGID_STATE_NAMES`) of each entry of the sigma
+        diagnostic, in order.
+    gains
+        The law's gains class; its ``boundary_layer`` field is ``Phi`` (one value, or one per
+        channel), which the analysis scales.
+    vehicle
+        The plant the thesis designs the law for (``"qball_x4"`` or ``"octorotor"``).
+    sigma
+        Diagnostic holding the sliding variables.
+    layer
+        Diagnostic holding ``Phi``.
+    """
+
+    channels: tuple[str, ...]
+    gains: type
+    vehicle: str
+    sigma: str = "sigma"
+    layer: str = "Phi"
+
+    def scaled_gains(self, scale: float) -> Any:
+        """The default gains with every ``Phi`` multiplied by ``scale``."""
+        gains = self.gains()
+        phi = gains.boundary_layer
+        wider = (tuple(scale * p for p in phi) if isinstance(phi, tuple | list)
+                 else phi * scale)
+        return dataclasses.replace(gains, boundary_layer=wider)
+
+
+class StateHook(Protocol):
+    """A part of a law with a state of its own (the disturbance observer of Chapter 4, say).
+
+    The builder adds :attr:`sizes` to the law's state layout; the law calls the hook's own
+    methods where its equations need them (an estimate before the control, the next state
+    from the command), and :meth:`initial_state` gives the hook's slices at the start of a run.
+    """
+
+    @property
+    def sizes(self) -> Mapping[str, int]:
+        """Names and sizes of the hook's state slices."""
+        ...
+
+    def initial_state(self, y0: np.ndarray, r0: np.ndarray,
+                      command: Callable[[Mapping[str, np.ndarray]], np.ndarray]
+                      ) -> dict[str, np.ndarray]:
+        """The hook's slices at the start of a run, from the first measurement and reference.
+
+        ``command(values)`` evaluates the law's first command with ``values`` (some of the
+        hook's slices) in the initial state, the others zero: for a hook that starts from the
+        first command, as a model of the motor lag does.
+        """
+        ...
+
+
+@dataclass
+class SlidingModeBuilder:
+    """A sliding-mode law under construction: its symbols, state, next state and diagnostics.
+
+    Parameters
+    ----------
+    name
+        Name of the step function (a C identifier).
+    sizes
+        The law's own state slices, in order (names and sizes); the hooks' follow.
+    hooks
+        Parts with a state of their own (:class:`StateHook`), in order.
+
+    Attributes
+    ----------
+    t, y, r, s, dt
+        The step's symbolic inputs: time, the 12 measured rigid-body states, the (6, 3)
+        reference flattened row-major, the state and the control period.
+    state
+        The slices of ``s`` by name.
+    layout
+        The state layout (the law's slices, then the hooks').
+    """
+
+    name: str
+    sizes: Mapping[str, int]
+    hooks: tuple[StateHook, ...] = ()
+    layout: StateLayout = field(init=False)
+    t: ca.SX = field(init=False)
+    y: ca.SX = field(init=False)
+    r: ca.SX = field(init=False)
+    s: ca.SX = field(init=False)
+    dt: ca.SX = field(init=False)
+    state: dict[str, ca.SX] = field(init=False)
+
+    def __post_init__(self) -> None:
+        sizes = dict(self.sizes)
+        for hook in self.hooks:
+            for key, size in hook.sizes.items():
+                if key in sizes:
+                    raise ValueError(f"state slice {key!r} is defined twice")
+                sizes[key] = size
+        self.layout = StateLayout(sizes)
+        self.t, self.y, self.r = ca.SX.sym("t"), ca.SX.sym("y", 12), ca.SX.sym("r", 18)
+        self.s, self.dt = ca.SX.sym("s", self.layout.size), ca.SX.sym("dt")
+        self.state = self.layout.split(self.s)
+        self._next: dict[str, Symbolic] = {}
+        self._diagnostics: list[tuple[str, Symbolic]] = []
+
+    # ---- the equations the laws share ------------------------------------------------------
+
+    def integral_surface(self, e: Symbolic, e_dot: Symbolic, error_gain: Symbolic,
+                         integral_gain: Symbolic, *, integral: str = "integral",
+                         offset: str = "offset") -> Symbolic:
+        """The integral sliding variable (4-19), (5-5), (6-24), and its integral's next value.
+
+        ``sigma = e' + error_gain e + integral_gain int e - offset``, so that
+        ``sigma' = e'' + error_gain e' + integral_gain e``; the state slice ``integral`` holds
+        ``int e`` (advanced by ``dt e``) and ``offset`` (held) ``error_gain e(t0) + e'(t0)``,
+        which starts ``sigma`` at zero.
+        """
+        integral_value, offset_value = self.state[integral], self.state[offset]
+        self._next[integral] = integral_value + self.dt * e
+        self._next[offset] = offset_value
+        return e_dot + error_gain * e + integral_gain * integral_value - offset_value
+
+    def saturation(self, sigma: Symbolic, width: Symbolic | float) -> Symbolic:
+        """The saturation of the switching term: ``sat(sigma / Phi)`` of (3-27), (4-30), (5-9),
+        (6-30), which the law multiplies by its switching gain."""
+        return sat(sigma, width)
+
+    def boundary_distance(self, sigma: Symbolic, width: Symbolic | float) -> Symbolic:
+        """``sigma_Delta`` of (3-28), (4-33), (5-13), (6-34): zero inside the layer."""
+        return boundary_layer_distance(sigma, width)
+
+    def adapt(self, name: str, value: Symbolic, lower: Any = None, upper: Any = None) -> None:
+        """The next value of the adaptive parameter ``name``: ``value`` (its forward-Euler
+        update, written by the law in its own order of operations) projected onto
+        ``[lower, upper]`` when bounds are given."""
+        if lower is not None and upper is not None:
+            value = ca.fmin(ca.fmax(value, lower), upper)
+        self._next[name] = value
+
+    def hold(self, *names: str) -> None:
+        """The slices ``names`` keep their value (constants of the law)."""
+        for name in names:
+            self._next[name] = self.state[name]
+
+    def set_next(self, name: str, value: Symbolic) -> None:
+        """The next value of the state slice ``name``."""
+        if name not in self.layout.sizes:
+            raise ValueError(f"{name!r} is not a slice of the state "
+                             f"({', '.join(self.layout.sizes)})")
+        self._next[name] = value
+
+    def diagnose(self, name: str, value: Symbolic) -> None:
+        """Log ``value`` as the diagnostic ``name`` (appended to the diagnostics vector)."""
+        self._diagnostics.append((name, value))
+
+    # ---- assembly ------------------------------------------------------------------------
+
+    def build(self, command: Symbolic, *, output: Literal["motor", "virtual"],
+              initial_state: Callable[[np.ndarray, np.ndarray], Mapping[str, Any]],
+              parameters: Mapping[str, Any], guard: bool = False) -> ControllerLaw:
+        """The law: ``step(t, y, r, s, dt) -> (command, s_next, diagnostics)``.
+
+        Parameters
+        ----------
+        command
+            The law's output (motor commands or the virtual control).
+        output
+            ``"motor"`` or ``"virtual"``.
+        initial_state
+            ``initial_state(y0, r0) -> {slice: value}`` for the law's own slices; the hooks add
+            theirs.
+        parameters
+            JSON-able gains and settings for run metadata.
+        guard
+            A non-finite input (measurement, reference, state or period) leaves the state
+            unchanged, makes the command NaN and the ``valid`` diagnostic 0 (appended); a law
+            whose bounds and clips would turn a NaN into a finite, wrong estimate needs it.
+
+        Raises
+        ------
+        ValueError
+            If a state slice has no next value.
+        """
+        missing = [name for name in self.layout.sizes if name not in self._next]
+        if missing:
+            raise ValueError(f"law {self.name}: no next value for {', '.join(missing)}")
+        s_next = self.layout.join(self._next)
+        if guard:
+            valid = all_finite([self.t, self.y, self.r, self.s, self.dt])
+            s_next = ca.if_else(valid, s_next, self.s)
+            command = ca.if_else(valid, command, ca.DM.nan(command.numel()))
+            self.diagnose("valid", valid)
+        diagnostics = StateLayout({key: int(value.numel()) for key, value in self._diagnostics})
+        step = ca.Function(self.name, [self.t, self.y, self.r, self.s, self.dt],
+                           [command, s_next, ca.vertcat(*(v for _, v in self._diagnostics))],
+                           ["t", "y", "r", "s", "dt"], ["command", "s_next", "diagnostics"])
+        layout, hooks = self.layout, self.hooks
+
+        def start(y0: np.ndarray, r0: np.ndarray) -> np.ndarray:
+            """The state at the start of a run: the law's own slices, then its hooks'."""
+            y0 = np.asarray(y0, dtype=float).reshape(-1)[:12]
+            r0 = np.asarray(r0, dtype=float).reshape(-1)
+            parts = dict(initial_state(y0, r0))
+            for hook in hooks:
+                parts.update({key: np.zeros(size) for key, size in hook.sizes.items()})
+            s0 = layout.pack(parts)
+            for hook in hooks:
+
+                def command(values: Mapping[str, np.ndarray], base: np.ndarray = s0
+                            ) -> np.ndarray:
+                    trial = base.copy()
+                    for key, value in values.items():
+                        trial[layout.slices[key]] = value
+                    return np.asarray(step(0.0, y0, r0, trial, 1e-3)[0],
+                                      dtype=float).reshape(-1)
+
+                for key, value in hook.initial_state(y0, r0, command).items():
+                    s0[layout.slices[key]] = value
+            return s0
+
+        return ControllerLaw(name=self.name, step=step, output=output, initial_state=start,
+                             diagnostics=diagnostics.slices, parameters=dict(parameters))
