@@ -4,14 +4,14 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv demo test test-full bench bench-alloc bench-codegen lint clean
+.PHONY: venv demo test test-full docs bench bench-alloc bench-codegen lint clean
 
 venv: $(STAMP)
 
 $(STAMP): pyproject.toml requirements-lock.txt
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -c requirements-lock.txt -e '.[test]'
+	$(PY) -m pip install --quiet -c requirements-lock.txt -e '.[test,docs]'
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -22,6 +22,13 @@ test: $(STAMP)
 
 test-full: $(STAMP)
 	$(PY) -m pytest -q -m ''
+	$(MAKE) docs
+
+# The HTML site (docs/_build/html/index.html): guides, theory notes, API reference from the
+# docstrings. A warning fails the build.
+docs: $(STAMP)
+	rm -rf docs/_build docs/generated
+	$(PY) -m sphinx -b html -W --keep-going -q -E docs docs/_build/html
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_compiled.py
@@ -43,4 +50,4 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
 clean:
-	rm -rf $(VENV) build .pytest_cache .ruff_cache
+	rm -rf $(VENV) build .pytest_cache .ruff_cache docs/_build docs/generated

@@ -15,7 +15,7 @@ Notes
 -----
 The flat input (output) buffer holds the nonzeros of all inputs (outputs) concatenated, in
 CasADi's column-major nonzero order.  The buffers live in the shared library itself, so all
-objects backed by the same library file share them: results of :meth:`call_flat` are
+objects backed by the same library file share them: results of ``call_flat`` are
 overwritten by the next call of any of them, and the objects are not thread-safe.
 """
 
@@ -340,13 +340,13 @@ class CompiledFunction(_FunctionBase):
     name_in, name_out : tuple of str
         Input and output names.
     nnz_in, nnz_out : int
-        Lengths of the flat input and output buffers (see :meth:`call_flat`).
+        Lengths of the flat input and output buffers (see ``call_flat``).
     library_path : pathlib.Path
         The cached shared library backing this object.
     function : casadi.Function
         The original function.
     float32 : bool
-        The library computes in single precision; its buffers (and :meth:`call_flat`'s
+        The library computes in single precision; its buffers (and ``call_flat``'s
         result) are float32 arrays.
     """
 

@@ -5,7 +5,8 @@ All three act on the attitude in the affine form (4-2) to (4-11), ``x1 = (phi, t
 Section 4.5 flies and the Qball-X4 needs thrust for), and command the four motors through the
 pseudo-inverse of the effectiveness ``u = E^+ nu``, ``nu = (U_z, U_phi, U_theta, U_psi)``.
 
-Channels, in the order of every per-channel diagnostic and gain: :data:`CHANNELS`
+Channels, in the order of every per-channel diagnostic and gain:
+:data:`~controllers.quadrotor_channels.CHANNELS`
 ``("phi", "theta", "psi", "z")`` (the attitude x1 of (4-14), then the height).
 
 Per channel, with ``e = q - q_d`` (4-14):
@@ -68,7 +69,6 @@ from .sliding_mode import SlidingModeBuilder
 from .smc import PositionLoop
 
 __all__ = [
-    "CHANNELS",
     "Ch4Gains",
     "afsmc_law",
     "asmc4_law",
@@ -86,7 +86,8 @@ Symbolic = ca.SX | ca.MX
 
 @dataclass(frozen=True)
 class Ch4Gains:
-    """Gains of the Chapter 4 laws, per channel ``(phi, theta, psi, z)`` (:data:`CHANNELS`).
+    """Gains of the Chapter 4 laws, per channel ``(phi, theta, psi, z)``
+    (:data:`~controllers.quadrotor_channels.CHANNELS`).
 
     The attitude entries of ``kc1`` to ``kc3``, ``eta`` and ``boundary_layer`` are the
     experiment gains of Section 4.6; the thesis gives nothing else. The choices are justified in
@@ -250,7 +251,8 @@ def asmc4_law(vehicle: Vehicle, gains: Ch4Gains | None = None, *, observer: bool
     Returns
     -------
     ControllerLaw
-        Motor output. Diagnostics (per channel in :data:`CHANNELS` order unless noted):
+        Motor output. Diagnostics (per channel in
+        :data:`~controllers.quadrotor_channels.CHANNELS` order unless noted):
         ``sigma``, ``sigma_delta``, ``Phi``, ``Psi_hat``, ``Gamma_hat``, ``Psi_hat_rate`` (the
         unprojected rate of (4-32)), ``nu`` (demanded U_z, U_phi, U_theta, U_psi), ``u0``,
         ``u1`` (continuous and discontinuous parts, per motor), ``saturated`` (per motor),
@@ -273,16 +275,17 @@ def afsmc_law(vehicle: Vehicle, gains: Ch4Gains | None = None, *,
     """Proposed adaptive fuzzy SMC (AFSMC): ASMC4 with the fuzzy boundary layer (4-34).
 
     ``Phi_i(k) = Phi_i(k-1) + Delta Phi_i(k-1)`` with ``Delta Phi_i`` from Table 4.2 on
-    ``|sigma_i|`` and ``|Psi_hat_i'|`` (:class:`~controllers.fuzzy_boundary_layer.
-    FuzzyBoundaryLayer`), starting from ``gains.boundary_layer``.
+    ``|sigma_i|`` and ``|Psi_hat_i'|``
+    (:class:`~controllers.fuzzy_boundary_layer.FuzzyBoundaryLayer`), starting from
+    ``gains.boundary_layer``.
 
     Parameters
     ----------
     vehicle, gains, observer, observer_gains, position_loop
         As for :func:`asmc4_law`.
     fuzzy
-        The fuzzy system (defaults of :class:`~controllers.fuzzy_boundary_layer.
-        FuzzyBoundaryLayer`).
+        The fuzzy system (defaults of
+        :class:`~controllers.fuzzy_boundary_layer.FuzzyBoundaryLayer`).
 
     Returns
     -------

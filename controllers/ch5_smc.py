@@ -9,7 +9,8 @@ Three laws on the Qball-X4, all commanding the four motors through ``u = L_hat^-
   it is told (:class:`Ch5Controller.set_health`), held in the law's state so that the step stays
   one CasADi function (simulated compiled, exportable to C).
 
-Channels, in the order of every per-channel gain and diagnostic: :data:`CHANNELS`
+Channels, in the order of every per-channel gain and diagnostic:
+:data:`~controllers.quadrotor_channels.CHANNELS`
 ``("phi", "theta", "psi", "z")``: the subsystems i = 1, 2, 3 of (5-3), then the height, which
 the thesis does not write but the Qball-X4 needs for thrust.
 
@@ -64,7 +65,6 @@ from .sliding_mode import SlidingModeBuilder, StateLayout
 from .smc import PositionLoop
 
 __all__ = [
-    "CHANNELS",
     "STATE_LAYOUT",
     "Ch5Controller",
     "Ch5Gains",
@@ -285,7 +285,8 @@ def asmc5_law(vehicle: Vehicle, gains: Ch5Gains | None = None, *,
     Returns
     -------
     ControllerLaw
-        Motor output; state :data:`STATE_LAYOUT`. Diagnostics (per channel, :data:`CHANNELS`
+        Motor output; state :data:`STATE_LAYOUT`. Diagnostics (per channel,
+        :data:`~controllers.quadrotor_channels.CHANNELS`
         order): ``sigma``, ``sigma_delta``, ``Phi``, ``Psi_hat``, ``Gamma1_hat``,
         ``Gamma2_hat``, ``nu`` (demanded U_z, U_phi, U_theta, U_psi), ``u0``, ``u1``
         (continuous and discontinuous parts, per motor), ``saturated`` (per motor),
@@ -397,9 +398,10 @@ class Ch5Controller(CasadiController):
     """A Chapter 5 law that listens to the actuator health: the active FTC of (5-20).
 
     ``set_health(l_c)`` writes ``L_hat_c`` into the law's state; the law holds it there and
-    divides its pseudo-inverse command by it. A :class:`~simulation.flight_control.
-    FlightControlSystem` tells it the estimate of its estimator (combined with the reported
-    health by the minimum) or, without one, the reported health.
+    divides its pseudo-inverse command by it. A
+    :class:`~simulation.flight_control.FlightControlSystem` tells it the estimate of its
+    estimator (combined with the reported health by the minimum) or, without one, the reported
+    health.
 
     A non-finite or wrongly shaped health is not believed: the last good one is kept (inside
     the loop a bad value never becomes a NaN command).

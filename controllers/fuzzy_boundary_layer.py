@@ -54,7 +54,7 @@ from models.validation import finite, non_negative, positive
 
 __all__ = ["RULES", "FuzzyBoundaryLayer"]
 
-#: Table 4.2: (|sigma| term, |Psi_hat'| term) -> consequent, in the order of
+#: Table 4.2: (``|sigma|`` term, ``|Psi_hat'|`` term) -> consequent, in the order of
 #: :meth:`FuzzyBoundaryLayer.rule_strengths`.
 RULES: tuple[tuple[str, str, str], ...] = (
     ("small", "small", "zero"),

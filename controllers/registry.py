@@ -6,8 +6,9 @@ The laws: Chapter 3's "NSMC", "ASMC" and their virtual-output forms "NSMCv", "AS
 "ASMC5", "CSMC5"; Chapter 6's "ASMCA", "NSMCA" and "LQRCA". Each entry knows whether its law
 outputs motor commands or a virtual control, so a design that pairs a law with an allocator (or
 forgets one) is rejected when it is declared, before any law is built; a sliding-mode law's
-entry also says how its boundary layer is read (:class:`~controllers.sliding_mode.
-BoundaryLayerInfo`), from which :mod:`controllers.analysis` lists the laws it analyses.
+entry also says how its boundary layer is read
+(:class:`~controllers.sliding_mode.BoundaryLayerInfo`), from which :mod:`controllers.analysis`
+lists the laws it analyses.
 """
 
 from __future__ import annotations
@@ -66,6 +67,7 @@ _CH4 = BoundaryLayerInfo(QUADROTOR_CHANNELS, Ch4Gains, "qball_x4")
 _CH5 = BoundaryLayerInfo(QUADROTOR_CHANNELS, Ch5Gains, "qball_x4")
 _CH6 = BoundaryLayerInfo(SUBSYSTEM_CHANNELS, Ch6Gains, "octorotor", layer="boundary_layer")
 
+#: The control laws by name (:class:`LawSpec`), in the order of the thesis' chapters.
 LAWS: Mapping[str, LawSpec] = MappingProxyType({
     spec.name: spec
     for spec in (

@@ -24,6 +24,7 @@ from .base import ControllerLaw
 from .sliding_mode import SlidingModeBuilder
 
 __all__ = [
+    "DOF",
     "Ch3Gains",
     "DesignModel",
     "PositionLoop",

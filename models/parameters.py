@@ -4,8 +4,9 @@ The Qball-X4 defaults are those of Table 3.1 of the thesis. Values the thesis do
 (drag coefficients K1..K6, rotor inertia I_r, maximum rotor speed, the octorotor's mass and
 inertia) are assumptions, each documented at its field and in ``docs/theory.md``.
 
-The per-motor thrust limit is a vehicle parameter of its own (:meth:`ActuatorParams.
-from_max_thrust`): the thesis' K_u = 120 N on the ESCs' 0.05 duty-cycle span gives 6 N, while
+The per-motor thrust limit is a vehicle parameter of its own
+(:meth:`ActuatorParams.from_max_thrust`): the thesis' K_u = 120 N on the ESCs' 0.05 duty-cycle
+span gives 6 N, while
 its Table 4.4 needs at least 7.66 N. Both readings are named in :data:`QBALL_X4_CALIBRATIONS`
 (``docs/theory.md``, "Thrust margin").
 """

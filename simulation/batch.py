@@ -3,8 +3,9 @@
 :func:`simulate_batch` flies a sequence of flight conditions (the keywords of
 :func:`simulation.simulate`: faults, reference, information, disturbances, ...) with one
 control system, the way a campaign or a sweep needs it: each flight is tabulated and prepared
-in Python, its whole loop runs as the fused engine's generated C (:class:`simulation.fused.
-FusedFlight`) on its own contiguous buffers, and ctypes releases the GIL for the run, so
+in Python, its whole loop runs as the fused engine's generated C
+(:class:`simulation.fused.FusedFlight`) on its own contiguous buffers, and ctypes releases the
+GIL for the run, so
 ``threads`` flights run at once on as many cores. Only what ``reduce`` keeps of each
 :class:`~simulation.results.SimulationResult` is returned (a metrics row, say): the time series of
 a flight are dropped as soon as it is reduced, so memory grows with ``threads``, not with the

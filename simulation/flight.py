@@ -157,7 +157,8 @@ def prepare_flight(
     metadata: Mapping[str, Any] | None = None,
     samples: dict[int, tuple[Any, np.ndarray]] | None = None,
 ) -> PreparedFlight:
-    """Check and tabulate the conditions of one flight (the keywords of :func:`simulate`).
+    """Check and tabulate the conditions of one flight (the keywords of
+    :func:`~simulation.simulator.simulate`).
 
     ``samples`` (a dict the caller keeps across the flights of a batch) memoises the sampled
     reference per reference object, so flights that share a reference sample it once.

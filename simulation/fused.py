@@ -3,8 +3,9 @@
 ``simulate(..., engine="fused")`` flies a :class:`~simulation.flight_control.FlightControlSystem`
 whose parts run inside the generated loop: each says so through its ``fused_form()`` (the
 controller: :class:`controllers.base.FusableController`, returning a
-:class:`~controllers.base.FusedLaw`; the allocator, if any: :meth:`allocation.base.Allocator.
-fused_form`, returning a :class:`~allocation.base.FusedAllocation`), or raises
+:class:`~controllers.base.FusedLaw`; the allocator, if any:
+:meth:`allocation.base.Allocator.fused_form`, returning a
+:class:`~allocation.base.FusedAllocation`), or raises
 :class:`~codegen.loop.NotFusable` with the reason. No class is recognised by its name and no
 private attribute is read: a part written outside the package fuses if it implements that
 interface.

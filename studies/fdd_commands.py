@@ -9,8 +9,7 @@
     the data and the initial weights; the shipped model (``estimation/data/fdd_default``) is
     ``fdd train --seed`` of the seed recorded in its ``model.json``.
 
-``rotorftc fdd evaluate [--model MODEL_DIR] --fault SPEC [--fault SPEC ...] [--duration T]
-[--estimator rnn|kalman] [--loop active|passive] --out DIR``
+``rotorftc fdd evaluate [--model MODEL_DIR] --fault SPEC [--fault SPEC ...] [--duration T] [--estimator rnn|kalman] [--loop active|passive] --out DIR``
     Flies the Qball-X4 of the Chapter 5 studies (8 N, 15 rad/s motors, sensor noise, pitch
     steps) with the faults (:func:`models.faults.parse_fault` syntax), the active FTC (5-20)
     told the estimate (``--loop passive``: the adaptive SMC without fault information, the

@@ -28,7 +28,6 @@ import pytest
 from codegen import CFLAGS, compile_function, export_function
 from controllers.base import CasadiController
 from controllers.ch4_smc import (
-    CHANNELS,
     Ch4Gains,
     afsmc_law,
     asmc4_law,
@@ -43,6 +42,7 @@ from controllers.disturbance_observer import (
     observer_function,
 )
 from controllers.fuzzy_boundary_layer import FuzzyBoundaryLayer
+from controllers.quadrotor_channels import CHANNELS
 from controllers.registry import LAWS, make_law
 from controllers.smc import PositionLoop
 from models.disturbances import (

@@ -16,7 +16,6 @@ import pytest
 
 from controllers.base import CasadiController
 from controllers.ch5_smc import (
-    CHANNELS,
     STATE_LAYOUT,
     Ch5Controller,
     Ch5Gains,
@@ -25,6 +24,7 @@ from controllers.ch5_smc import (
     inside_layer_min_bandwidth,
     nominal_parameters,
 )
+from controllers.quadrotor_channels import CHANNELS
 from controllers.registry import LAWS
 from estimation.sampled import SampledEstimator, period_means
 from models.fault_information import NoInformation, PerfectInformation
