@@ -44,21 +44,23 @@ from .registry import (
     make_allocator,
     parse_label,
 )
-from .result import STATUSES, AllocationResult
+from .result import AllocationResult
 from .rpi import RedistributedPseudoInverse
 from .seqdesat import SequentialDesaturation
 from .sls import SequentialLeastSquares
+from .status import ALLOCATION_STATUSES, AllocationStatus
 from .wls import WLSActiveSet
 from .wpi import WeightedPseudoInverse
 from .yawlast import YawLast
 
 __all__ = [
+    "ALLOCATION_STATUSES",
     "ALLOCATORS",
     "CASADI_METHODS",
     "METHODS",
-    "STATUSES",
     "AllocationProblem",
     "AllocationResult",
+    "AllocationStatus",
     "Allocator",
     "CompiledAllocator",
     "DirectAllocation",

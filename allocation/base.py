@@ -28,8 +28,9 @@ from models.validation import require_positive
 from .casadi_problem import guard_non_finite
 from .kernels import cascading_inverse
 from .problem import AllocationProblem, validate_health
-from .result import AllocationResult, Status
+from .result import AllocationResult
 from .rules import NUMPY, error_weight, pinned_bounds, starting_point, working_motors
+from .status import AllocationStatus
 
 __all__ = [
     "PROGRAMMING_ERRORS",
@@ -254,7 +255,7 @@ class Allocator(ABC):
     @abstractmethod
     def _solve(
         self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray, u0: np.ndarray | None
-    ) -> tuple[np.ndarray, int, Status]:
+    ) -> tuple[np.ndarray, int, AllocationStatus]:
         """Commands for a finite demand ``v`` within ``[lo, hi]``.
 
         Failed motors arrive pinned (``lo == hi``). ``u0`` is a feasible starting point (the
@@ -305,7 +306,8 @@ class Allocator(ABC):
             prev = _usable(prev, self._ones_m)
         if not math.isfinite(v.dot(self._ones_k)):
             hold = p.safe_command(prev if prev is not None else self._last_u)
-            return self._result(hold, None, 0, "invalid_input", start, *p.bounds(prev))
+            return self._result(hold, None, 0, AllocationStatus.INVALID_INPUT, start,
+                                *p.bounds(prev))
         lo, hi = self._pinned_bounds(prev)
         u0 = None if prev is None else np.minimum(np.maximum(prev, lo), hi)
         # Inside a control loop a failing solver must not escape: it becomes a flagged
@@ -315,9 +317,9 @@ class Allocator(ABC):
         except PROGRAMMING_ERRORS:
             raise
         except Exception:
-            u, iterations, status = None, 0, "solver_failed"
+            u, iterations, status = None, 0, AllocationStatus.SOLVER_FAILED
         if u is None or u.shape != (p.m,) or not math.isfinite(u.dot(self._ones_m)):
-            u, status = self._fallback(v, lo, hi, prev), "solver_failed"
+            u, status = self._fallback(v, lo, hi, prev), AllocationStatus.SOLVER_FAILED
         u = np.minimum(np.maximum(u, lo), hi)
         return self._result(u, v, iterations, status, start, lo, hi)
 
@@ -337,8 +339,9 @@ class Allocator(ABC):
             u = self.problem.safe_command(prev if prev is not None else self._last_u)
         return u
 
-    def _result(self, u: np.ndarray, v_d: np.ndarray | None, iterations: int, status: Status,
-                start: float, lo: np.ndarray, hi: np.ndarray) -> AllocationResult:
+    def _result(self, u: np.ndarray, v_d: np.ndarray | None, iterations: int,
+                status: AllocationStatus, start: float, lo: np.ndarray,
+                hi: np.ndarray) -> AllocationResult:
         v = self._B_eff @ u
         if v_d is None:
             error = np.zeros_like(v)
@@ -346,9 +349,10 @@ class Allocator(ABC):
             error = v_d - v
             worst = abs(error).max()
             # The second reduction is needed only when the error exceeds the absolute floor.
-            if (status == "optimal" and worst > self.tol
+            if (status == AllocationStatus.OPTIMAL and worst > self.tol
                     and worst > self.tol * abs(v_d).max()):
-                status = "infeasible_demand" if self.exact else "saturated"
+                status = (AllocationStatus.INFEASIBLE_DEMAND if self.exact
+                          else AllocationStatus.SATURATED)
         if lo is self._static_bounds[0]:
             saturated = (u <= self._static_near[0]) | (u >= self._static_near[1])
         else:

@@ -21,7 +21,7 @@ from codegen.loop import NotFusable
 from .base import Allocator, FusedAllocation
 from .problem import AllocationProblem
 from .registry import ALLOCATORS, CASADI_METHODS, allocation_function
-from .result import Status
+from .status import AllocationStatus
 
 __all__ = ["CompiledAllocator"]
 
@@ -138,7 +138,7 @@ class CompiledAllocator(Allocator):
         return out[:m], out[m:m + k], int(out[m + k]), bool(out[m + k + 1] > 0.5)
 
     def _solve(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-               u0: np.ndarray | None) -> tuple[np.ndarray | None, int, Status]:
+               u0: np.ndarray | None) -> tuple[np.ndarray | None, int, AllocationStatus]:
         k, m = self._k, self._m
         x = self._flat
         x[:k] = v
@@ -150,10 +150,11 @@ class CompiledAllocator(Allocator):
         try:
             out = self.compiled.call_flat(x)
         except RuntimeError:
-            return None, 0, "solver_failed"
+            return None, 0, AllocationStatus.SOLVER_FAILED
         u = np.array(out[:m], dtype=float)
         converged = bool(out[m + k + 1] > 0.5)
-        return u, max(int(out[m + k]), 0), "optimal" if converged else "solver_failed"
+        return u, max(int(out[m + k]), 0), (AllocationStatus.OPTIMAL if converged
+                                            else AllocationStatus.SOLVER_FAILED)
 
     def fused_form(self) -> FusedAllocation:
         """The generated function itself for the fused loop: the same code both engines run.

@@ -62,8 +62,9 @@ from scipy.optimize import linprog
 
 from .base import Allocator, _usable, _vector_of
 from .problem import AllocationProblem
-from .result import AllocationResult, Status
+from .result import AllocationResult
 from .rules import SINGULAR_VALUE_FLOOR
+from .status import AllocationStatus
 
 __all__ = ["DIRECT_SOLVERS", "MAX_FACET_SUBSETS", "ORIGINS", "DirectAllocation",
            "facet_normals"]
@@ -372,11 +373,11 @@ class DirectAllocation(Allocator):
         return super().allocate(v_d, u_prev)
 
     def _solve(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-               u0: np.ndarray | None) -> tuple[np.ndarray | None, int, Status]:
+               u0: np.ndarray | None) -> tuple[np.ndarray | None, int, AllocationStatus]:
         frame = self._frame_for((lo, hi))
         scaled = self._scale(v, frame, self._shape(lo, hi))
         if scaled is None:
-            return None, 0, "solver_failed"
+            return None, 0, AllocationStatus.SOLVER_FAILED
         a, delta, iterations = scaled
         self.last_scale = a
         if a >= 1.0:
@@ -385,7 +386,7 @@ class DirectAllocation(Allocator):
             u = frame.u_ref + delta
         else:
             u = frame.u_ref.copy()
-        return u, iterations, "optimal"
+        return u, iterations, AllocationStatus.OPTIMAL
 
     def _scale(self, v: np.ndarray, frame: _Frame,
                shape: _Shape) -> tuple[float, np.ndarray, int] | None:

@@ -54,8 +54,8 @@ from .base import Allocator
 from .casadi_problem import OUTPUTS, mx_inputs, symbols
 from .kernels import diagonal_of
 from .problem import AllocationProblem
-from .result import Status
 from .rules import CASADI, NUMPY, effort_scale, pinned_bounds, working_motors
+from .status import AllocationStatus
 from .wls import WLSActiveSet
 
 __all__ = ["DynamicAllocation", "dyn_closed_form", "rate_weight"]
@@ -219,7 +219,7 @@ class DynamicAllocation(Allocator):
         return self._u0_pref + self._K2 @ (self._d * u_prev) / self._d
 
     def _solve(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-               u0: np.ndarray | None) -> tuple[np.ndarray, int, Status]:
+               u0: np.ndarray | None) -> tuple[np.ndarray, int, AllocationStatus]:
         prev = u0 if u0 is not None else self._last_u
         if prev is None:
             prev = 0.5 * (lo + hi)
@@ -228,7 +228,7 @@ class DynamicAllocation(Allocator):
         if np.array_equal(pinned, self._cf_pinned):
             u = self._closed_form(v, lo, ref)
             if u is not None and np.all(u >= lo) and np.all(u <= hi):
-                return u, 1, "optimal"
+                return u, 1, AllocationStatus.OPTIMAL
         # A limit binds: the weighted problem in z = u - u_0 by the WLS active set.
         z, iterations, status = self._inner._solve(v - self._B_eff @ ref, lo - ref, hi - ref,
                                                    prev - ref)

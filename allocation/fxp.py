@@ -52,7 +52,7 @@ from .casadi_problem import (
     tolerances,
 )
 from .problem import AllocationProblem
-from .result import Status
+from .status import AllocationStatus
 
 __all__ = ["FixedPoint", "fixed_point_iteration"]
 
@@ -125,16 +125,16 @@ class FixedPoint(WeightedObjective, Allocator):
         return self._maps[key]
 
     def _solve(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-               u0: np.ndarray | None) -> tuple[np.ndarray, int, Status]:
+               u0: np.ndarray | None) -> tuple[np.ndarray, int, AllocationStatus]:
         pinned = lo == hi
         if pinned.all():
-            return lo.copy(), 0, "optimal"
+            return lo.copy(), 0, AllocationStatus.OPTIMAL
         G, f_v, f_u = self._map(pinned)
         start = self._last_u if u0 is None else u0
         if start is None:
             start = 0.5 * (lo + hi)
         u = fixed_point_iteration(G, f_v @ v + f_u, lo, hi, start, self.max_iter)
-        return u, self.max_iter, "optimal"
+        return u, self.max_iter, AllocationStatus.OPTIMAL
 
     def settings(self) -> dict[str, Any]:
         """The method's options."""

@@ -56,7 +56,7 @@ from .casadi_problem import (
 )
 from .kernels import spd_solve
 from .problem import AllocationProblem
-from .result import Status
+from .status import AllocationStatus
 
 __all__ = [
     "CENTRING",
@@ -221,11 +221,11 @@ class InteriorPoint(WeightedObjective, Allocator):
         return self._reduced_cache[key]
 
     def _solve(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-               u0: np.ndarray | None) -> tuple[np.ndarray, int, Status]:
+               u0: np.ndarray | None) -> tuple[np.ndarray, int, AllocationStatus]:
         pinned = lo == hi
         free, a_f, a_p, w_ff, w_fp, H = self._reduced(pinned)
         if not free.any():
-            return lo.copy(), 0, "optimal"
+            return lo.copy(), 0, AllocationStatus.OPTIMAL
         t = self.problem.Wv @ v
         e = self._W_pref[free]
         if pinned.any():
@@ -237,7 +237,8 @@ class InteriorPoint(WeightedObjective, Allocator):
             max_iter=self.max_iter, H=H)
         u = lo.copy()
         u[free] = u_f
-        return u, iterations, "optimal" if converged else "solver_failed"
+        return u, iterations, (AllocationStatus.OPTIMAL if converged
+                               else AllocationStatus.SOLVER_FAILED)
 
     def settings(self) -> dict[str, Any]:
         """The method's options."""

@@ -50,7 +50,6 @@ from models.validation import require_positive
 from .base import Allocator
 from .kernels import diagonal_of
 from .problem import AllocationProblem
-from .result import Status
 from .rules import (
     NUMPY,
     SINGULAR_VALUE_FLOOR,
@@ -58,6 +57,7 @@ from .rules import (
     effort_scale,
     normalised_gamma,
 )
+from .status import AllocationStatus
 
 __all__ = ["L1_SOLVERS", "L1Allocation", "l1_error_weight"]
 
@@ -306,7 +306,7 @@ class L1Allocation(Allocator):
         self._static_columns = self._lp.columns(*self._static_bounds, p.u_pref)
 
     def _solve(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-               u0: np.ndarray | None) -> tuple[np.ndarray | None, int, Status]:
+               u0: np.ndarray | None) -> tuple[np.ndarray | None, int, AllocationStatus]:
         p = self.problem
         if lo is self._static_bounds[0] and hi is self._static_bounds[1]:
             col_lo, col_hi = self._static_columns
@@ -320,8 +320,8 @@ class L1Allocation(Allocator):
             x, more = _linprog(self._lp, target, col_lo, col_hi)
             iterations += more
             if x is None:
-                return None, iterations, "solver_failed"
-        return self._lp.commands(x, p.u_pref), iterations, "optimal"
+                return None, iterations, AllocationStatus.SOLVER_FAILED
+        return self._lp.commands(x, p.u_pref), iterations, AllocationStatus.OPTIMAL
 
     def settings(self) -> dict[str, Any]:
         """The method's options."""

@@ -33,8 +33,8 @@ from .kernels import (
     null_space_basis,
 )
 from .problem import AllocationProblem
-from .result import Status
 from .rules import NUMPY, warm_start
+from .status import AllocationStatus
 
 __all__ = ["ATTAINED", "MinimalLeastSquares"]
 
@@ -135,14 +135,14 @@ class MinimalLeastSquares(Allocator):
         return self._reduced_cache[key]
 
     def _solve(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-               u0: np.ndarray | None) -> tuple[np.ndarray, int, Status]:
+               u0: np.ndarray | None) -> tuple[np.ndarray, int, AllocationStatus]:
         p = self.problem
         start = self._last_u if u0 is None else u0
         pinned = lo == hi
         if pinned.any():
             free, A, norms, U, wu = self._reduced(pinned)
             if not free.any():
-                return lo.copy(), 0, "optimal"
+                return lo.copy(), 0, AllocationStatus.OPTIMAL
             # Pinned motors sit at lo, the others are measured from u_pref.
             b = p.Wv @ v - self._WvB @ np.where(pinned, lo, p.u_pref)
             ud, lo_f, hi_f = p.u_pref[free], lo[free], hi[free]
@@ -177,10 +177,12 @@ class MinimalLeastSquares(Allocator):
         # Motors in the working set sit exactly on their limits.
         u_f = np.where(working < 0, lo_f, np.where(working > 0, hi_f, u_f))
         if free is self._all[0]:
-            return u_f, iterations, "optimal" if converged else "solver_failed"
+            return u_f, iterations, (AllocationStatus.OPTIMAL if converged
+                                     else AllocationStatus.SOLVER_FAILED)
         u = lo.copy()
         u[free] = u_f
-        return u, iterations, "optimal" if converged else "solver_failed"
+        return u, iterations, (AllocationStatus.OPTIMAL if converged
+                               else AllocationStatus.SOLVER_FAILED)
 
     def settings(self) -> dict[str, Any]:
         """The method's options."""

@@ -37,8 +37,9 @@ from .base import Allocator, iteration_cap
 from .casadi_problem import OUTPUTS, guard_non_finite, symbols
 from .problem import AllocationProblem
 from .qp import CscPattern, csc_pattern
-from .result import AllocationResult, Status
+from .result import AllocationResult
 from .rules import CASADI, error_weight, pinned_bounds, working_motors
+from .status import AllocationStatus
 from .wls import WLSActiveSet
 
 __all__ = ["HOLD_TOL", "SOLVERS", "HorizonData", "LagAwareAllocation", "lag_pole",
@@ -492,7 +493,7 @@ class LagAwareAllocation(Allocator):
                 np.concatenate((hi, np.tile(hi_s, n - 1))))
 
     def _solve(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-               u0: np.ndarray | None) -> tuple[np.ndarray | None, int, Status]:
+               u0: np.ndarray | None) -> tuple[np.ndarray | None, int, AllocationStatus]:
         p = self.problem
         m, n = p.m, self.horizon
         lo_s, hi_s = self._static_bounds
@@ -520,26 +521,28 @@ class LagAwareAllocation(Allocator):
             else:
                 U, iterations, status = self._stacked._solve(self.stage_demands(v, x0), LO, HI,
                                                              guess)
-                if status != "optimal":
+                if status != AllocationStatus.OPTIMAL:
                     U = None
             if U is None:
                 self._plan = None
                 self.prediction = None
-                return None, iterations, "solver_failed"
+                return None, iterations, AllocationStatus.SOLVER_FAILED
         self._plan = U
         lagged = self._data.lagged(x0, U)
         self.prediction = self._B_eff @ lagged[0]
         reached = self._B_eff @ lagged[-1]
         worst = float(np.max(np.abs(v - reached)))
         met = worst <= self.tol * max(1.0, float(np.max(np.abs(v))))
-        return U[:m].copy(), iterations, "optimal" if met else "saturated"
+        return U[:m].copy(), iterations, (AllocationStatus.OPTIMAL if met
+                                          else AllocationStatus.SATURATED)
 
     def stage_demands(self, v: np.ndarray, x0: np.ndarray) -> np.ndarray:
         """The demand of the stacked problem: ``v - a^(i+1) B_eff x_0`` for stage i."""
         return np.tile(v, self.horizon) - np.kron(self._powers, self._B_eff @ x0)
 
-    def _result(self, u: np.ndarray, v_d: np.ndarray | None, iterations: int, status: Status,
-                start: float, lo: np.ndarray, hi: np.ndarray) -> AllocationResult:
+    def _result(self, u: np.ndarray, v_d: np.ndarray | None, iterations: int,
+                status: AllocationStatus, start: float, lo: np.ndarray,
+                hi: np.ndarray) -> AllocationResult:
         result = super()._result(u, v_d, iterations, status, start, lo, hi)
         if v_d is not None:
             # Judged on the predicted lagged thrust in _solve, not on B_eff u.

@@ -36,8 +36,8 @@ from .casadi_problem import (
 )
 from .kernels import wls_active_set
 from .problem import AllocationProblem
-from .result import Status
 from .rules import CASADI, NUMPY, error_weight, warm_start
+from .status import AllocationStatus
 from .wls import SXActiveSet
 
 __all__ = ["FINISH_MAX_ITER", "SOLVERS", "CscPattern", "LiftedQP", "QPAllocator",
@@ -564,11 +564,12 @@ class QPAllocator(Allocator):
         self._backend.configure(self._data)
 
     def _solve(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-               u0: np.ndarray | None) -> tuple[np.ndarray | None, int, Status]:
+               u0: np.ndarray | None) -> tuple[np.ndarray | None, int, AllocationStatus]:
         if (lo == hi).all():
-            return lo.copy(), 0, "optimal"
+            return lo.copy(), 0, AllocationStatus.OPTIMAL
         u, iterations = self._backend.solve(v, lo, hi, u0)
-        return u, iterations, "optimal" if u is not None else "solver_failed"
+        return u, iterations, (AllocationStatus.OPTIMAL if u is not None
+                               else AllocationStatus.SOLVER_FAILED)
 
     def settings(self) -> dict[str, Any]:
         """The method's options."""

@@ -1,24 +1,14 @@
-"""The outcome of one allocation; the status names are those of :mod:`models.statuses`."""
+"""The outcome of one allocation, with its :class:`~allocation.status.AllocationStatus`."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal, get_args
 
 import numpy as np
 
-from allocation.status import ALLOCATION_STATUSES, AllocationStatus
+from .status import AllocationStatus
 
-__all__ = ["STATUSES", "AllocationResult", "AllocationStatus", "Status"]
-
-#: The status names, in code order (:data:`models.statuses.ALLOCATION_STATUSES`); their meaning
-#: is documented on :class:`models.statuses.AllocationStatus`.
-STATUSES: tuple[str, ...] = ALLOCATION_STATUSES
-
-#: The status strings for type checkers; must list :data:`STATUSES` (checked on import).
-Status = Literal["optimal", "saturated", "infeasible_demand", "solver_failed", "invalid_input"]
-if get_args(Status) != STATUSES:  # pragma: no cover - a guard on the alias above
-    raise RuntimeError("allocation.result.Status disagrees with models.statuses")
+__all__ = ["AllocationResult", "AllocationStatus"]
 
 
 @dataclass(slots=True)
@@ -38,7 +28,8 @@ class AllocationResult:
     iterations
         Solver iterations (pseudo-inverse solutions, active-set steps or QP iterations).
     status
-        One of :data:`STATUSES` (see :class:`models.statuses.AllocationStatus`).
+        How the allocation went (:class:`~allocation.status.AllocationStatus`; a member
+        compares equal to its name, e.g. ``"optimal"``).
     solve_time_s
         Wall time of the call, s.
     """
@@ -48,5 +39,5 @@ class AllocationResult:
     v_error: np.ndarray
     saturated: np.ndarray
     iterations: int
-    status: Status
+    status: AllocationStatus
     solve_time_s: float

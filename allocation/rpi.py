@@ -27,8 +27,8 @@ from .casadi_problem import (
 )
 from .kernels import cascading_inverse
 from .problem import AllocationProblem
-from .result import Status
 from .rules import CASADI, NUMPY, starting_point
+from .status import AllocationStatus
 from .wpi import PseudoInverseBase
 
 __all__ = ["RedistributedPseudoInverse"]
@@ -59,12 +59,12 @@ class RedistributedPseudoInverse(PseudoInverseBase):
         super().__init__(problem, tol=tol)
 
     def _solve(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-               u0: np.ndarray | None) -> tuple[np.ndarray, int, Status]:
+               u0: np.ndarray | None) -> tuple[np.ndarray, int, AllocationStatus]:
         p = self.problem
         if lo is self._static_bounds[0]:
             fixed, first = self._static_fixed, self._offset + self._gain @ v
             if ((first >= lo) & (first <= hi)).all():
-                return first, 1, "optimal"
+                return first, 1, AllocationStatus.OPTIMAL
         else:
             # A rate limit that closes a window pins more motors than the precomputed first
             # solution assumes; then the general step is used.
@@ -75,7 +75,7 @@ class RedistributedPseudoInverse(PseudoInverseBase):
         u, iterations = cascading_inverse(self._B_eff, v, lo, hi, p.Wv, self._Wu_eff, p.u_pref,
                                           fixed=fixed, start=start, max_iter=self.max_iter,
                                           first=first, wu_diag=self._wu_diag)
-        return u, iterations, "optimal"
+        return u, iterations, AllocationStatus.OPTIMAL
 
     def settings(self) -> dict[str, Any]:
         """The method's options."""

@@ -22,7 +22,7 @@ from models.validation import require_non_negative
 
 from .kernels import desaturation_gain
 from .problem import AllocationProblem
-from .result import Status
+from .status import AllocationStatus
 from .wpi import PseudoInverseBase
 
 __all__ = ["MODES", "SequentialDesaturation"]
@@ -162,7 +162,7 @@ class SequentialDesaturation(PseudoInverseBase):
         return u, passes
 
     def _solve(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-               u0: np.ndarray | None) -> tuple[np.ndarray, int, Status]:
+               u0: np.ndarray | None) -> tuple[np.ndarray, int, AllocationStatus]:
         c = self._set_point * v
         yaw = self._columns[:, YAW] * c[YAW]
         # mixAirmodeDisabled: thrust, roll and pitch; thrust (reduce only), roll, pitch.
@@ -175,7 +175,7 @@ class SequentialDesaturation(PseudoInverseBase):
         u = u + yaw
         u, n_yaw = self._desaturate(u, YAW, lo, hi + self.yaw_headroom * (hi - lo))
         u, n_final = self._desaturate(u, THRUST, lo, hi, reduce_thrust_only=True)
-        return u, n_thrust + n_roll + n_pitch + n_yaw + n_final, "optimal"
+        return u, n_thrust + n_roll + n_pitch + n_yaw + n_final, AllocationStatus.OPTIMAL
 
     def settings(self) -> dict[str, Any]:
         """The method's options."""

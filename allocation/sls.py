@@ -35,8 +35,8 @@ import numpy as np
 from .base import Allocator, iteration_cap
 from .kernels import bounded_min_norm, column_tolerance, null_space_active_set, null_space_basis
 from .problem import AllocationProblem
-from .result import Status
 from .rules import NUMPY, warm_start
+from .status import AllocationStatus
 
 __all__ = ["POSITIVE_MULTIPLIER", "SequentialLeastSquares"]
 
@@ -130,14 +130,14 @@ class SequentialLeastSquares(Allocator):
         return cached
 
     def _solve(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-               u0: np.ndarray | None) -> tuple[np.ndarray, int, Status]:
+               u0: np.ndarray | None) -> tuple[np.ndarray, int, AllocationStatus]:
         pinned = lo == hi
         b = self.problem.Wv @ v
         start = self._last_u if u0 is None else u0
         if pinned.any():
             free, A, norms = self._reduced(pinned)
             if not free.any():
-                return lo.copy(), 0, "optimal"
+                return lo.copy(), 0, AllocationStatus.OPTIMAL
             b = b - self._A[:, pinned] @ lo[pinned]
             lo_f, hi_f = lo[free], hi[free]
             start = None if start is None else start[free]
@@ -156,7 +156,7 @@ class SequentialLeastSquares(Allocator):
             u, w = lo.copy(), np.zeros(self.problem.m)
             u[free], w[free] = u_f, w_f
         if not converged:
-            return u, iterations, "solver_failed"
+            return u, iterations, AllocationStatus.SOLVER_FAILED
         # Bounds with a positive stage-1 multiplier hold on all of M; the others may move.
         on_bound = w_f != 0
         movable = free
@@ -167,10 +167,10 @@ class SequentialLeastSquares(Allocator):
                 movable = free.copy()
                 movable[free] = ~positive
                 if not movable.any():
-                    return u, iterations, "optimal"
+                    return u, iterations, AllocationStatus.OPTIMAL
         Z, Q = self._null_space(movable)
         if Z.shape[1] == 0:  # stage 1's solution is the only point of M
-            return u, iterations, "optimal"
+            return u, iterations, AllocationStatus.OPTIMAL
         # Stage 2: min ||Wu (u - u_pref)|| over M, in the null space of Wv B_N.
         if movable is self._all[0]:
             u, _, iterations_2, converged = null_space_active_set(Z, self._c_pref, lo, hi, u, w,
@@ -182,7 +182,8 @@ class SequentialLeastSquares(Allocator):
             y, _, iterations_2, converged = null_space_active_set(
                 Z, c, lo[movable], hi[movable], u[movable], w[movable], self.max_iter, Q=Q)
             u[movable] = y
-        return u, iterations + iterations_2, "optimal" if converged else "solver_failed"
+        return u, iterations + iterations_2, (AllocationStatus.OPTIMAL if converged
+                                              else AllocationStatus.SOLVER_FAILED)
 
     def settings(self) -> dict[str, Any]:
         """The method's options."""

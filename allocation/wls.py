@@ -33,8 +33,8 @@ from .casadi_problem import (
 )
 from .kernels import wls_active_set
 from .problem import AllocationProblem
-from .result import Status
 from .rules import CASADI, NUMPY, warm_start
+from .status import AllocationStatus
 
 __all__ = ["SXActiveSet", "WLSActiveSet"]
 
@@ -95,14 +95,14 @@ class WLSActiveSet(WeightedObjective, Allocator):
         return self._reduced_cache[key]
 
     def _solve(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-               u0: np.ndarray | None) -> tuple[np.ndarray, int, Status]:
+               u0: np.ndarray | None) -> tuple[np.ndarray, int, AllocationStatus]:
         pinned = lo == hi
         c = self._c_v @ v + self._c_u
         b = np.concatenate([self._sqrt_gamma * (self.problem.Wv @ v), self._b_u])
         if pinned.any():
             free, H, h_fp, a, a_p = self._reduced(pinned)
             if not free.any():
-                return lo.copy(), 0, "optimal"
+                return lo.copy(), 0, AllocationStatus.OPTIMAL
             # Pinned motors move to the right-hand side.
             c = c[free] - h_fp @ lo[pinned]
             b = b - a_p @ lo[pinned]
@@ -123,7 +123,8 @@ class WLSActiveSet(WeightedObjective, Allocator):
         else:
             u = lo.copy()
             u[free] = u_f
-        return u, iterations, "optimal" if converged else "solver_failed"
+        return u, iterations, (AllocationStatus.OPTIMAL if converged
+                               else AllocationStatus.SOLVER_FAILED)
 
     def settings(self) -> dict[str, Any]:
         """The method's options."""

@@ -18,8 +18,8 @@ import numpy as np
 from .base import Allocator
 from .casadi_problem import Constants, Faulted, allocation_outputs, symbols, tolerances
 from .kernels import affine_first_step, diagonal_of
-from .result import Status
 from .rules import CASADI, NUMPY, starting_point
+from .status import AllocationStatus
 
 __all__ = ["PseudoInverseBase", "WeightedPseudoInverse"]
 
@@ -53,9 +53,9 @@ class WeightedPseudoInverse(PseudoInverseBase):
     has_casadi_form: ClassVar[bool] = True
 
     def _solve(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-               u0: np.ndarray | None) -> tuple[np.ndarray, int, Status]:
+               u0: np.ndarray | None) -> tuple[np.ndarray, int, AllocationStatus]:
         # The base class clips to the limits.
-        return self._offset + self._gain @ v, 1, "optimal"
+        return self._offset + self._gain @ v, 1, AllocationStatus.OPTIMAL
 
     def _casadi_form(self, *, float32: bool = False, name: str | None = None) -> ca.Function:
         """The CasADi form: ``(v, l_c, umin, umax) -> (u, v_achieved, iterations, converged)``.

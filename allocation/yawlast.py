@@ -22,7 +22,7 @@ from scipy.optimize import linprog
 
 from .base import Allocator
 from .problem import AllocationProblem
-from .result import Status
+from .status import AllocationStatus
 
 __all__ = ["YawLast"]
 
@@ -118,9 +118,9 @@ class YawLast(Allocator):
         return ends[0], ends[1]
 
     def _solve(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-               u0: np.ndarray | None) -> tuple[np.ndarray, int, Status]:
+               u0: np.ndarray | None) -> tuple[np.ndarray, int, AllocationStatus]:
         u, iterations, status = self._inner._solve(v, lo, hi, u0)
-        if u is not None and status == "optimal":
+        if u is not None and status == AllocationStatus.OPTIMAL:
             error = np.abs(v - self._B_eff @ np.minimum(np.maximum(u, lo), hi)).max()
             if error <= self.tol * max(1.0, float(np.abs(v).max())):
                 return u, iterations, status

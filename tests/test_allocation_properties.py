@@ -6,7 +6,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from allocation import METHODS, AllocationProblem, make_allocator
+from allocation import METHODS, AllocationProblem, AllocationStatus, make_allocator
 from models.vehicle import coaxial_octorotor_vehicle, qball_x4
 
 OCTO = coaxial_octorotor_vehicle().effectiveness
@@ -99,6 +99,14 @@ def test_non_finite_demand_gives_invalid_input_and_holds_previous_command(method
     assert result.status == "invalid_input"
     np.testing.assert_array_equal(result.u, u_prev)
     assert np.all(np.isfinite(result.v)) and np.all(result.v_error == 0.0)
+
+
+@pytest.mark.parametrize("method", [*METHODS, "yawlast-wls"])
+def test_every_status_is_an_allocation_status_member(method):
+    allocator = build(method, QUAD, np.ones(4))
+    for v in (HOVER_QUAD, 10.0 * HOVER_QUAD, np.array([np.nan, 0.0, 0.0, 0.0])):
+        status = allocator.allocate(v).status
+        assert type(status) is AllocationStatus, (v, status)
 
 
 @pytest.mark.parametrize("method", METHODS)
