@@ -1,7 +1,7 @@
 """The generated C allocators behind the :class:`~allocation.base.Allocator` interface.
 
 :class:`CompiledAllocator` builds the CasADi form of an allocator (its ``casadi_function``,
-:mod:`allocation.registry`), compiles it with :func:`codegen.compile_function`
+:mod:`allocation.methods`), compiles it with :func:`codegen.compile_function`
 and calls the shared library in ``_solve``, passing the health and the (pinned, rate-limited)
 bounds of the call as inputs. It is what studies use as "the generated C allocator": the same
 code as ``rotorftc codegen allocation`` writes, with the input guarding, statuses and result
@@ -19,8 +19,8 @@ from codegen import compile_function
 from codegen.loop import NotFusable
 
 from .base import Allocator, FusedAllocation
+from .methods import ALLOCATORS, CASADI_METHODS, allocation_function
 from .problem import AllocationProblem
-from .registry import ALLOCATORS, CASADI_METHODS, allocation_function
 from .status import AllocationStatus
 
 __all__ = ["CompiledAllocator"]

@@ -22,66 +22,51 @@ labels directly, so ``make_allocator("compiled-wls", problem, gamma=1e5)`` is
 ``CompiledAllocator(problem, method="wls", gamma=1e5)``. A design's
 ``(allocator, allocator_options)`` gives the label ``f"{allocator}-{options[variant_option]}"``
 when the variant option is set, else ``allocator``.
+
+The table of Python methods (:data:`ALLOCATORS`, :data:`METHODS`, :data:`CASADI_METHODS`,
+:func:`allocation_function`) lives in :mod:`allocation.methods`, below the wrappers, which build
+their inner method through it; this module adds the wrappers (:data:`WRAPPERS`) and re-exports
+the table, so nothing in the package imports back a module that imports it.
 """
 
 from __future__ import annotations
 
-import inspect
 from collections.abc import Mapping
 from types import MappingProxyType
 from typing import Any
 
-import casadi as ca
-
 from .base import Allocator
-from .direct import DirectAllocation
-from .dyn import DynamicAllocation
-from .fxp import FixedPoint
-from .ip import InteriorPoint
-from .l1 import L1Allocation
-from .mls import MinimalLeastSquares
-from .predictive import LagAwareAllocation
+from .compiled_allocator import CompiledAllocator
+from .methods import (
+    ALLOCATORS,
+    CASADI_METHODS,
+    METHODS,
+    allocation_function,
+    build_allocator,
+    class_of,
+    split_label,
+)
 from .problem import AllocationProblem
-from .qp import QPAllocator
-from .rpi import RedistributedPseudoInverse
-from .seqdesat import SequentialDesaturation
-from .sls import SequentialLeastSquares
-from .wls import WLSActiveSet
-from .wpi import WeightedPseudoInverse
+from .yawlast import YawLast
 
 __all__ = [
     "ALLOCATORS",
     "CASADI_METHODS",
     "METHODS",
+    "WRAPPERS",
     "allocation_function",
     "allocator_class",
     "make_allocator",
     "parse_label",
 ]
 
-#: The Python allocators by name: the one list of methods.
-ALLOCATORS: Mapping[str, type[Allocator]] = MappingProxyType({
-    cls.method: cls for cls in (WeightedPseudoInverse, RedistributedPseudoInverse, WLSActiveSet,
-                                QPAllocator, SequentialDesaturation, SequentialLeastSquares,
-                                MinimalLeastSquares, InteriorPoint, FixedPoint,
-                                DirectAllocation, L1Allocation, DynamicAllocation,
-                                LagAwareAllocation)
+#: Allocators built on a method rather than being one, by name: the generated C
+#: (``compiled-<method>``) and yaw given up first (``yawlast-<method>``).
+WRAPPERS: Mapping[str, type[Allocator]] = MappingProxyType({
+    cls.method: cls for cls in (CompiledAllocator, YawLast)
 })
-#: The names of the Python allocators, accepted by :func:`allocation.allocate` and
-#: :func:`make_allocator`.
-METHODS: tuple[str, ...] = tuple(ALLOCATORS)
-#: The methods with a CasADi form, hence generated C (:func:`allocation_function`).
-CASADI_METHODS: tuple[str, ...] = tuple(n for n, cls in ALLOCATORS.items() if cls.has_casadi_form)
-
-
-def _wrappers() -> dict[str, type[Allocator]]:
-    """Allocators built on a method rather than being one: the generated C, and yaw given up
-    first (``yawlast-<method>``)."""
-    # Imported here: both build their inner method through this registry.
-    from .compiled_allocator import CompiledAllocator
-    from .yawlast import YawLast
-
-    return {cls.method: cls for cls in (CompiledAllocator, YawLast)}
+#: Every class a label may name: the methods, then the wrappers.
+_CLASSES: Mapping[str, type[Allocator]] = MappingProxyType({**ALLOCATORS, **WRAPPERS})
 
 
 def allocator_class(name: str) -> type[Allocator]:
@@ -92,11 +77,7 @@ def allocator_class(name: str) -> type[Allocator]:
     ValueError
         For an unknown name, listing the valid ones.
     """
-    classes = {**ALLOCATORS, **_wrappers()}
-    if name not in classes:
-        raise ValueError(f"unknown allocation method {name!r}; choose one of "
-                         f"{', '.join(classes)}")
-    return classes[name]
+    return class_of(name, _CLASSES)
 
 
 def parse_label(label: str) -> tuple[str, dict[str, Any]]:
@@ -110,15 +91,7 @@ def parse_label(label: str) -> tuple[str, dict[str, Any]]:
     ValueError
         For an unknown method, or a variant of a method that has none.
     """
-    name, dash, variant = label.partition("-")
-    cls = allocator_class(name)
-    if not dash:
-        return name, {}
-    if cls.variant_option is None:
-        raise ValueError(f"allocation method {name!r} has no variants (label {label!r})")
-    if not variant:
-        raise ValueError(f"label {label!r} names no {cls.variant_option} after '-'")
-    return name, {cls.variant_option: variant}
+    return split_label(label, _CLASSES)
 
 
 def make_allocator(label: str, problem: AllocationProblem, /, **options: Any) -> Allocator:
@@ -131,48 +104,4 @@ def make_allocator(label: str, problem: AllocationProblem, /, **options: Any) ->
     ValueError
         For an unknown method, or a variant given both in the label and as an option.
     """
-    name, variant = parse_label(label)
-    clash = variant.keys() & options.keys()
-    if clash:
-        raise ValueError(f"label {label!r} already sets {', '.join(sorted(clash))}")
-    return allocator_class(name)(problem, **variant, **options)
-
-
-def allocation_function(method: str, problem: AllocationProblem, *, float32: bool = False,
-                        name: str | None = None, **options: Any) -> ca.Function:
-    """The CasADi form of ``method`` for the constants of ``problem``.
-
-    Builds the Python allocator with its options and returns its
-    :meth:`~allocation.base.Allocator.casadi_function`, so that the generated C and the
-    Python allocator share gamma, normalisation and iteration caps.
-
-    Parameters
-    ----------
-    method
-        One of :data:`CASADI_METHODS`.
-    problem
-        Supplies ``B``, ``Wv``, ``Wu`` and ``u_pref`` (its limits and health are inputs of the
-        function, not constants).
-    float32
-        Tolerances for single-precision code.
-    name
-        Function name (default ``alloc_<method>``).
-    **options
-        Options of the allocator's constructor (``gamma``, ``normalize_gamma``, ``max_iter``)
-        and of its ``casadi_function`` (``early_exit``; for qp ``qrqp_max_iter``,
-        ``finish_max_iter``).
-
-    Raises
-    ------
-    ValueError
-        For a method without a CasADi form.
-    """
-    if method not in CASADI_METHODS:
-        raise ValueError(f"no CasADi transcription of allocation method {method!r}; choose one "
-                         f"of {', '.join(CASADI_METHODS)}")
-    cls = ALLOCATORS[method]
-    form = set(inspect.signature(cls._casadi_form).parameters) - {"self", "float32", "name"}
-    form_options = {key: options.pop(key) for key in list(options) if key in form}
-    allocator = cls(problem, **options)
-    return allocator.casadi_function(float32=float32, name=name or f"alloc_{method}",
-                                     **form_options)
+    return build_allocator(_CLASSES, label, problem, **options)

@@ -21,6 +21,7 @@ import numpy as np
 from scipy.optimize import linprog
 
 from .base import Allocator
+from .methods import make_method
 from .problem import AllocationProblem
 from .status import AllocationStatus
 
@@ -41,8 +42,8 @@ class YawLast(Allocator):
     problem
         The allocation problem (``B`` with the 4 rows U_z, U_phi, U_theta, U_psi).
     method
-        Label of the inner allocator (``wls`` by default; any label of
-        :func:`allocation.registry.make_allocator` with a Python solver).
+        Label of the inner allocator (``wls`` by default; any label of a Python method,
+        such as ``qp-osqp``, built with :func:`allocation.methods.make_method`).
     tol
         See :class:`~allocation.base.Allocator`; also the inner allocator's.
     **options
@@ -60,8 +61,6 @@ class YawLast(Allocator):
 
     def __init__(self, problem: AllocationProblem, *, method: str = "wls", tol: float = 1e-6,
                  **options: Any) -> None:
-        from .registry import make_allocator  # the registry lists this wrapper
-
         if problem.k != 4:
             raise ValueError("yaw-last allocation needs the 4 virtual axes (U_z, U_phi, "
                              f"U_theta, U_psi), got k = {problem.k}")
@@ -69,10 +68,10 @@ class YawLast(Allocator):
             raise ValueError(f"yaw-last allocation needs a Python method inside, got {method!r}")
         self.inner_method = method
         self.options = dict(options)
-        self._inner = make_allocator(method, problem, tol=tol, **options)
+        self._inner = make_method(method, problem, tol=tol, **options)
         soft = np.ones(problem.k)
         soft[YAW] = _SOFT_YAW_WEIGHT
-        self._soft = make_allocator("wls", AllocationProblem(
+        self._soft = make_method("wls", AllocationProblem(
             problem.B, problem.umin, problem.umax, Wv=np.diag(soft) @ problem.Wv,
             Wu=problem.Wu, u_pref=problem.u_pref), tol=tol)
         self.exact = self._inner.exact
