@@ -36,12 +36,12 @@ from pathlib import Path
 
 import numpy as np
 from scipy.linalg import blas
+from threadpoolctl import threadpool_limits
 
 from codegen import VirtualMachineFunction, compile_function, export_function
 from estimation.ekf_training import (
     TrainingData,
     TrainingSettings,
-    _single_threaded_blas,
     ekf_forward_function,
     ekf_update_function,
     train_bank,
@@ -156,7 +156,7 @@ def bench_update(samples: int) -> None:
 
     print(f"EKF update per sample, every sample updating ({samples} samples), "
           f"extrapolated to {FULL_UPDATES / 1e6:.1f} M updates:")
-    with _single_threaded_blas():
+    with threadpool_limits(limits=1, user_api="blas"):
         rows = [
             ("python loop, compiled CasADi Jacobian + BLAS (built)",
              python_loop(compile_function(forward))),

@@ -49,27 +49,25 @@ Choices and readings (``docs/theory.md``, "Chapter 5: RNN estimator bank and EKF
 Speed: per sample one compiled CasADi call gives the output, the Jacobian and the context
 (``codegen.compile_function``); the ``O(s^2)`` covariance algebra, ``s = 230``, is two BLAS
 calls on the symmetric ``P`` (``dsymv`` for ``P F'``, ``dsyr`` for the rank-one downdate)
-done in place, single-threaded (at this size OpenBLAS's threads cost more than they save on
-a shared two-core machine). :func:`ekf_update_function` is the same update entirely in
-CasADi, the reference the fast path is tested against; compiled it is slower (its dense
-products are strictly sequential dot products), see ``benchmarks/bench_fdd.py``.
+done in place, single-threaded (``threadpoolctl.threadpool_limits``: at this size OpenBLAS's
+threads cost more than they save on a shared two-core machine). :func:`ekf_update_function` is
+the same update entirely in CasADi, the reference the fast path is tested against; compiled it
+is slower (its dense products are strictly sequential dot products), see
+``benchmarks/bench_fdd.py``.
 """
 
 from __future__ import annotations
 
-import ctypes
-import glob
 import math
-import os
 import time
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import casadi as ca
 import numpy as np
 from scipy.linalg import blas
+from threadpoolctl import threadpool_limits
 from tqdm.auto import tqdm
 
 from codegen import compile_function
@@ -397,36 +395,6 @@ def update_mask(n: int, episode_starts: np.ndarray, warmup: int) -> tuple[np.nda
 # --------------------------------------------------------------------------------------------
 
 
-@contextmanager
-def _single_threaded_blas() -> Iterator[None]:
-    """Run SciPy's OpenBLAS on one thread inside the block, then restore its setting.
-
-    At ``s = 230`` a threaded ``dsyr`` took 98 us against 7 us on one thread on the shared
-    two-core machine (``benchmarks/bench_fdd.py``). SciPy wheels bundle OpenBLAS as
-    ``scipy.libs/libscipy_openblas*.so``; where it is not found (another BLAS) nothing is
-    changed.
-    """
-    import scipy
-
-    handles = []
-    libs = os.path.join(os.path.dirname(os.path.dirname(scipy.__file__)), "scipy.libs")
-    for path in glob.glob(os.path.join(libs, "libscipy_openblas*.so*")):
-        try:
-            lib = ctypes.CDLL(path)
-            get, set_ = lib.scipy_openblas_get_num_threads, lib.scipy_openblas_set_num_threads
-        except (OSError, AttributeError):
-            continue
-        get.restype, set_.argtypes = ctypes.c_int, [ctypes.c_int]
-        handles.append((set_, get()))
-    try:
-        for set_, _ in handles:
-            set_(1)
-        yield
-    finally:
-        for set_, previous in handles:
-            set_(previous)
-
-
 def _normalisation(inputs: np.ndarray, enabled: bool) -> tuple[np.ndarray, np.ndarray]:
     m, r = inputs.shape[1:]
     if not enabled:
@@ -551,7 +519,9 @@ def train_bank(data: TrainingData, settings: TrainingSettings | None = None, *,
     innovation = np.zeros((settings.epochs, m))
     n_allowed = max(int(allowed.sum()), 1)
     bar = tqdm(range(settings.epochs), desc="EKF training", unit="epoch", disable=not progress)
-    with _single_threaded_blas():
+    # At s = 230 a threaded dsyr took 98 us against 7 us on one thread on the shared two-core
+    # machine (benchmarks/bench_fdd.py).
+    with threadpool_limits(limits=1, user_api="blas"):
         for epoch in bar:
             eta, q_omega, q_nu = settings.schedule(epoch)
             for j in range(m):

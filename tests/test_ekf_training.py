@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.linalg import blas
+from threadpoolctl import threadpool_info
 
 from codegen import VirtualMachineFunction, compile_function
 from estimation.ekf_training import (
@@ -102,6 +104,26 @@ def test_the_progress_bar_shows_the_innovation(data, capsys):
     train_bank(data, TrainingSettings.quick(epochs=1, points=300), progress=True)
     err = capsys.readouterr().err
     assert "EKF training" in err and "innovation=" in err
+
+
+def _blas_threads() -> list[int]:
+    return [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
+
+
+def test_the_training_runs_blas_on_one_thread_and_restores_it(data, monkeypatch):
+    seen: list[list[int]] = []
+    dsyr = blas.dsyr
+
+    def recording_dsyr(*args, **kwargs):
+        if not seen:
+            seen.append(_blas_threads())
+        return dsyr(*args, **kwargs)
+
+    before = _blas_threads()
+    monkeypatch.setattr(blas, "dsyr", recording_dsyr)
+    train_bank(data, TrainingSettings.quick(epochs=1, points=300), progress=False)
+    assert seen and seen[0] and set(seen[0]) == {1}
+    assert _blas_threads() == before
 
 
 # --------------------------------------------------------------------------------------------
