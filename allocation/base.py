@@ -1,6 +1,6 @@
 """What every allocator shares: health updates, input guarding, bounds, result assembly.
 
-A concrete allocator implements :meth:`Allocator._solve` for a finite demand and the bounds of
+A concrete allocator implements ``Allocator._solve`` for a finite demand and the bounds of
 this call; everything a control loop relies on (never an exception for a bad demand, a finite
 command within the limits, the status) is enforced here once.
 
@@ -204,7 +204,8 @@ class Allocator(ABC):
     #: True if the method finds the optimum of its problem, so that an unmet demand proves the
     #: demand unattainable ("infeasible_demand"); False for heuristics ("saturated").
     exact: ClassVar[bool] = False
-    #: True if the method has a CasADi form (:meth:`casadi_function`), hence generated C.
+    #: True if the method has a CasADi form
+    #: (:meth:`~allocation.base.Allocator.casadi_function`), hence generated C.
     has_casadi_form: ClassVar[bool] = False
     #: The constructor option a label variant sets (``qp-osqp``: ``solver="osqp"``), if any.
     variant_option: ClassVar[str | None] = None

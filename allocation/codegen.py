@@ -123,7 +123,7 @@ def generate_allocation_code(
         or an :class:`AllocationProblem` (its B, weights and u_pref; limits and health are
         inputs of the generated function either way).
     method
-        A method with a CasADi form (:data:`allocation.registry.CASADI_METHODS`).
+        A method with a CasADi form (:data:`allocation.methods.CASADI_METHODS`).
     out_dir
         Output directory.
     float32

@@ -39,7 +39,7 @@ class CompiledAllocator(Allocator):
         ``Wv``, ``Wu`` and ``u_pref`` become constants of the
         generated code, health and limits are passed on every call.
     method
-        One of :data:`allocation.registry.CASADI_METHODS` (``wpi``, ``rpi``, ``wls``, ``qp``).
+        One of :data:`allocation.methods.CASADI_METHODS` (``wpi``, ``rpi``, ``wls``, ``qp``).
     float32
         Compile in single precision.
     tol

@@ -127,8 +127,9 @@ class DynamicAllocation(Allocator):
     Minimises ``||W1 (u - u_s)||^2 + ||W2 (u - u_prev)||^2`` over the minimisers of
     ``||Wv (B_eff u - v)||`` on the limits (see the module docstring), with ``W1`` the
     problem's ``Wu``, ``u_s`` the fault-updated weighted pseudo-inverse (6-13) about ``u_pref``
-    and ``u_prev`` the previous command (the ``u_prev`` of :meth:`allocate`, else this
-    allocator's last output, else the midpoint of the limits, as the generated code does).
+    and ``u_prev`` the previous command (the ``u_prev`` of
+    :meth:`~allocation.base.Allocator.allocate`, else this allocator's last output, else the
+    midpoint of the limits, as the generated code does).
     Without binding limits the closed form; otherwise the weighted problem by the active set of
     WLS (exact: an unmet demand is "infeasible_demand").
 

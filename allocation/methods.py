@@ -45,6 +45,8 @@ __all__ = [
 ]
 
 #: The Python allocators by name: the one list of methods.
+#:
+#: :meta hide-value:
 ALLOCATORS: Mapping[str, type[Allocator]] = MappingProxyType({
     cls.method: cls for cls in (WeightedPseudoInverse, RedistributedPseudoInverse, WLSActiveSet,
                                 QPAllocator, SequentialDesaturation, SequentialLeastSquares,

@@ -573,7 +573,7 @@ class LagAwareAllocation(Allocator):
         command (include a rate window for ``N = 1``, as for the other forms); ``u_prev`` is
         the warm start (the plan starts at ``tile(u_prev)``); ``x_lag`` the lagged-command
         estimate at this sample (the caller runs ``x_lag <- x_lag + (1 - a) (u_prev -
-        x_lag)``, ``a = exp(-omega dt)``, after each period, as :meth:`allocate` does). Any
+        x_lag)``, ``a = exp(-omega dt)``, after each period, as ``allocate`` does). Any
         non-finite input gives the hold command (``u_prev`` if finite, else the midpoint of
         the limits or ``clip(u_pref)``), ``iterations = -1`` and ``converged = 0``.
 
@@ -582,7 +582,7 @@ class LagAwareAllocation(Allocator):
         float32, name
             See :meth:`allocation.base.Allocator.casadi_function`.
         early_exit
-            See :meth:`allocation.wls.WLSActiveSet._casadi_form`.
+            See ``allocation.wls.WLSActiveSet._casadi_form``.
 
         Raises
         ------

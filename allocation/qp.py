@@ -618,7 +618,7 @@ def qp_function(
 ) -> ca.Function:
     """The WLS problem as a QP solved by CasADi's ``qrqp``, then finished exactly by the
     active set (:class:`QPAllocator` with OSQP and its active-set finish), for ``B`` and the
-    weights directly (:meth:`QPAllocator.casadi_function` for an allocator).
+    weights directly (``QPAllocator.casadi_function`` for an allocator).
 
     The QP is the lifted problem of the module docstring, its cost divided by gamma for qrqp
     (which does not equilibrate): ``x = (u, e)``,

@@ -2,18 +2,18 @@
 generation, the command line and the studies accept.
 
 Each method is a class with its name (``method``), a one-line ``title``, whether it is exact and
-whether it has a CasADi form (``has_casadi_form``); :data:`ALLOCATORS` maps the names to the
-classes and everything else is derived from it. Labels, as study designs write them
-(``"ASMCA/<label>"``), follow the grammar ``<method>[-<variant>]``:
+whether it has a CasADi form (``has_casadi_form``); :data:`~allocation.methods.ALLOCATORS` maps
+the names to the classes and everything else is derived from it. Labels, as study designs write
+them (``"ASMCA/<label>"``), follow the grammar ``<method>[-<variant>]``:
 
-- ``<method>``: a name of :data:`METHODS` with its default options: ``wpi``, ``rpi``, ``wls``,
-  ``qp``, ``seqdesat``;
+- ``<method>``: a name of :data:`~allocation.methods.METHODS` with its default options: ``wpi``,
+  ``rpi``, ``wls``, ``qp``, ``seqdesat``;
 - ``qp-<solver>``: :class:`~allocation.qp.QPAllocator` with ``solver=<solver>`` (one of
   :data:`allocation.qp.SOLVERS`), e.g. ``qp-osqp``; the class's ``variant_option`` names the
   option a variant sets;
 - ``compiled-<method>``: :class:`~allocation.compiled_allocator.CompiledAllocator`, the
-  generated C of ``<method>`` (one of :data:`CASADI_METHODS`), e.g. ``compiled-wls``;
-  ``compiled`` alone takes ``method=`` as an option (default ``rpi``);
+  generated C of ``<method>`` (one of :data:`~allocation.methods.CASADI_METHODS`), e.g.
+  ``compiled-wls``; ``compiled`` alone takes ``method=`` as an option (default ``rpi``);
 - ``yawlast-<method>``: :class:`~allocation.yawlast.YawLast` around the Python ``<method>``:
   yaw is given up first when the demand is unattainable, e.g. ``yawlast-wls``.
 
@@ -23,10 +23,12 @@ labels directly, so ``make_allocator("compiled-wls", problem, gamma=1e5)`` is
 ``(allocator, allocator_options)`` gives the label ``f"{allocator}-{options[variant_option]}"``
 when the variant option is set, else ``allocator``.
 
-The table of Python methods (:data:`ALLOCATORS`, :data:`METHODS`, :data:`CASADI_METHODS`,
-:func:`allocation_function`) lives in :mod:`allocation.methods`, below the wrappers, which build
-their inner method through it; this module adds the wrappers (:data:`WRAPPERS`) and re-exports
-the table, so nothing in the package imports back a module that imports it.
+The table of Python methods (:data:`~allocation.methods.ALLOCATORS`,
+:data:`~allocation.methods.METHODS`, :data:`~allocation.methods.CASADI_METHODS`,
+:func:`~allocation.methods.allocation_function`) lives in :mod:`allocation.methods`, below the
+wrappers, which build their inner method through it; this module adds the wrappers
+(:data:`WRAPPERS`) and re-exports the table, so nothing in the package imports back a module
+that imports it.
 """
 
 from __future__ import annotations
@@ -37,31 +39,22 @@ from typing import Any
 
 from .base import Allocator
 from .compiled_allocator import CompiledAllocator
-from .methods import (
-    ALLOCATORS,
-    CASADI_METHODS,
-    METHODS,
-    allocation_function,
-    build_allocator,
-    class_of,
-    split_label,
-)
+from .methods import ALLOCATORS as ALLOCATORS
+from .methods import CASADI_METHODS as CASADI_METHODS
+from .methods import METHODS as METHODS
+from .methods import allocation_function as allocation_function
+from .methods import build_allocator, class_of, split_label
 from .problem import AllocationProblem
 from .yawlast import YawLast
 
-__all__ = [
-    "ALLOCATORS",
-    "CASADI_METHODS",
-    "METHODS",
-    "WRAPPERS",
-    "allocation_function",
-    "allocator_class",
-    "make_allocator",
-    "parse_label",
-]
+# The method table (ALLOCATORS, METHODS, CASADI_METHODS, allocation_function) is importable
+# from here too, re-exported from allocation.methods, where it is defined and documented.
+__all__ = ["WRAPPERS", "allocator_class", "make_allocator", "parse_label"]
 
 #: Allocators built on a method rather than being one, by name: the generated C
 #: (``compiled-<method>``) and yaw given up first (``yawlast-<method>``).
+#:
+#: :meta hide-value:
 WRAPPERS: Mapping[str, type[Allocator]] = MappingProxyType({
     cls.method: cls for cls in (CompiledAllocator, YawLast)
 })

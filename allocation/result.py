@@ -8,7 +8,7 @@ import numpy as np
 
 from .status import AllocationStatus
 
-__all__ = ["AllocationResult", "AllocationStatus"]
+__all__ = ["AllocationResult"]
 
 
 @dataclass(slots=True)

@@ -90,6 +90,7 @@ def _fold_fmin(x: ca.SX, initial: float) -> ca.SX:
     return out
 
 
+#: The rules on numpy arrays: what the allocators compute in Python.
 NUMPY = Backend(
     name="numpy", where=np.where, minimum=np.minimum, maximum=np.maximum, clip=np.clip,
     logical_and=np.logical_and, complement=np.logical_not,
@@ -97,6 +98,7 @@ NUMPY = Backend(
     smallest=lambda x, initial: x.min(initial=initial),
 )
 
+#: The rules on CasADi SX expressions: what the generated code computes.
 CASADI = Backend(
     name="casadi", where=ca.if_else, minimum=ca.fmin, maximum=ca.fmax,
     clip=lambda x, lo, hi: ca.fmin(ca.fmax(x, lo), hi), logical_and=ca.logic_and,

@@ -13,7 +13,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 project = "rotorftc"
 author = "the rotorftc developers"
-copyright = "2026, the rotorftc developers"  # noqa: A001 - Sphinx's name
+copyright = "2026, the rotorftc developers"
 
 extensions = [
     "sphinx.ext.autodoc",
@@ -37,6 +37,7 @@ autosummary_imported_members = False
 autodoc_default_options = {"members": True, "undoc-members": True}
 autodoc_typehints = "none"  # the numpydoc sections say the types
 autodoc_member_order = "bysource"
+autodoc_preserve_defaults = True  # signatures show defaults as written, not their repr
 numpydoc_show_class_members = False
 numpydoc_class_members_toctree = False
 
