@@ -12,12 +12,12 @@ import json
 import math
 import signal
 import sys
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 from allocation.registry import CASADI_METHODS
 
+from .command_line import CommandError, output_directory
 from .fdd_commands import add_fdd_parser, run_fdd
 from .registry import STUDIES, get_study
 
@@ -28,39 +28,6 @@ DEMO_STUDIES = ("ch6-case2", "ch6-allocators")
 
 #: Vehicles of ``rotorftc codegen allocation``.
 CODEGEN_VEHICLES = ("octorotor", "qball_x4")
-
-
-class CommandError(Exception):
-    """A problem with the command line, reported as one line on stderr (exit status 2)."""
-
-
-def output_directory(text: str, what: str = "results") -> Path:
-    """The directory ``text`` names, checked writable before any work starts.
-
-    ``~`` is expanded. The directory is created if needed, and a probe file is written and
-    removed, so that a bad ``--out`` (empty, an existing file, a read-only or impossible
-    location) fails at once instead of after the first simulation.
-
-    Raises
-    ------
-    CommandError
-        ``cannot write <what> to <text>: <reason>``.
-    """
-    def fail(reason: str) -> CommandError:
-        return CommandError(f"cannot write {what} to {text!r}: {reason}")
-
-    if not text.strip():
-        raise fail("the path is empty")
-    path = Path(text).expanduser()
-    if path.exists() and not path.is_dir():
-        raise fail("it exists and is not a directory")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=path, prefix=".rotorftc-probe-"):
-            pass
-    except OSError as exc:
-        raise fail(exc.strerror or str(exc)) from None
-    return path
 
 
 def _run_and_report(names: Sequence[str], out: Path, quick: bool,

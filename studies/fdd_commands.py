@@ -39,6 +39,8 @@ import numpy as np
 from codegen import atomic_write_text
 from models.faults import FaultSchedule
 
+from .command_line import output_directory
+
 __all__ = ["MAX_DURATION", "add_fdd_parser", "evaluate", "run_fdd", "train"]
 
 #: Longest ``--duration`` accepted, s (a flight of 10 minutes at 1 kHz).
@@ -100,8 +102,6 @@ def _seed(text: str) -> int:
 
 
 def _train_request(args: argparse.Namespace) -> dict[str, Any]:
-    from .cli import output_directory
-
     seed = _seed(args.seed)
     out = output_directory(args.out, "the model")
     cache = None if args.data_cache is None else output_directory(args.data_cache,
@@ -171,8 +171,6 @@ def _evaluate_request(args: argparse.Namespace) -> dict[str, Any]:
     rnn = load_rnn(args.model) if args.estimator == "rnn" else None
     if args.estimator != "rnn" and args.model is not None:
         raise FddError("--model is the RNN bank's; the kalman estimator takes none")
-    from .cli import output_directory
-
     out = output_directory(args.out)
     return {"faults": tuple(args.fault), "duration": duration, "estimator": args.estimator,
             "loop": args.loop, "out": out, "rnn": rnn}

@@ -1,0 +1,43 @@
+"""Pieces of the ``rotorftc`` command line that its command modules share
+(:mod:`studies.cli`, :mod:`studies.fdd_commands`): the one-line error and the check of an
+output directory."""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+__all__ = ["CommandError", "output_directory"]
+
+
+class CommandError(Exception):
+    """A problem with the command line, reported as one line on stderr (exit status 2)."""
+
+
+def output_directory(text: str, what: str = "results") -> Path:
+    """The directory ``text`` names, checked writable before any work starts.
+
+    ``~`` is expanded. The directory is created if needed, and a probe file is written and
+    removed, so that a bad ``--out`` (empty, an existing file, a read-only or impossible
+    location) fails at once instead of after the first simulation.
+
+    Raises
+    ------
+    CommandError
+        ``cannot write <what> to <text>: <reason>``.
+    """
+    def fail(reason: str) -> CommandError:
+        return CommandError(f"cannot write {what} to {text!r}: {reason}")
+
+    if not text.strip():
+        raise fail("the path is empty")
+    path = Path(text).expanduser()
+    if path.exists() and not path.is_dir():
+        raise fail("it exists and is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".rotorftc-probe-"):
+            pass
+    except OSError as exc:
+        raise fail(exc.strerror or str(exc)) from None
+    return path
