@@ -9,9 +9,9 @@ one place in ``studies`` that calls the simulator.
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from tqdm import tqdm
@@ -25,18 +25,65 @@ from simulation.flight_control import Controller, FlightControlSystem
 from simulation.results import SimulationResult
 from simulation.simulator import Engine, simulate
 
-from .claims import MetricsTable, Row
+from .claims import Claim, MetricsTable, Row
 from .designs import Design
-from .metrics import UNITS, identical_runs, loss_columns, run_metrics
+from .metrics import UNITS, Column, identical_runs, loss_columns, run_metrics
 from .output import write_table
 from .scenario import Scenario
 
 if TYPE_CHECKING:
     from allocation import Allocator
 
-    from .study import Study
+    from .figures import FigureSet
 
-__all__ = ["fly", "metrics_row", "run_comparison", "run_design"]
+__all__ = ["Comparison", "fly", "metrics_row", "run_comparison", "run_design"]
+
+
+class Comparison(Protocol):
+    """What the runner reads of a comparison study: a :class:`studies.study.Study` is one.
+
+    A structural type, so that the runner does not import the module of the studies it runs.
+    """
+
+    @property
+    def name(self) -> str:
+        """Identifier: the output folder."""
+        ...
+
+    @property
+    def description(self) -> str:
+        """What the study flies and compares (recorded in ``run.json``)."""
+        ...
+
+    @property
+    def scenarios(self) -> Sequence[Scenario]:
+        """The flights."""
+        ...
+
+    @property
+    def designs(self) -> Sequence[Design]:
+        """The designs; every design flies every scenario."""
+        ...
+
+    @property
+    def claims(self) -> Sequence[Claim]:
+        """The claims checked on the metrics table."""
+        ...
+
+    @property
+    def figures(self) -> FigureSet | None:
+        """The figure set drawn for every scenario (none if None)."""
+        ...
+
+    @property
+    def columns(self) -> Sequence[Column]:
+        """Extra metric columns after the common ones."""
+        ...
+
+    @property
+    def control_rate(self) -> float:
+        """Controller rate, Hz."""
+        ...
 
 
 def fly(vehicle: Vehicle, controller: Controller, allocator: Allocator | None,
@@ -90,7 +137,7 @@ def run_design(scenario: Scenario, design: Design, *, quick: bool = False,
     )
 
 
-def metrics_row(study: Study, scenario: Scenario, design: Design,
+def metrics_row(study: Comparison, scenario: Scenario, design: Design,
                 result: SimulationResult) -> Row:
     """The metrics of one run: the common columns, the study's columns, ``completed``."""
     values: dict[str, Any] = dict(run_metrics(
@@ -102,7 +149,7 @@ def metrics_row(study: Study, scenario: Scenario, design: Design,
     return Row(scenario.name, design.shown, design.controller, design.allocator_label, values)
 
 
-def identical_notes(study: Study, results: Mapping[str, Mapping[str, SimulationResult]]
+def identical_notes(study: Comparison, results: Mapping[str, Mapping[str, SimulationResult]]
                     ) -> list[str]:
     """One line per design that flew the trajectory of another in a scenario (to round-off,
     :data:`studies.metrics.SAME_RUN_TOL`), and whether its adaptive estimate (the figure
@@ -120,7 +167,7 @@ def identical_notes(study: Study, results: Mapping[str, Mapping[str, SimulationR
     return notes
 
 
-def run_comparison(study: Study, out_dir: Path, *, quick: bool = False,
+def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
                    engine: Engine = "stepwise") -> list[Path]:
     """Run every design of ``study`` on every scenario and write the study's files.
 
