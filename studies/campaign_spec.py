@@ -55,6 +55,7 @@ import numpy as np
 
 from models.faults import FaultSchedule
 
+from .catalog import get_study
 from .designs import Design, parse_design
 from .scenario import Scenario
 
@@ -262,8 +263,6 @@ def resolve_base(base: str) -> Scenario:
     ValueError
         For a malformed base, an unknown study or a scenario the study does not have.
     """
-    from .registry import get_study
-
     if not isinstance(base, str) or base.count("/") != 1:
         raise ValueError(f"base must be 'study/scenario', got {base!r}")
     study_name, scenario_name = base.split("/")

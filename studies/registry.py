@@ -1,5 +1,9 @@
 """The named studies that ``rotorftc study`` and :func:`studies.run` know, derived from the
-:class:`~studies.study.Study` declarations of the chapter modules."""
+:class:`~studies.study.Study` declarations of the chapter modules.
+
+The mapping is published to :mod:`studies.catalog`, where :func:`get_study` looks names up
+(and where the modules below this one, such as :mod:`studies.campaign_spec`, find a study by
+name without importing the registry that imports them)."""
 
 from __future__ import annotations
 
@@ -7,6 +11,7 @@ from collections.abc import Mapping
 from types import MappingProxyType
 
 from .atlas import ATLAS_STUDIES
+from .catalog import get_study, publish
 from .ch3 import CH3_STUDIES
 from .ch4 import CH4_STUDIES
 from .ch5 import CH5_STUDIES
@@ -24,10 +29,4 @@ STUDIES: Mapping[str, Study] = MappingProxyType(
                                      CH3_THRUST_MARGIN, *LAG_AWARE_STUDIES, *CH4_STUDIES,
                                      *ATLAS_STUDIES, *CH5_STUDIES)})
 
-
-def get_study(name: str) -> Study:
-    """The study called ``name``; ValueError listing the known ones otherwise."""
-    try:
-        return STUDIES[name]
-    except KeyError:
-        raise ValueError(f"unknown study {name!r}; known: {', '.join(STUDIES)}") from None
+publish(STUDIES)
