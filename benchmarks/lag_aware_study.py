@@ -3,21 +3,24 @@
 The project's finding (docs/theory.md, "Chapter 3 controllers", "Chapter 6 controllers"): with
 Table 3.1's 15 rad/s motor lag the thesis' gains are unstable inside the boundary layer (NSMC:
 a ~1 degree limit cycle at ~24 rad/s, ASMC drifts; Ch6: NSMCA a limit cycle, ASMCA drifts).
-This script flies, on 15 rad/s motors,
+The studies ``ch3-case1-lag-aware`` and ``ch6-case2-lag-aware`` (:mod:`studies.lag_aware`) fly
+the designs; this script flies the scenarios and designs of those studies,
 
 - ch3-case1's scenario (Qball-X4, 8 N motors, pitch pre-filter steps, 20 % loss on motor 1 at
   14 s) with NSMC (motor output), NSMCv/wpi and NSMCv/lagaware;
 - ch6-case2's "info" scenario (octorotor, motor 1 fails and motor 5 loses 40 % at 14 s, the
   allocator told of motor 1 only) with ASMCA and NSMCA, each with wpi and lagaware;
 
-and, for context, the same designs with wpi on 100 rad/s motors (the studies' second plant), a
-sweep of the lag-aware model's bandwidth against the true 15 rad/s (model error), and the time
-per allocation call on 1000 seeded octorotor demands (Python; generated C where there is one).
+and, beyond the studies, the same designs with wpi on 100 rad/s motors (the studies' second
+plant) for context, a sweep of the lag-aware model's bandwidth against the true 15 rad/s (model
+error), slower motors, and the time per allocation call on 1000 seeded octorotor demands
+(Python; generated C where there is one).
 
 Reported per flight: completed (or when control was lost), pitch RMSE after the fault, the
-pitch limit cycle over 25-30 s (half the peak-to-peak of the pitch error after the last step
-has settled, and the frequency of its largest spectral peak), the command chattering after the
-fault and the mean allocation time in the loop.
+pitch limit cycle over 25-30 s (:data:`studies.lag_aware.LIMIT_CYCLE_WINDOW`,
+:func:`studies.metrics.limit_cycle`: half the peak-to-peak of the pitch error after the last
+step has settled, and the frequency of its largest spectral peak), the command chattering after
+the fault and the mean allocation time in the loop.
 
 Usage::
 
@@ -41,21 +44,16 @@ from allocation.registry import parse_label
 from controllers.base import CasadiController
 from models.vehicle import coaxial_octorotor_vehicle
 from simulation.flight import SimulationConfig
-from simulation.results import SimulationResult
-from studies.ch3 import PITCH
-from studies.ch6 import CASE2
-from studies.designs import parse_design
-from studies.metrics import chattering, rmse
+from studies.designs import Design, parse_design
+from studies.lag_aware import CH3_LAG_AWARE, CH6_LAG_AWARE, LIMIT_CYCLE_WINDOW
+from studies.metrics import chattering, limit_cycle, rmse
 from studies.runner import fly
 from studies.scenario import Scenario
 
-#: The limit cycle is measured here, s: after the last pitch step (20 s) has settled.
-WINDOW = (25.0, 30.0)
-FAULT_TIME = 14.0
-
-CH3_CASE1 = PITCH.variant("lag15", faults=("loe:motor=1,loss=0.2,start=14",),
-                          vehicle=replace(PITCH.vehicle, bandwidth=15.0))
-CH6_INFO = CASE2[0].variant("info-lag15", vehicle=replace(CASE2[0].vehicle, bandwidth=15.0))
+#: The studies' scenarios: ch3-case1 and ch6-case2 "info" on 15 rad/s motors (the latter
+#: named "info-lag15" in the tables, beside its 100 rad/s twin "info-lag100").
+CH3_CASE1 = CH3_LAG_AWARE.scenarios[0]
+CH6_INFO = CH6_LAG_AWARE.scenarios[0].variant("info-lag15")
 
 
 class _Timed:
@@ -78,29 +76,14 @@ class _Timed:
         return self.allocator.describe()
 
 
-def limit_cycle(result: SimulationResult, window: tuple[float, float] = WINDOW
-                ) -> tuple[float, float]:
-    """``(amplitude_deg, frequency_rad_s)`` of the pitch error over ``window``: half its
-    peak-to-peak after removing the mean, and its largest spectral peak (NaN if the run
-    ended before the window)."""
-    t = result.t
-    mask = (t >= window[0]) & (t < window[1])
-    if mask.sum() < 100:
-        return math.nan, math.nan
-    error = result.tracking_error("theta")[mask]
-    error = error - error.mean()
-    spectrum = np.abs(np.fft.rfft(error * np.hanning(error.size)))
-    freqs = np.fft.rfftfreq(error.size, float(t[1] - t[0]))
-    peak = 2 * math.pi * float(freqs[1 + int(np.argmax(spectrum[1:]))])
-    return math.degrees(0.5 * float(error.max() - error.min())), peak
-
-
-def fly_design(scenario: Scenario, label: str, *, duration: float | None = None,
+def fly_design(scenario: Scenario, design: Design | str, *, duration: float | None = None,
                **allocator_options: Any) -> dict[str, Any]:
-    """Fly ``label`` (``LAW`` or ``LAW/allocator``) on ``scenario``; the lag-aware allocator
-    gets the plant's bandwidth unless ``allocator_options`` say otherwise."""
+    """Fly ``design`` (or its label, ``LAW`` or ``LAW/allocator``) on ``scenario``; the
+    lag-aware allocator gets the plant's bandwidth unless ``allocator_options`` say
+    otherwise."""
     vehicle = scenario.vehicle.build()
-    design = parse_design(label)
+    if isinstance(design, str):
+        design = parse_design(design)
     controller = CasadiController(design.build_law(vehicle), 1e-3)
     allocator = None
     if design.allocator is not None:
@@ -117,31 +100,34 @@ def fly_design(scenario: Scenario, label: str, *, duration: float | None = None,
                  faults=scenario.fault_schedule(vehicle.n_motors),
                  information=scenario.information, loss=scenario.loss)
     wall = time.perf_counter() - t0
-    amplitude, frequency = limit_cycle(result)
+    amplitude, frequency = limit_cycle(result, "theta", *LIMIT_CYCLE_WINDOW)
     meta = result.metadata
     return {
-        "scenario": scenario.name, "design": label,
+        "scenario": scenario.name, "design": design.label,
         "options": ", ".join(f"{k}={v:g}" for k, v in allocator_options.items()) or "-",
         "completed": bool(meta["completed"]), "lost_at_s": meta["lost_control_at"],
-        "pitch_rmse_after_fault_deg": math.degrees(rmse(result, "theta", t0=FAULT_TIME)),
+        "pitch_rmse_after_fault_deg": math.degrees(rmse(result, "theta",
+                                                        t0=scenario.fault_time)),
         "limit_cycle_deg": amplitude, "limit_cycle_rad_s": frequency,
-        "chattering_after_fault": chattering(result, t0=FAULT_TIME),
+        "chattering_after_fault": chattering(result, t0=scenario.fault_time),
         "alloc_us": (1e6 * float(np.mean(allocator.times))
                      if allocator is not None and allocator.times else math.nan),
         "wall_s": wall,
     }
 
 
-def fly_ch3(designs: Iterable[str] = ("NSMC", "NSMCv/wpi", "NSMCv/lagaware"),
+def fly_ch3(designs: Iterable[Design | str] = CH3_LAG_AWARE.designs,
             **options: Any) -> list[dict[str, Any]]:
-    """ch3-case1's scenario on 15 rad/s motors."""
-    return [fly_design(CH3_CASE1, label, **options) for label in designs]
+    """ch3-case1's scenario on 15 rad/s motors (the designs of ``ch3-case1-lag-aware`` by
+    default)."""
+    return [fly_design(CH3_CASE1, design, **options) for design in designs]
 
 
-def fly_ch6(designs: Iterable[str] = ("ASMCA/wpi", "ASMCA/lagaware", "NSMCA/wpi",
-                                      "NSMCA/lagaware"), **options: Any) -> list[dict[str, Any]]:
-    """ch6-case2's "info" scenario on 15 rad/s motors."""
-    return [fly_design(CH6_INFO, label, **options) for label in designs]
+def fly_ch6(designs: Iterable[Design | str] = CH6_LAG_AWARE.designs,
+            **options: Any) -> list[dict[str, Any]]:
+    """ch6-case2's "info" scenario on 15 rad/s motors (the designs of ``ch6-case2-lag-aware``
+    by default)."""
+    return [fly_design(CH6_INFO, design, **options) for design in designs]
 
 
 def table(rows: list[dict[str, Any]]) -> str:

@@ -36,6 +36,7 @@ __all__ = [
     "chattering",
     "disturbance_acceleration",
     "identical_runs",
+    "limit_cycle",
     "loss_columns",
     "recovery_time",
     "rmse",
@@ -99,6 +100,41 @@ def recovery_time(result: SimulationResult, channel: str, fault_time: float | No
     if last_out == t.size - 1 or t[-1] - t[last_out] < min(hold, t[-1] - fault_time) * 0.999:
         return math.nan
     return float(t[last_out + 1] - fault_time)
+
+
+def limit_cycle(result: SimulationResult, channel: str, t0: float,
+                t1: float) -> tuple[float, float]:
+    """Amplitude and frequency of the oscillation of ``channel``'s tracking error over
+    ``[t0, t1)``.
+
+    Parameters
+    ----------
+    result
+        The run.
+    channel
+        An attitude channel (``"phi"``, ``"theta"``, ``"psi"``): its error, in radians, is
+        reported in degrees.
+    t0, t1
+        The window, s: after the reference has settled, so that what remains is the cycle.
+
+    Returns
+    -------
+    amplitude_deg : float
+        Half the peak-to-peak of the error, with its mean removed, in degrees.
+    frequency_rad_s : float
+        The largest peak of its spectrum (Hann window, the constant term left out), rad/s.
+        Both are NaN when the window holds fewer than 100 samples (a run lost before it).
+    """
+    t = result.t
+    mask = (t >= t0) & (t < t1)
+    if mask.sum() < 100:
+        return math.nan, math.nan
+    error = result.tracking_error(channel)[mask]
+    error = error - error.mean()
+    spectrum = np.abs(np.fft.rfft(error * np.hanning(error.size)))
+    freqs = np.fft.rfftfreq(error.size, float(t[1] - t[0]))
+    peak = 2 * math.pi * float(freqs[1 + int(np.argmax(spectrum[1:]))])
+    return math.degrees(0.5 * float(error.max() - error.min())), peak
 
 
 def run_metrics(result: SimulationResult, *, fault_time: float | None, recovery_channel: str,

@@ -617,16 +617,32 @@ def test_generated_lag_aware_matches_python_on_1000_cases(horizon):
 @pytest.mark.slow
 def test_lag_aware_allocation_removes_the_15_rad_s_limit_cycle_of_ch3_case1():
     """ch3-case1 (pitch steps, 20 % loss on motor 1 at 14 s) on 15 rad/s motors: NSMCv/wpi
-    holds the ~1 degree limit cycle, NSMCv/lagaware none (benchmarks/lag_aware_study.py)."""
-    import importlib.util
-    from pathlib import Path
+    holds the ~1 degree limit cycle, NSMCv/lagaware none (the ch3-case1-lag-aware study)."""
+    from studies.lag_aware import CH3_LAG_AWARE, LIMIT_CYCLE_WINDOW
+    from studies.metrics import limit_cycle, rmse
+    from studies.runner import run_design
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "lag_aware_study.py"
-    spec = importlib.util.spec_from_file_location("lag_aware_study", path)
-    study = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(study)
-    rows = {row["design"]: row for row in study.fly_ch3(("NSMCv/wpi", "NSMCv/lagaware"))}
-    assert rows["NSMCv/wpi"]["limit_cycle_deg"] > 0.5
-    assert rows["NSMCv/lagaware"]["limit_cycle_deg"] < 0.01
-    assert rows["NSMCv/lagaware"]["completed"]
-    assert rows["NSMCv/lagaware"]["pitch_rmse_after_fault_deg"] < 0.1
+    scenario = CH3_LAG_AWARE.scenarios[0]
+    designs = {d.label: d for d in CH3_LAG_AWARE.designs}
+    wpi, lag = (run_design(scenario, designs[label]) for label in ("NSMCv/wpi", "NSMCv/lagaware"))
+    assert limit_cycle(wpi, "theta", *LIMIT_CYCLE_WINDOW)[0] > 0.5
+    assert limit_cycle(lag, "theta", *LIMIT_CYCLE_WINDOW)[0] < 0.01
+    assert lag.metadata["completed"]
+    assert math.degrees(rmse(lag, "theta", t0=scenario.fault_time)) < 0.1
+
+
+def test_limit_cycle_measures_the_amplitude_and_frequency_of_an_oscillation():
+    """:func:`studies.metrics.limit_cycle` on a 1 degree, 24 rad/s pitch error around an offset
+    (the cycle of ch3-case1 on 15 rad/s motors), and NaN for a run lost before the window."""
+    from types import SimpleNamespace
+
+    from studies.metrics import limit_cycle
+
+    t = np.arange(0.0, 30.0, 1e-3)
+    error = 0.01 + math.radians(1.0) * np.sin(24.0 * t)
+    run = SimpleNamespace(t=t, tracking_error=lambda channel: error)
+    amplitude, frequency = limit_cycle(run, "theta", 25.0, 30.0)
+    assert amplitude == pytest.approx(1.0, rel=1e-3)
+    assert abs(frequency - 24.0) < 2 * math.pi / 5.0  # the resolution of a 5 s window
+    short = SimpleNamespace(t=t[:20_000], tracking_error=lambda channel: error[:20_000])
+    assert all(math.isnan(v) for v in limit_cycle(short, "theta", 25.0, 30.0))
