@@ -1,5 +1,6 @@
-"""Studies: the thesis' scenarios and comparisons, declared as data (:class:`Study`,
-:class:`Scenario`, designs such as ``"ASMCA/wls"``, :class:`Claim`), with tables and figures;
+"""Studies: the thesis' scenarios and comparisons, declared as data
+(:class:`~studies.study.Study`, :class:`~studies.scenario.Scenario`, designs such as
+``"ASMCA/wls"``, :class:`~studies.claims.Claim`), with tables and figures;
 ``studies.run(name, out_dir)`` runs a registered study and ``rotorftc study list`` lists them.
 """
 

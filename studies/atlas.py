@@ -49,13 +49,14 @@ from .output import format_markdown_table, write_table
 from .study import Study
 
 __all__ = ["ATLAS_OCTOROTOR", "ATLAS_QBALL", "ATLAS_STUDIES", "ATTITUDE_TRACKED",
-           "HEIGHT_TRACKED", "agreement_rows", "run_atlas", "tracked"]
+           "HEIGHT_TRACKED", "MARGIN", "agreement_rows", "run_atlas", "tracked"]
 
 #: A completed flight "tracked" if its roll, pitch and yaw RMSEs stay below this, rad (3 deg) ...
 ATTITUDE_TRACKED = math.radians(3.0)
 #: ... and its height RMSE below this, m.
 HEIGHT_TRACKED = 0.1
 #: Moment margin the analysis demands about each axis, N m (that of check_vehicle_hover).
+#: Attitude authority the attainability check asks for about each axis, N m.
 MARGIN = 0.05
 
 OCTO_ALLOCATORS = ("wpi", "rpi", "wls", "compiled-qp")

@@ -55,11 +55,12 @@ import numpy as np
 
 from models.faults import FaultSchedule
 
-from .catalog import get_study
+from .catalog import base_study
 from .designs import Design, parse_design
 from .scenario import Scenario
 
 __all__ = ["DEFAULT_CHUNK_SIZE", "MAX_POINTS", "CampaignSpec", "Point", "chunks", "fill",
+           "format_value",
            "load_spec", "parse_spec", "placeholders", "resolve_base"]
 
 #: Flights per task when the spec does not say (a few seconds of compiled work per task).
@@ -267,7 +268,7 @@ def resolve_base(base: str) -> Scenario:
         raise ValueError(f"base must be 'study/scenario', got {base!r}")
     study_name, scenario_name = base.split("/")
     try:
-        study = get_study(study_name)
+        study = base_study(study_name)
     except ValueError as exc:
         raise ValueError(f"base {base!r}: {exc}") from None
     for scenario in study.scenarios:

@@ -50,6 +50,8 @@ CALIBRATION = "table-4.4"
 # about 1 degree at 24 rad/s and ASMC's estimate drifts. The studies report this rather than
 # retune, and fly a 100 rad/s plant beside it. ASMC's adaptation gain is 1e-4, not the unit gain
 # of (3-31), which oscillates at about 550 rad/s and diverges (controllers.smc, "Deviations").
+#: The plants of the Chapter 3 studies by name: motor bandwidth, rad/s (Table 3.1's 15, and
+#: 100).
 PLANTS: Mapping[str, float] = MappingProxyType({"lag15": 15.0, "lag100": 100.0})
 
 # The pitch cases hover at the origin with x and y free (attitude only, as in the thesis); the

@@ -9,15 +9,17 @@
     the data and the initial weights; the shipped model (``estimation/data/fdd_default``) is
     ``fdd train --seed`` of the seed recorded in its ``model.json``.
 
-``rotorftc fdd evaluate [--model MODEL_DIR] --fault SPEC [--fault SPEC ...] [--duration T] [--estimator rnn|kalman] [--loop active|passive] --out DIR``
-    Flies the Qball-X4 of the Chapter 5 studies (8 N, 15 rad/s motors, sensor noise, pitch
-    steps) with the faults (:func:`models.faults.parse_fault` syntax), the active FTC (5-20)
-    told the estimate (``--loop passive``: the adaptive SMC without fault information, the
-    estimator only watching), and writes ``DIR/estimates.csv`` (``t``, ``true_1`` ..
-    ``true_4``, ``est_1`` .. ``est_4``), ``DIR/metrics.json`` (per motor ``"1"`` .. ``"4"``:
-    ``rmse_after_settle``, ``detection_delay_s``, ``false_alarm`` and the other metrics of
-    :func:`estimation.metrics.estimation_metrics`; NaN as null) and ``DIR/estimates.png`` (true
-    against estimated effectiveness). Without ``--model`` it uses the shipped model.
+``rotorftc fdd evaluate --fault SPEC [--fault SPEC ...] --out DIR [OPTIONS]``
+    (options ``--model MODEL_DIR``, ``--duration T``, ``--estimator rnn|kalman``, ``--loop
+    active|passive``). Flies the Qball-X4 of the Chapter 5 studies (8 N, 15 rad/s motors, sensor
+    noise, pitch steps) with the faults (:func:`models.faults.parse_fault` syntax), the active
+    FTC (5-20) told the estimate (``--loop passive``: the adaptive SMC without fault
+    information, the estimator only watching), and writes ``DIR/estimates.csv`` (``t``,
+    ``true_1`` .. ``true_4``, ``est_1`` .. ``est_4``), ``DIR/metrics.json`` (per motor ``"1"``
+    .. ``"4"``: ``rmse_after_settle``, ``detection_delay_s``, ``false_alarm`` and the other
+    metrics of :func:`estimation.metrics.estimation_metrics`; NaN as null) and
+    ``DIR/estimates.png`` (true against estimated effectiveness). Without ``--model`` it uses
+    the shipped model.
 
 Every argument is checked before any long work: a bad one is one line on stderr
 (``rotorftc: ...``) and exit status 2 (:func:`studies.cli.main`).

@@ -80,6 +80,7 @@ __all__ = [
     "measured_states",
     "plan_episodes",
     "previous_commands",
+    "replay_estimator",
 ]
 
 #: Per-motor thrust calibration of the Chapter 5 plant (8 N, as the Chapter 3 and 4 studies).
@@ -214,8 +215,9 @@ class DataSettings:
 
     @classmethod
     def quick(cls, **changes: Any) -> DataSettings:
-        """Three 10 s episodes (1500 samples: :meth:`TrainingSettings.quick`'s points), for
-        tests and ``fdd train --quick``."""
+        """Three 10 s episodes (1500 samples: the points of
+        :meth:`estimation.ekf_training.TrainingSettings.quick`), for tests and
+        ``fdd train --quick``."""
         return replace(cls(episodes=3, duration=10.0), **changes)
 
     @property

@@ -32,6 +32,8 @@ _OCTO_15 = replace(OCTOROTOR, bandwidth=15.0)
 #: step (20 s) has settled.
 LIMIT_CYCLE_WINDOW = (25.0, 30.0)
 
+#: NSMCv on the 15 rad/s Qball-X4 of ch3-case1, its demand by wpi and by the lag-aware
+#: allocator.
 CH3_LAG_AWARE = Study(
     "ch3-case1-lag-aware", "Qball-X4 on 15 rad/s motors, 20 % loss on motor 1 at 14 s: NSMC as "
     "printed, its virtual demand by wpi and by the lag-aware allocator.",

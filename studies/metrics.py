@@ -1,6 +1,7 @@
 """Performance metrics of a closed-loop run, as the studies tabulate them: the common columns
-(:func:`run_metrics`) and the extra columns a study declares as data (:class:`Column` kinds such
-as :class:`AfterFaultRMSE` and :class:`CommandRise`)."""
+(:func:`~studies.metrics.run_metrics`) and the extra columns a study declares as data
+(:class:`~studies.metrics.Column` kinds such as :class:`~studies.metrics.AfterFaultRMSE` and
+:class:`~studies.metrics.CommandRise`)."""
 
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ if TYPE_CHECKING:
     from .scenario import Scenario
 
 __all__ = [
+    "SAME_RUN_TOL",
     "UNITS",
     "AfterFaultChattering",
     "AfterFaultRMSE",

@@ -1,9 +1,7 @@
 """The named studies that ``rotorftc study`` and :func:`studies.run` know, derived from the
-:class:`~studies.study.Study` declarations of the chapter modules.
-
-The mapping is published to :mod:`studies.catalog`, where :func:`get_study` looks names up
-(and where the modules below this one, such as :mod:`studies.campaign_spec`, find a study by
-name without importing the registry that imports them)."""
+:class:`~studies.study.Study` declarations of the chapter modules: the studies of scenarios
+(:data:`studies.catalog.BASE_STUDIES`, which campaigns may start from) and the atlas studies,
+which are campaigns over them."""
 
 from __future__ import annotations
 
@@ -11,22 +9,26 @@ from collections.abc import Mapping
 from types import MappingProxyType
 
 from .atlas import ATLAS_STUDIES
-from .catalog import get_study, publish
-from .ch3 import CH3_STUDIES
-from .ch4 import CH4_STUDIES
-from .ch5 import CH5_STUDIES
-from .ch6 import CH6_STUDIES
-from .design_questions import CH3_THRUST_MARGIN
-from .lag_aware import LAG_AWARE_STUDIES
-from .open_loop import OPEN_LOOP_FAULTS
+from .catalog import BASE_STUDIES
 from .study import Study
-from .yaw_last import YAW_LAST
 
 __all__ = ["STUDIES", "get_study"]
 
+#: Every study by name, in the order ``rotorftc study list`` shows them: the studies of
+#: scenarios, then the atlas campaigns over them.
 STUDIES: Mapping[str, Study] = MappingProxyType(
-    {study.name: study for study in (OPEN_LOOP_FAULTS, *CH3_STUDIES, *CH6_STUDIES, YAW_LAST,
-                                     CH3_THRUST_MARGIN, *LAG_AWARE_STUDIES, *CH4_STUDIES,
-                                     *ATLAS_STUDIES, *CH5_STUDIES)})
+    {**BASE_STUDIES, **{study.name: study for study in ATLAS_STUDIES}})
 
-publish(STUDIES)
+
+def get_study(name: str) -> Study:
+    """The study called ``name``.
+
+    Raises
+    ------
+    ValueError
+        If there is none, listing the known ones.
+    """
+    try:
+        return STUDIES[name]
+    except KeyError:
+        raise ValueError(f"unknown study {name!r}; known: {', '.join(STUDIES)}") from None
