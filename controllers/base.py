@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any, Literal, Protocol, runtime_checkable
 
 import casadi as ca
@@ -38,9 +39,80 @@ __all__ = [
     "FusableController",
     "FusedLaw",
     "NotFusable",
-    "boundary_layer_distance",
-    "sat",
+    "StateLayout",
 ]
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """Named consecutive slices of a vector (a law's state, or its diagnostics), in order.
+
+    Parameters
+    ----------
+    sizes
+        Name and number of entries of each slice, in order.
+
+    Raises
+    ------
+    ValueError
+        For a negative or non-integer size.
+    """
+
+    sizes: Mapping[str, int]
+
+    def __post_init__(self) -> None:
+        checked = {}
+        for name, size in dict(self.sizes).items():
+            if isinstance(size, bool) or int(size) != size or size < 0:
+                raise ValueError(f"the size of {name!r} must be a non-negative integer, got "
+                                 f"{size!r}")
+            checked[str(name)] = int(size)
+        object.__setattr__(self, "sizes", MappingProxyType(checked))
+
+    @property
+    def slices(self) -> Mapping[str, slice]:
+        """The slice of each name."""
+        out, start = {}, 0
+        for name, size in self.sizes.items():
+            out[name] = slice(start, start + size)
+            start += size
+        return MappingProxyType(out)
+
+    @property
+    def size(self) -> int:
+        """Total number of entries."""
+        return sum(self.sizes.values())
+
+    def split(self, vector: Any) -> dict[str, Any]:
+        """The slices of ``vector`` (symbolic or numeric) by name."""
+        return {name: vector[sl] for name, sl in self.slices.items()}
+
+    def join(self, parts: Mapping[str, ca.SX | ca.MX]) -> ca.SX | ca.MX:
+        """The symbolic vector of ``parts``, one per name, in order."""
+        return ca.vertcat(*[parts[name] for name in self.sizes])
+
+    def pack(self, parts: Mapping[str, Any]) -> np.ndarray:
+        """The numeric vector of ``parts`` (each of its slice's size), in order.
+
+        Raises
+        ------
+        ValueError
+            If a part is missing or has the wrong size.
+        """
+        arrays = []
+        for name, size in self.sizes.items():
+            if name not in parts:
+                raise ValueError(f"no value for {name!r}")
+            value = np.asarray(parts[name], dtype=float).reshape(-1)
+            if value.size != size:
+                raise ValueError(f"{name!r} needs {size} values, got {value.size}")
+            arrays.append(value)
+        return np.concatenate(arrays) if arrays else np.zeros(0)
+
+    def to_dict(self) -> dict[str, list[int]]:
+        """``{name: [start, stop]}``, JSON-able."""
+        return {name: [sl.start, sl.stop] for name, sl in self.slices.items()}
+
 
 
 class Controller(Protocol):
@@ -125,20 +197,6 @@ class FusableController(Protocol):
     def load_state(self, state: np.ndarray) -> None:
         """Continue from ``state`` (what the loop ended with)."""
         ...
-
-
-def sat(x: ca.SX | ca.MX, width: float | ca.SX) -> ca.SX | ca.MX:
-    """Saturation ``sat(x / width)`` of (3-28) and (6-30): ``x / width`` clipped to [-1, 1]."""
-    return ca.fmin(ca.fmax(x / width, -1.0), 1.0)
-
-
-def boundary_layer_distance(sigma: ca.SX | ca.MX, width: float | ca.SX) -> ca.SX | ca.MX:
-    """``sigma_Delta = sigma - Phi sat(sigma / Phi)``, Theorem 3.2 and (6-34).
-
-    Zero inside the boundary layer ``|sigma| <= Phi``, the distance to it outside; channel by
-    channel. The adaptive laws (3-31) and (6-35) adapt only while it is nonzero.
-    """
-    return sigma - width * sat(sigma, width)
 
 
 @dataclass(frozen=True)

@@ -53,7 +53,7 @@ from models.subsystems import channel_affine_function
 from models.validation import positive, positive_vector
 from models.vehicle import Vehicle
 
-from .base import CasadiController, ControllerLaw
+from .base import CasadiController, ControllerLaw, StateLayout
 from .quadrotor_channels import (
     CHANNEL_NAMES,
     CHANNELS,
@@ -61,7 +61,7 @@ from .quadrotor_channels import (
     channel_references,
     quadrotor_pseudo_inverse,
 )
-from .sliding_mode import SlidingModeBuilder, StateLayout
+from .sliding_mode import SlidingModeBuilder
 from .smc import PositionLoop
 
 __all__ = [

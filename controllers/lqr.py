@@ -36,7 +36,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from types import MappingProxyType
 
 import casadi as ca
 import numpy as np
@@ -45,7 +44,7 @@ from scipy.linalg import LinAlgError, solve_continuous_are
 from models.trim import hover_trim, linearize_rigid_body
 from models.vehicle import Vehicle
 
-from .base import ControllerLaw
+from .base import ControllerLaw, StateLayout
 from .smc_allocation import channel_state, tracking_errors
 
 __all__ = [
@@ -71,9 +70,7 @@ DESIGN_STATE_NAMES: tuple[str, ...] = (
 _RIGID_INDEX: tuple[int, ...] = (2, 5, 6, 9, 7, 10, 8, 11)
 
 #: Slices of the LQRCA diagnostics vector.
-DIAGNOSTICS: Mapping[str, slice] = MappingProxyType(
-    {"integral": slice(0, 4), "v_demand": slice(4, 8)}
-)
+DIAGNOSTICS: Mapping[str, slice] = StateLayout({"integral": 4, "v_demand": 4}).slices
 
 #: The SMC's natural frequencies sqrt(k_i1) of Section 6.4.1, rad/s.
 CH6_BANDWIDTH: tuple[float, ...] = (5.0, 10.0, 10.0, 5.0)

@@ -5,7 +5,8 @@ integral of the tracking error (and its offset, so that the sliding variable sta
 perhaps adaptive parameters, a varying boundary layer or an observer's state. What all of them
 share is written once in this module:
 
-* :class:`StateLayout`: the named slices of the law's state (and of its diagnostics);
+* :class:`~controllers.base.StateLayout`: the named slices of the law's state (and of its
+  diagnostics);
 * the integral sliding variable of (4-19), (5-5) and (6-24),
   ``sigma = e' + k_e e + k_i int e - offset`` (:meth:`SlidingModeBuilder.integral_surface`);
 * the saturation of the switching term ``k sat(sigma / Phi)`` of (3-27), (4-30), (5-9) and
@@ -29,19 +30,17 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
-from types import MappingProxyType
 from typing import Any, Literal, Protocol
 
 import casadi as ca
 import numpy as np
 
-from .base import ControllerLaw
+from .base import ControllerLaw, StateLayout
 
 __all__ = [
     "BoundaryLayerInfo",
     "SlidingModeBuilder",
     "StateHook",
-    "StateLayout",
     "all_finite",
     "boundary_layer_distance",
     "sat",
@@ -69,77 +68,6 @@ def all_finite(values: Iterable[Symbolic]) -> Symbolic:
     """1 when every entry of every value is finite (``|x| < inf`` is false for NaN and inf)."""
     flags = ca.vertcat(*[ca.fabs(v) < ca.inf for v in values])
     return ca.sum1(1 - flags) == 0
-
-
-@dataclass(frozen=True)
-class StateLayout:
-    """Named consecutive slices of a vector (a law's state, or its diagnostics), in order.
-
-    Parameters
-    ----------
-    sizes
-        Name and number of entries of each slice, in order.
-
-    Raises
-    ------
-    ValueError
-        For a negative or non-integer size.
-    """
-
-    sizes: Mapping[str, int]
-
-    def __post_init__(self) -> None:
-        checked = {}
-        for name, size in dict(self.sizes).items():
-            if isinstance(size, bool) or int(size) != size or size < 0:
-                raise ValueError(f"the size of {name!r} must be a non-negative integer, got "
-                                 f"{size!r}")
-            checked[str(name)] = int(size)
-        object.__setattr__(self, "sizes", MappingProxyType(checked))
-
-    @property
-    def slices(self) -> Mapping[str, slice]:
-        """The slice of each name."""
-        out, start = {}, 0
-        for name, size in self.sizes.items():
-            out[name] = slice(start, start + size)
-            start += size
-        return MappingProxyType(out)
-
-    @property
-    def size(self) -> int:
-        """Total number of entries."""
-        return sum(self.sizes.values())
-
-    def split(self, vector: Any) -> dict[str, Any]:
-        """The slices of ``vector`` (symbolic or numeric) by name."""
-        return {name: vector[sl] for name, sl in self.slices.items()}
-
-    def join(self, parts: Mapping[str, Symbolic]) -> Symbolic:
-        """The symbolic vector of ``parts``, one per name, in order."""
-        return ca.vertcat(*[parts[name] for name in self.sizes])
-
-    def pack(self, parts: Mapping[str, Any]) -> np.ndarray:
-        """The numeric vector of ``parts`` (each of its slice's size), in order.
-
-        Raises
-        ------
-        ValueError
-            If a part is missing or has the wrong size.
-        """
-        arrays = []
-        for name, size in self.sizes.items():
-            if name not in parts:
-                raise ValueError(f"no value for {name!r}")
-            value = np.asarray(parts[name], dtype=float).reshape(-1)
-            if value.size != size:
-                raise ValueError(f"{name!r} needs {size} values, got {value.size}")
-            arrays.append(value)
-        return np.concatenate(arrays) if arrays else np.zeros(0)
-
-    def to_dict(self) -> dict[str, list[int]]:
-        """``{name: [start, stop]}``, JSON-able."""
-        return {name: [sl.start, sl.stop] for name, sl in self.slices.items()}
 
 
 @dataclass(frozen=True)

@@ -53,8 +53,8 @@ from models.subsystems import channel_affine_function
 from models.validation import positive_vector
 from models.vehicle import Vehicle
 
-from .base import ControllerLaw
-from .sliding_mode import SlidingModeBuilder, StateLayout
+from .base import ControllerLaw, StateLayout
+from .sliding_mode import SlidingModeBuilder
 
 __all__ = [
     "DIAGNOSTICS",
