@@ -2,8 +2,8 @@
 
 Training runs :func:`estimation.ekf_training.train_bank` on synthetic flights (per motor a
 first-order loop under PI control whose actuator loses effectiveness, as in
-``tests/test_ekf_training.py``): the quick setting, the thesis' setting (200 epochs x 8000
-points x 4 networks), and the worst case of that setting, every sample updating
+``tests/estimation/synthetic_task.py``): the quick setting, the thesis' setting (200 epochs x
+8000 points x 4 networks), and the worst case of that setting, every sample updating
 (``alpha_threshold = 0``), timed over a few epochs and extrapolated to 200. How much of the
 training is updates depends on the data: the ``|alpha| > 0.05`` rule skips the samples the
 network already fits.

@@ -31,8 +31,8 @@ layer"). In short:
 
   (``w`` cancels). That is what is coded here, in CasADi, so that it is exported to C with the
   law; scikit-fuzzy computes the same centroid of the piecewise-linear aggregate on a universe
-  that contains the triangles' vertices, and ``tests/test_fuzzy_boundary_layer.py`` checks the
-  two against each other on a grid of inputs to 1e-9.
+  that contains the triangles' vertices, and ``tests/controllers/test_fuzzy_boundary_layer.py``
+  checks the two against each other on a grid of inputs to 1e-9.
 * **Consequents** in design layers per second: the increment per control period is
   ``Delta Phi_i(k) = dt Phi0_i f(a, b)``, so the layer evolves the same way at any control
   rate.

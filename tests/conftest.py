@@ -18,7 +18,25 @@ from __future__ import annotations
 
 import os
 import platform
+import sys
 from pathlib import Path
+
+import pytest
+
+# pytest's importlib import mode (pyproject.toml) puts nothing on sys.path: this directory is
+# where the support modules are imported from (``doubles``, ``px4_reference``,
+# ``study_baseline``), and the project root keeps the packages themselves importable, so that
+# the test directories named after them (tests/allocation, tests/models, ...; no __init__.py)
+# never stand in for them as namespace packages.
+_HERE = Path(__file__).resolve().parent
+for _path in (str(_HERE.parent), str(_HERE)):
+    if _path not in sys.path:
+        sys.path.insert(0, _path)
+
+# The helper modules beside the tests of a package (tests/allocation/wls_comparison.py, ...)
+# assert too: rewritten as the test modules are, a failing assert there explains itself.
+pytest.register_assert_rewrite(*(f"tests.{package}" for package in (
+    "allocation", "codegen", "controllers", "estimation", "models", "simulation", "studies")))
 
 
 def _cpu_flags() -> set[str]:

@@ -19,7 +19,10 @@ import sys
 import tempfile
 from pathlib import Path
 
+# study_baseline is a support module of the tests, here; the project root goes first so that the
+# test directories named after the packages (tests/studies, ...) never stand in for them.
 sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from study_baseline import DATA, environment, precise_rows, read_rows
 

@@ -1,0 +1,15 @@
+"""The simulation settings (:class:`~simulation.flight.SimulationConfig`) refuse bad values."""
+
+import pytest
+
+from simulation.flight import SimulationConfig
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"duration": 0.0}, "duration must be positive"),
+    ({"duration": 1.0, "control_rate": -5.0}, "control_rate must be positive"),
+    ({"duration": 1.0, "substeps": 0}, "substeps must be >= 1"),
+])
+def test_bad_simulation_config_raises(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        SimulationConfig(**kwargs)

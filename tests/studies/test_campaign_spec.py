@@ -1,0 +1,80 @@
+"""Campaign specifications (:mod:`studies.campaign_spec`): the grid in row-major order, seeded
+random draws crossed with it, the base scenario's faults, unordered axes, and every bad spec
+or spec file named before anything flies."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from studies.campaign_spec import load_spec, parse_spec
+from studies.ch6 import CASE2
+from tests.studies.campaign_inputs import SPEC
+
+
+def test_the_grid_runs_in_row_major_order_with_the_last_axis_fastest():
+    spec = parse_spec(SPEC)
+    points = spec.points()
+    assert [p.values for p in points] == [
+        {"loss5": 0.0, "t5": 1.0}, {"loss5": 0.0, "t5": 1.5},
+        {"loss5": 0.6, "t5": 1.0}, {"loss5": 0.6, "t5": 1.5}]
+    assert points[3].faults == ("fail:motor=1,start=1", "loe:motor=5,loss=0.6,start=1.5")
+    assert spec.n_flights == 8
+
+
+def test_random_draws_are_seeded_and_crossed_with_the_grid():
+    source = {**SPEC, "axes": {"t5": [1.0, 1.5]},
+              "random": {"n": 5, "seed": 7, "loss5": {"uniform": [0.0, 1.0]}}}
+    first, again = parse_spec(source).points(), parse_spec(source).points()
+    assert [p.values for p in first] == [p.values for p in again]
+    draws = [p.values["loss5"] for p in first]
+    assert draws[:5] == draws[5:]  # the same draws at each grid point
+    assert draws[:5] == list(np.random.default_rng(7).uniform(0.0, 1.0, 5))
+    other = parse_spec({**source, "random": {**source["random"], "seed": 8}}).points()
+    assert [p.values["loss5"] for p in other] != draws
+
+
+def test_the_base_scenarios_faults_are_flown_when_the_spec_gives_none():
+    spec = parse_spec({"base": "ch6-case2/info", "designs": ["ASMCA/wpi"]})
+    assert [p.faults for p in spec.points()] == [CASE2[0].faults]
+
+
+def test_unordered_axes_fly_each_pair_once_with_the_diagonal():
+    spec = parse_spec({"base": "ch6-case1/step-0", "designs": ["ASMCA/wpi"],
+                       "faults": ["fail:motor={a},start=1", "fail:motor={b},start=1"],
+                       "axes": {"a": [1, 2, 3], "b": [1, 2, 3]}, "unordered": [["a", "b"]]})
+    pairs = [(p.values["a"], p.values["b"]) for p in spec.points()]
+    assert pairs == [(1, 1), (1, 2), (1, 3), (2, 2), (2, 3), (3, 3)] and spec.n_points == 6
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    ({"base": "ch9/x"}, "unknown study 'ch9'"),
+    ({"base": "ch6-case2/nope"}, "no scenario 'nope'; its scenarios: info, limits"),
+    ({"base": "ch6-case2"}, "base must be 'study/scenario'"),
+    ({"designs": ["FOO/wls"]}, "design 'FOO/wls': unknown control law 'FOO'"),
+    ({"designs": ["ASMCA/nosuch"]}, "design 'ASMCA/nosuch'"),
+    ({"designs": []}, "designs must be a non-empty list"),
+    ({"axes": {"loss5": [], "t5": [1.0]}}, "axis loss5 is empty"),
+    ({"axes": {"loss5": [0.1], "t5": [1.0], "t6": [2.0]}}, "axis t6 is not used by any fault"),
+    ({"faults": ["loe:motor=5,loss={loss6},start={t5}"]}, "placeholder {loss6} is not an axis"),
+    ({"faults": ["loe:motor={m},loss={loss5},start={t5}"], "axes": {
+        "loss5": [0.5], "t5": [1.0], "m": [8, 9]}}, "motor 9 out of range 1..8"),
+    ({"axes": {"loss5": [0.5], "t5": {"start": 1.0, "stop": 2.0}}}, "start, stop and num"),
+    ({"random": {"n": 3, "loss5": {"uniform": [0, 1]}}}, "[random] needs n (draws) and seed"),
+    ({"chunk_size": 0}, "chunk_size must be a positive integer"),
+    ({"duration": -1}, "duration must be a positive number"),
+    ({"colour": "red"}, "unknown key(s) colour"),
+])
+def test_a_bad_spec_names_its_problem(change, message):
+    with pytest.raises(ValueError) as info:
+        parse_spec({**SPEC, **change})
+    assert message in str(info.value)
+
+
+def test_a_spec_file_that_is_missing_or_not_toml_is_named(tmp_path):
+    with pytest.raises(ValueError, match="cannot read campaign spec"):
+        load_spec(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("base = [\n")
+    with pytest.raises(ValueError, match="is not valid TOML"):
+        load_spec(bad)

@@ -1,0 +1,97 @@
+"""The thesis' claims as data (:mod:`studies.claims`), checked on metrics tables without flying:
+rows found by label or unique controller, comparisons in a scenario with a margin, ties, NaN,
+thresholds over rows, increases over a baseline scenario, combined checks and quantities in
+degrees."""
+
+import math
+
+import pytest
+
+from studies import Claim, MetricsTable
+from studies.claims import Above, Below, Completed, IncreaseOver, Lower, Quantity, Row, for_each
+
+RMSE = Quantity("rmse", "RMSE", fmt=".2f")
+
+
+def _table(values, completed=None):
+    completed = completed or {}
+    return MetricsTable(tuple(
+        Row(scenario, design, design.split("/")[0], "wpi",
+            {"rmse": value, "completed": completed.get((scenario, design), True),
+             "lost_control_at_s": None if completed.get((scenario, design), True) else 3.0})
+        for (scenario, design), value in values.items()))
+
+
+TABLE = _table({("base", "A/wpi"): 1.0, ("base", "B/wpi"): 1.1,
+                ("fault", "A/wpi"): 1.5, ("fault", "B/wpi"): 2.0})
+
+
+def test_table_rows_are_found_by_label_or_unique_controller():
+    assert TABLE.value("fault", "A/wpi", "rmse") == TABLE.value("fault", "A", "rmse") == 1.5
+    with pytest.raises(KeyError, match="no row for design 'C'"):
+        TABLE.row("fault", "C")
+    assert [r.design for r in TABLE.select("base")] == ["A/wpi", "B/wpi"]
+
+
+def test_lower_compares_in_a_scenario_with_a_margin():
+    verdict = Lower(RMSE, "A", "B", scenario="fault").evaluate(TABLE)
+    assert verdict.holds
+    assert verdict.located() == "fault: RMSE A 1.50, B 2.00 (required lead 2 %)"
+    assert not Lower(RMSE, "A", "B", scenario="fault", margin=0.3).evaluate(TABLE).holds
+    assert Lower(RMSE, "A", "B", scenario="fault", margin=0.2).evaluate(TABLE).holds
+    assert not Lower(RMSE, "B", "A", scenario="fault").evaluate(TABLE).holds
+
+
+def test_a_tie_is_not_a_win():
+    table = MetricsTable((Row("s", "A", "A", "none", {"rmse": 1.00}),
+                          Row("s", "B", "B", "none", {"rmse": 1.01})))
+    verdict = Lower(RMSE, "A", "B", scenario="s").evaluate(table)
+    assert not verdict.holds
+    assert "a tie with B" in verdict.located()
+    assert Lower(RMSE, "A", "B", scenario="s", margin=0.0).evaluate(table).holds
+
+
+def test_a_nan_never_satisfies_a_claim():
+    table = _table({("s", "A/wpi"): math.nan, ("s", "B/wpi"): 1.0})
+    assert not Lower(RMSE, "A", "B", scenario="s").evaluate(table).holds
+    assert not Below(RMSE, 10.0).evaluate(table).holds
+    # Not hidden behind a finite maximum, whatever the row order.
+    table = _table({("s", "B/wpi"): 1.0, ("s", "A/wpi"): math.nan})
+    assert not Below(RMSE, 10.0).evaluate(table).holds
+
+
+def test_thresholds_over_rows():
+    assert Below(RMSE, 2.5).evaluate(TABLE).holds
+    verdict = Below(RMSE, 1.8).evaluate(TABLE)
+    assert not verdict.holds
+    assert verdict.detail == "largest RMSE 2.00 (B/wpi, fault); threshold 1.8"
+    assert Above(RMSE, 0.5).evaluate(TABLE).holds
+    assert not Above(RMSE, 1.05, scenario="base").evaluate(TABLE).holds
+
+
+def test_increase_over_a_baseline_scenario():
+    assert IncreaseOver(RMSE, "base", 1.0).evaluate(TABLE).holds
+    verdict = IncreaseOver(RMSE, "base", 0.6).evaluate(TABLE)
+    assert not verdict.holds and "0.90 (B/wpi, fault)" in verdict.detail
+
+
+def test_completed_and_claims_combine_checks_with_and():
+    table = _table({("s", "A/wpi"): 1.0, ("s", "B/wpi"): 2.0}, completed={("s", "B/wpi"): False})
+    assert Completed("s", "A").evaluate(table).holds
+    verdict = Completed("s").evaluate(table)
+    assert not verdict.holds and verdict.detail == "A/wpi completed, B/wpi lost control at 3.00 s"
+    (claim,) = for_each(["s"], "{scenario}: A wins and survives", Lower(RMSE, "A", "B"),
+                        Completed(designs="A"))
+    assert claim.text == "s: A wins and survives"
+    verdict = claim.evaluate(table)
+    assert verdict.holds
+    assert verdict.located() == "s: RMSE A 1.00, B 2.00 (required lead 2 %); A/wpi completed"
+    assert not Claim("both", Lower(RMSE, "A", "B", scenario="s"), Completed("s")) \
+        .evaluate(table).holds
+
+
+def test_degree_quantities_show_and_threshold_in_degrees():
+    table = _table({("s", "A/wpi"): math.radians(0.5)})
+    pitch = Quantity("rmse", "pitch RMSE", unit="deg", fmt=".3f")
+    verdict = Below(pitch, 1.0, scenario="s").evaluate(table)
+    assert verdict.holds and verdict.detail == "largest pitch RMSE 0.500 deg; threshold 1 deg"

@@ -1,0 +1,88 @@
+"""The training data of the Chapter 5 fault estimators (:mod:`studies.fdd_data`): episodes drawn
+from the seed with losses up to 0.8, imperfect information delayed, scaled and with spurious
+losses, and the data exactly what the sampled estimator sees in the loop."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from estimation.rnn_estimator import RNNArchitecture, bank_inputs
+from estimation.sampled import SampledEstimator
+from models.fault_information import NoInformation
+from models.faults import FaultSchedule, parse_fault
+from models.sensors import MeasurementNoise
+from simulation.flight import SimulationConfig
+from simulation.flight_control import FlightControlSystem
+from simulation.simulator import simulate
+from studies.fdd_data import (
+    NOISE_STD,
+    DataSettings,
+    ImperfectInformation,
+    episode_samples,
+    plan_episodes,
+    replay_estimator,
+)
+
+
+def test_episodes_are_drawn_from_the_seed_with_losses_up_to_0_8():
+    settings = DataSettings(episodes=30)
+    assert plan_episodes(settings) == plan_episodes(settings)
+    assert plan_episodes(settings) != plan_episodes(replace(settings, seed=1))
+    faults = [parse_fault(f) for e in plan_episodes(settings) for f in e.faults]
+    assert all(0.0 <= f.loss <= 0.8 for f in faults)
+    assert {f.profile for f in faults} == {"abrupt", "incipient"}
+    assert any(f.end is not None for f in faults) and any(f.end is None for f in faults)
+    told = [e.told for e in plan_episodes(settings) if e.told is not None]
+    assert 0 < len(told) < 30 and any(t.spurious for t in told)
+    with pytest.raises(ValueError, match="multiple"):
+        DataSettings(sample_period=0.0025, control_rate=1000.0)
+    with pytest.raises(ValueError, match="max_loss"):
+        DataSettings(max_loss=1.0)
+
+
+def test_imperfect_information_delays_scales_and_adds_spurious_losses():
+    t = np.arange(0, 4, 0.01)
+    health = np.ones((t.size, 4))
+    health[t >= 1.0, 0] = 0.6
+    told = ImperfectInformation(0.5, 1.5, ("loe:motor=3,loss=0.2,start=2,end=3",)).report(
+        t, health)
+    assert np.allclose(told[t < 1.5, 0], 1.0) and np.allclose(told[t >= 1.5, 0], 0.4)
+    assert np.allclose(told[(t >= 2) & (t < 3), 2], 0.8) and np.allclose(told[:, 1], 1.0)
+
+
+def test_the_data_are_what_the_sampled_estimator_sees_in_the_loop():
+    """Fly with a recording estimator in the loop; the recorded means, formed into the bank's
+    inputs, are the training inputs of the same flight, and replaying gives the same."""
+
+    class Recorder:
+        def reset(self, t0, measurement, reference, n_motors):
+            self.rows = []
+
+        def step(self, t, measurement, reference, u_prev):
+            self.rows.append(bank_inputs(RNNArchitecture(), u_prev, measurement[6] -
+                                         reference[3, 0], measurement[7] - reference[4, 0])[0])
+            return np.ones(4), {}
+
+    from controllers.base import CasadiController
+    from controllers.ch5_smc import asmc5_law
+    from studies.ch5 import ch5_reference
+    from studies.fdd_data import PLANT
+
+    vehicle = PLANT.build()
+    noise = MeasurementNoise(std=NOISE_STD, seed=4)
+    in_loop = SampledEstimator(Recorder(), 20)
+    result = simulate(vehicle, FlightControlSystem(CasadiController(asmc5_law(vehicle), 1e-3),
+                                                   estimator=in_loop),
+                      SimulationConfig(duration=1.0), reference=ch5_reference(),
+                      information=NoInformation(), noise=noise,
+                      faults=FaultSchedule.from_text(("loe:motor=1,loss=0.3,start=0.4",), 4))
+    inputs, targets, times = episode_samples(result, noise, 20)
+    assert inputs.shape == (50, 4, 2) and np.allclose(times, np.arange(50) * 0.02 + 0.019)
+    assert np.allclose(np.array(in_loop.inner.rows), inputs, rtol=0, atol=1e-12)
+    assert np.allclose(targets[-1], [0.7, 1, 1, 1])
+    replayed = SampledEstimator(Recorder(), 20)
+    replay_estimator(replayed, result, noise)
+    assert np.allclose(np.array(replayed.inner.rows), inputs, rtol=0, atol=1e-12)

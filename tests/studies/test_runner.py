@@ -1,0 +1,55 @@
+"""What a study run writes (:mod:`studies.runner`): metrics.md with its units and the note that a
+quick run is one, identical designs flagged (a tie is not a win), and uncompressed archives by
+default."""
+
+from __future__ import annotations
+
+import zipfile
+
+import pytest
+
+from studies import Claim, Plant, Scenario, Study
+from studies.claims import PITCH_RMSE_AFTER_FAULT, Lower
+from studies.figures import CH6_FIGURES
+from studies.metrics import AfterFaultRMSE
+
+
+@pytest.fixture(scope="module")
+def tiny_study(tmp_path_factory):
+    out = tmp_path_factory.mktemp("study")
+    study = Study(
+        "tiny", "Two identical designs on a short flight: a tie, flagged.",
+        scenarios=(Scenario("s", Plant("octorotor", bandwidth=100.0), reference="ch6",
+                            duration=0.6, quick_duration=0.5, fault_time=0.3,
+                            faults=("fail:motor=1,start=0.3",)),),
+        designs=("ASMCA/wpi", "ASMCA/compiled-wpi"), figures=CH6_FIGURES,
+        columns=(AfterFaultRMSE("theta"),),
+        claims=(Claim("ASMCA/wpi beats its own generated C",
+                      Lower(PITCH_RMSE_AFTER_FAULT, "ASMCA/wpi", "ASMCA/compiled-wpi",
+                            scenario="s")),))
+    study.run(out, quick=True)
+    return out / "tiny"
+
+
+def test_metrics_md_gives_units_and_says_a_quick_run_is_one(tiny_study):
+    text = (tiny_study / "metrics.md").read_text()
+    assert text.startswith("> Quick run")
+    lines = text.splitlines()
+    header = lines[lines.index(next(line for line in lines if line.startswith("| scenario")))]
+    units = lines[lines.index(header) + 2]
+    assert header.split(" | ")[3] == "rmse_z" and units.split(" | ")[3] == "*m*"
+    assert "lost_control_reason" in header
+
+
+def test_identical_designs_are_flagged_and_a_tie_is_not_a_win(tiny_study):
+    text = (tiny_study / "metrics.md").read_text()
+    assert "## Identical designs" in text
+    assert "ASMCA/compiled-wpi flew the same trajectory as ASMCA/wpi" in text
+    assert "DOES NOT HOLD: ASMCA/wpi beats its own generated C" in text
+    assert "a tie with ASMCA/compiled-wpi" in text
+
+
+def test_study_archives_are_uncompressed_by_default(tiny_study):
+    archive = next(tiny_study.rglob("timeseries.npz"))
+    with zipfile.ZipFile(archive) as handle:
+        assert {info.compress_type for info in handle.infolist()} == {zipfile.ZIP_STORED}
