@@ -39,6 +39,7 @@ from models.validation import positive
 from models.vehicle import Vehicle, coaxial_octorotor_vehicle, qball_x4
 
 from .base import ControllerLaw
+from .readings import BOUNDARY_LAYER
 from .registry import LAWS, LawSpec, make_law
 
 __all__ = [
@@ -83,8 +84,11 @@ class BoundaryLayerLaw:
     name
         The registry name (``"ASMC"``).
     with_layer
-        ``with_layer(vehicle, scale) -> ControllerLaw``: the law with its default gains and
-        every boundary-layer width multiplied by ``scale``.
+        ``with_layer(vehicle, scale, boundary_layer, halved) -> ControllerLaw``: the law with
+        its default gains, every boundary-layer width multiplied by ``scale``, flown under the
+        boundary-layer reading ``boundary_layer`` (``"ratio"`` or ``"clip"``), and with
+        ``halved`` its path through the saturation inside the layer halved
+        (:meth:`controllers.sliding_mode.BoundaryLayerInfo.scaled_gains`).
     channels
         Names of the entries of the sigma diagnostic, in order.
     value_rows
@@ -99,7 +103,7 @@ class BoundaryLayerLaw:
     """
 
     name: str
-    with_layer: Callable[[Vehicle, float], ControllerLaw]
+    with_layer: Callable[[Vehicle, float, str, bool], ControllerLaw]
     channels: tuple[str, ...]
     value_rows: tuple[int, ...]
     vehicle: str
@@ -118,8 +122,11 @@ def _registered(spec: LawSpec) -> BoundaryLayerLaw:
     info = spec.boundary_layer
     assert info is not None
 
-    def with_layer(vehicle: Vehicle, scale: float) -> ControllerLaw:
-        return make_law(spec.name, vehicle, gains=info.scaled_gains(scale))
+    def with_layer(vehicle: Vehicle, scale: float, boundary_layer: str = "ratio",
+                   halved: bool = False) -> ControllerLaw:
+        gains = info.scaled_gains(scale, boundary_layer=boundary_layer, halved=halved)
+        return make_law(spec.name, vehicle, gains=gains,
+                        readings={"boundary_layer": boundary_layer})
 
     return BoundaryLayerLaw(spec.name, with_layer, info.channels,
                             tuple(RIGID_STATE_NAMES.index(c) for c in info.channels),
@@ -218,8 +225,9 @@ class ChannelStability:
     channel
         Channel name, also the name of its controlled rigid state (``"theta"``).
     switching_gain
-        ``k = Kc3 / Phi`` (1/s) of the law, from the linearisation: ``-d sigma' / d psi`` with
-        the motor lag removed.
+        ``k`` (1/s) of the law inside the layer, from the linearisation: ``-d sigma' / d psi``
+        with the motor lag removed (``Kc3 / Phi`` under the ``"ratio"`` reading, ``Kc3`` under
+        ``"clip"``).
     boundary_layer
         ``Phi`` of the channel.
     min_bandwidth
@@ -255,15 +263,19 @@ class ChannelStability:
     crossover_frequency: float
     crossover_gain: float
     limit_cycle: LimitCycle | None
+    reading: str = "ratio"
 
     @property
     def max_switching_gain(self) -> float:
-        """The largest stable ``k = Kc3 / Phi`` at the analysed bandwidth, 1/s."""
+        """The largest stable ``k`` at the analysed bandwidth, 1/s."""
         return self.gain_range[1]
 
     @property
     def min_boundary_layer(self) -> float:
-        """The smallest stable ``Phi`` at the analysed bandwidth (``Kc3`` kept)."""
+        """The smallest stable ``Phi`` at the analysed bandwidth (``Kc3`` kept); NaN under the
+        ``"clip"`` reading, where ``Phi`` does not set the gain inside the layer."""
+        if self.reading == "clip":
+            return math.nan
         high = self.gain_range[1]
         if math.isnan(high):
             return math.inf
@@ -288,6 +300,9 @@ class BoundaryLayerReport:
         The law's ``dt``, s (the sampling period of the discrete analysis).
     channels
         The channels whose saturation reaches the motors (Chapter 3's x and y do not).
+    boundary_layer
+        The reading of the boundary layer analysed (:data:`controllers.readings.
+        BOUNDARY_LAYER`).
     """
 
     law: str
@@ -296,6 +311,7 @@ class BoundaryLayerReport:
     time_domain: TimeDomain
     control_period: float
     channels: tuple[ChannelStability, ...]
+    boundary_layer: str = "ratio"
 
     def channel(self, name: str) -> ChannelStability:
         """The channel called ``name``.
@@ -316,9 +332,11 @@ class BoundaryLayerReport:
         sampling = ("continuous time" if self.time_domain == "continuous"
                     else f"sampled at {1.0 / self.control_period:g} Hz")
         at = f"at {w:g} rad/s"
+        reading = ("kc3 sat(sigma / Phi), k = kc3 / Phi" if self.boundary_layer == "ratio"
+                   else "kc3 clip(sigma, -Phi, Phi), k = kc3")
         lines = [
             f"{self.law} on {self.vehicle} with {w:g} rad/s motors, inside the boundary layer "
-            f"({sampling})",
+            f"({sampling}; boundary layer read as {self.boundary_layer}: {reading})",
             "",
             f"{'channel':<8}{'k (1/s)':>8}{'Phi':>7}{'stable for w >':>16}{at:>14}"
             f"{'max k (1/s)':>13}{'min Phi':>9}",
@@ -347,6 +365,8 @@ def _gain_text(value: float) -> str:
 
 
 def _layer_text(value: float) -> str:
+    if math.isnan(value):
+        return "-"  # the clip reading: Phi does not set k
     return "none" if math.isinf(value) else ("any" if value == 0.0 else f"{value:.3f}")
 
 
@@ -601,13 +621,16 @@ class _Analysis:
     """The law linearised once; the closed loop at any motor bandwidth on demand (cached)."""
 
     def __init__(self, spec: BoundaryLayerLaw, vehicle: Vehicle, dt: float,
-                 time_domain: TimeDomain, layer_scale: float) -> None:
+                 time_domain: TimeDomain, layer_scale: float,
+                 boundary_layer: str = "ratio") -> None:
         self.spec, self.vehicle, self.dt, self.time_domain = spec, vehicle, dt, time_domain
         self.trim = hover_trim(vehicle)
         y0 = self.trim.state[:12]
         r0 = np.zeros((6, 3))
         r0[0:3, 0] = y0[0:3]
-        laws = [spec.with_layer(vehicle, scale * layer_scale) for scale in (1.0, 2.0)]
+        # The law, and the law with its path through the saturation halved (module docstring).
+        laws = [spec.with_layer(vehicle, layer_scale, boundary_layer, halved)
+                for halved in (False, True)]
         s0 = np.asarray(laws[0].initial_state(y0, r0), dtype=float)
 
         def jacobians(domain: TimeDomain) -> list[_LawJacobians]:
@@ -755,6 +778,7 @@ def boundary_layer_stability(
     time_domain: TimeDomain = "continuous",
     control_period: float = 1e-3,
     layer_scale: float = 1.0,
+    boundary_layer: str = "ratio",
 ) -> BoundaryLayerReport:
     """Per-channel stability of a sliding-mode law inside its boundary layer, with motor lag.
 
@@ -775,6 +799,10 @@ def boundary_layer_stability(
         The law's ``dt``, s (1 kHz in the studies).
     layer_scale
         Factor on every boundary-layer width of the law's default gains (1: the thesis' Phi).
+    boundary_layer
+        The reading of the boundary layer (:data:`controllers.readings.BOUNDARY_LAYER`):
+        ``"ratio"`` (``kc3 sat(sigma / Phi)``, in-layer gain ``kc3 / Phi``) or ``"clip"``
+        (``kc3 clip(sigma, -Phi, Phi)``, in-layer gain ``kc3``).
 
     Returns
     -------
@@ -791,10 +819,11 @@ def boundary_layer_stability(
     w = positive("bandwidth", bandwidth)
     dt = positive("control_period", control_period)
     scale = positive("layer_scale", layer_scale)
+    BOUNDARY_LAYER.check(boundary_layer)
     if time_domain not in ("continuous", "discrete"):
         raise ValueError(f"time_domain must be 'continuous' or 'discrete', got {time_domain!r}")
     vehicle = vehicle if vehicle is not None else analysis_vehicle(spec.vehicle)
-    analysis = _Analysis(spec, vehicle, dt, time_domain, scale)
+    analysis = _Analysis(spec, vehicle, dt, time_domain, scale, boundary_layer)
     channels = []
     for i in analysis.actuated:
         loop = analysis.loop(i, w)
@@ -813,7 +842,8 @@ def boundary_layer_stability(
             crossover_frequency=frequency,
             crossover_gain=gain,
             limit_cycle=None if stable else _limit_cycle(loop, frequency, gain, layer),
+            reading=boundary_layer,
         ))
     return BoundaryLayerReport(law=spec.name, vehicle=vehicle.name, bandwidth=w,
                                time_domain=time_domain, control_period=dt,
-                               channels=tuple(channels))
+                               channels=tuple(channels), boundary_layer=boundary_layer)

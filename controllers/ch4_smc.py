@@ -65,6 +65,14 @@ from .quadrotor_channels import (
     channel_references,
     quadrotor_pseudo_inverse,
 )
+from .readings import (
+    BOUNDARY_LAYER,
+    CASMC_ADAPTATION,
+    FUZZY_RATE,
+    GAIN_PAIRING,
+    LAW_READINGS,
+    PSI_ADAPTATION,
+)
 from .sliding_mode import SlidingModeBuilder
 from .smc import PositionLoop
 
@@ -79,7 +87,6 @@ __all__ = [
 ]
 
 Variant = Literal["casmc", "asmc4", "afsmc"]
-AdaptOn = Literal["sigma_delta", "sigma"]
 
 Symbolic = ca.SX | ca.MX
 
@@ -167,9 +174,12 @@ class Ch4Gains:
         if not 0.0 < self.min_tilt_cosine <= 1.0:
             raise ValueError(f"min_tilt_cosine must lie in (0, 1], got {self.min_tilt_cosine}")
 
-    def sliding_poles(self) -> np.ndarray:
-        """(4, 2) roots of ``s^2 + kc1 s + kc2``, the sliding motion, per channel."""
-        return np.array([np.roots([1.0, a, b]) for a, b in zip(self.kc1, self.kc2, strict=True)])
+    def sliding_poles(self, gain_pairing: str = GAIN_PAIRING.default) -> np.ndarray:
+        """(4, 2) roots of the sliding motion per channel: ``s^2 + kc1 s + kc2`` (the ``"ch3"``
+        pairing), or ``s^2 + kc2 s + kc1`` (``"printed"``)."""
+        rate, error = ((self.kc1, self.kc2) if GAIN_PAIRING.check(gain_pairing) == "ch3"
+                       else (self.kc2, self.kc1))
+        return np.array([np.roots([1.0, a, b]) for a, b in zip(rate, error, strict=True)])
 
     @property
     def switching_gain(self) -> np.ndarray:
@@ -226,7 +236,10 @@ def channel_state(y: Symbolic, vehicle: Vehicle) -> tuple[Symbolic, Symbolic]:
 
 def asmc4_law(vehicle: Vehicle, gains: Ch4Gains | None = None, *, observer: bool = False,
               observer_gains: ObserverGains | None = None,
-              position_loop: PositionLoop | None = None) -> ControllerLaw:
+              position_loop: PositionLoop | None = None,
+              boundary_layer: str = BOUNDARY_LAYER.default,
+              gain_pairing: str = GAIN_PAIRING.default,
+              psi_adaptation: str = PSI_ADAPTATION.default) -> ControllerLaw:
     """Proposed adaptive integral SMC of Chapter 4 (ASMC4), (4-19), (4-30) to (4-33).
 
     ``Gamma_hat`` (4-31) and ``Psi_hat`` (4-32) enter both the continuous part and the
@@ -247,6 +260,15 @@ def asmc4_law(vehicle: Vehicle, gains: Ch4Gains | None = None, *, observer: bool
         PD outer loop from the x, y reference to phi_d, theta_d (Chapter 3's
         :class:`~controllers.smc.PositionLoop`); ``None`` takes phi_d, theta_d from the
         reference and leaves x, y free, as Sections 4.5 and 4.6 fly.
+    boundary_layer
+        The reading of the boundary layer (:data:`controllers.readings.BOUNDARY_LAYER`):
+        ``"ratio"`` (``kc3 sat(sigma / Phi)``) or ``"clip"`` (``kc3 clip(sigma, -Phi, Phi)``).
+    gain_pairing
+        The reading of (4-19) (:data:`controllers.readings.GAIN_PAIRING`): ``"ch3"`` (``kc1``
+        on ``e'``, ``kc2`` on ``e``) or ``"printed"`` (``kc2`` on ``e'``, ``kc1`` on ``e``).
+    psi_adaptation
+        The reading of the ``Psi_hat`` gain of (4-32) (:data:`controllers.readings.
+        PSI_ADAPTATION`): ``"tuned"`` (``gains.psi_gain``) or ``"printed"`` (unit gain).
 
     Returns
     -------
@@ -265,13 +287,18 @@ def asmc4_law(vehicle: Vehicle, gains: Ch4Gains | None = None, *, observer: bool
         For a vehicle that is not a quadrotor with an effectiveness of rank 4.
     """
     return _build(vehicle, gains, "asmc4", observer=observer, observer_gains=observer_gains,
-                  loop=position_loop)
+                  loop=position_loop, boundary_layer=boundary_layer, gain_pairing=gain_pairing,
+                  psi_adaptation=psi_adaptation)
 
 
 def afsmc_law(vehicle: Vehicle, gains: Ch4Gains | None = None, *,
               fuzzy: FuzzyBoundaryLayer | None = None, observer: bool = False,
               observer_gains: ObserverGains | None = None,
-              position_loop: PositionLoop | None = None) -> ControllerLaw:
+              position_loop: PositionLoop | None = None,
+              boundary_layer: str = BOUNDARY_LAYER.default,
+              gain_pairing: str = GAIN_PAIRING.default,
+              psi_adaptation: str = PSI_ADAPTATION.default,
+              fuzzy_rate: str = FUZZY_RATE.default) -> ControllerLaw:
     """Proposed adaptive fuzzy SMC (AFSMC): ASMC4 with the fuzzy boundary layer (4-34).
 
     ``Phi_i(k) = Phi_i(k-1) + Delta Phi_i(k-1)`` with ``Delta Phi_i`` from Table 4.2 on
@@ -283,9 +310,14 @@ def afsmc_law(vehicle: Vehicle, gains: Ch4Gains | None = None, *,
     ----------
     vehicle, gains, observer, observer_gains, position_loop
         As for :func:`asmc4_law`.
+    boundary_layer, gain_pairing, psi_adaptation
+        Readings, as for :func:`asmc4_law`.
     fuzzy
         The fuzzy system (defaults of
         :class:`~controllers.fuzzy_boundary_layer.FuzzyBoundaryLayer`).
+    fuzzy_rate
+        The reading of the rate (4-34) reads (:data:`controllers.readings.FUZZY_RATE`):
+        ``"unprojected"`` (the rate (4-32) asks for) or ``"projected"`` (the change made).
 
     Returns
     -------
@@ -295,30 +327,36 @@ def afsmc_law(vehicle: Vehicle, gains: Ch4Gains | None = None, *,
     """
     return _build(vehicle, gains, "afsmc", fuzzy=fuzzy if fuzzy is not None
                   else FuzzyBoundaryLayer(), observer=observer, observer_gains=observer_gains,
-                  loop=position_loop)
+                  loop=position_loop, boundary_layer=boundary_layer, gain_pairing=gain_pairing,
+                  psi_adaptation=psi_adaptation, fuzzy_rate=fuzzy_rate)
 
 
 def casmc_law(vehicle: Vehicle, gains: Ch4Gains | None = None, *,
-              adapt_on: AdaptOn = "sigma_delta", observer: bool = False,
+              casmc_adaptation: str = CASMC_ADAPTATION.default, observer: bool = False,
               observer_gains: ObserverGains | None = None,
-              position_loop: PositionLoop | None = None) -> ControllerLaw:
+              position_loop: PositionLoop | None = None,
+              boundary_layer: str = BOUNDARY_LAYER.default,
+              gain_pairing: str = GAIN_PAIRING.default) -> ControllerLaw:
     """The compared adaptive SMC of [39] (cASMC), as the thesis describes it (a reading).
 
     The model-based integral SMC (4-27) with the nominal ``F`` and ``H`` of (4-11)
     (:func:`models.subsystems.attitude_affine_function`) whose discontinuous gain is adapted
     and nothing else: ``u = E^+ nu`` with ``tau = Psi0 h1^-1 (q_d'' - kc1 e' - kc2 e - F -
     K_hat sat(sigma / Phi))``, the height alike with ``F = -g``, and
-    ``K_hat_i' = gamma_K |sigma_Delta,i|`` from ``K_hat(t0) = kc3``.
+    ``K_hat_i' = gamma_K |sigma_Delta,i|`` (or ``|sigma_i|``) from ``K_hat(t0) = kc3``.
 
     Parameters
     ----------
     vehicle, gains, observer, observer_gains, position_loop
         As for :func:`asmc4_law` (``gains.switching_gain_rate`` and
         ``gains.switching_gain_bounds`` set the adaptation).
-    adapt_on
-        ``"sigma_delta"`` (default): adapt only outside the boundary layer. ``"sigma"``:
+    casmc_adaptation
+        The reading of Remark 4.1 (:data:`controllers.readings.CASMC_ADAPTATION`):
+        ``"sigma_delta"``: adapt only outside the boundary layer; ``"sigma"``:
         ``K_hat' = gamma_K |sigma|``, which never stops (Remark 4.1 says the schemes of
         [16, 39, 47] adapt on the sliding variable).
+    boundary_layer, gain_pairing
+        Readings, as for :func:`asmc4_law`.
 
     Returns
     -------
@@ -327,18 +365,28 @@ def casmc_law(vehicle: Vehicle, gains: Ch4Gains | None = None, *,
         constant ``Psi0`` and ``Gamma_hat`` the model's ``H^-1 F`` (0 for the height), which
         this law uses in place of the estimates; no ``Psi_hat_rate``.
     """
-    if adapt_on not in ("sigma_delta", "sigma"):
-        raise ValueError(f"adapt_on must be 'sigma_delta' or 'sigma', got {adapt_on!r}")
-    return _build(vehicle, gains, "casmc", adapt_on=adapt_on, observer=observer,
-                  observer_gains=observer_gains, loop=position_loop)
+    return _build(vehicle, gains, "casmc", casmc_adaptation=casmc_adaptation,
+                  observer=observer, observer_gains=observer_gains, loop=position_loop,
+                  boundary_layer=boundary_layer, gain_pairing=gain_pairing)
 
 
 def _build(vehicle: Vehicle, gains: Ch4Gains | None, variant: Variant, *,
-           fuzzy: FuzzyBoundaryLayer | None = None, adapt_on: AdaptOn = "sigma_delta",
+           fuzzy: FuzzyBoundaryLayer | None = None,
+           casmc_adaptation: str = CASMC_ADAPTATION.default,
            observer: bool = False, observer_gains: ObserverGains | None = None,
-           loop: PositionLoop | None = None) -> ControllerLaw:
+           loop: PositionLoop | None = None, boundary_layer: str = BOUNDARY_LAYER.default,
+           gain_pairing: str = GAIN_PAIRING.default,
+           psi_adaptation: str = PSI_ADAPTATION.default,
+           fuzzy_rate: str = FUZZY_RATE.default) -> ControllerLaw:
     """Assemble one of the three laws (module docstring for the equations)."""
     gains = gains if gains is not None else Ch4Gains()
+    readings = {"boundary_layer": boundary_layer, "gain_pairing": gain_pairing}
+    readings.update({"casmc_adaptation": casmc_adaptation} if variant == "casmc"
+                    else {"psi_adaptation": psi_adaptation})
+    if variant == "afsmc":
+        readings["fuzzy_rate"] = fuzzy_rate
+    for key, value in readings.items():
+        LAW_READINGS[key].check(value)
     observer_gains = observer_gains if observer_gains is not None else ObserverGains()
     pinv = quadrotor_pseudo_inverse(vehicle, "the Chapter 4 laws (4 motors, Fig. 4.1)")
     psi0 = nominal_psi(vehicle)
@@ -351,17 +399,20 @@ def _build(vehicle: Vehicle, gains: Ch4Gains | None, variant: Variant, *,
         sizes["Phi"] = 4  # Phi - Phi0, so that a law built with a scaled Phi0 starts on it
     dob = DisturbanceObserver(vehicle, observer_gains, pinv) if observer else None
     name = f"{vehicle.name}_{variant}" + ("_dob" if observer else "")
-    law = SlidingModeBuilder(name, sizes, hooks=(dob,) if dob is not None else ())
+    law = SlidingModeBuilder(name, sizes, hooks=(dob,) if dob is not None else (),
+                             boundary_layer=boundary_layer)
     y, dt, state = law.y, law.dt, law.state
 
     kc1, kc2, kc3 = (ca.DM(getattr(gains, k)) for k in ("kc1", "kc2", "kc3"))
+    # (4-19): the rate gain and the error gain of sigma' = e'' + rate e' + error e.
+    rate_gain, error_gain = (kc1, kc2) if gain_pairing == "ch3" else (kc2, kc1)
     phi0 = ca.DM(gains.boundary_layer)
     layer = phi0 + state["Phi"] if variant == "afsmc" else phi0
 
     q, q_dot = channel_state(y, vehicle)
     value, rate, accel, reference = channel_references(y, law.r, vehicle, loop)
     e, e_dot = q - value, q_dot - rate
-    sigma = law.integral_surface(e, e_dot, kc1, kc2)                             # (4-19)
+    sigma = law.integral_surface(e, e_dot, rate_gain, error_gain)               # (4-19)
     switching_gain = kc3 if proposed else state["K_hat"]
     switching = switching_gain * law.saturation(sigma, layer)
     sigma_delta = law.boundary_distance(sigma, layer)                            # (4-33)
@@ -372,7 +423,7 @@ def _build(vehicle: Vehicle, gains: Ch4Gains | None, variant: Variant, *,
         d_hat, compensation = dob.estimate(state, euler, x2)
     else:
         compensation = ca.DM.zeros(4)
-    w = accel - kc1 * e_dot - kc2 * e - switching - compensation  # bracket of (4-30), (4-43)
+    w = accel - rate_gain * e_dot - error_gain * e - switching - compensation  # (4-30), (4-43)
     rho = w + ca.DM([0.0, 0.0, 0.0, g])  # the height's gravity is known
     tilt = ca.fmax(ca.cos(euler[0]) * ca.cos(euler[1]), gains.min_tilt_cosine)
 
@@ -399,22 +450,26 @@ def _build(vehicle: Vehicle, gains: Ch4Gains | None, variant: Variant, *,
                      ("Psi_hat", ca.SX(psi_hat)), ("Gamma_hat", gamma_hat)):
         law.diagnose(key, val)
     if proposed:
-        psi_rate = -ca.DM(gains.psi_gain) * rho * sigma_delta  # (4-32), (4-44)
+        psi_gain = gains.psi_gain if psi_adaptation == "tuned" else (1.0,) * 4
+        psi_rate = -ca.DM(psi_gain) * rho * sigma_delta  # (4-32), (4-44)
         gamma_rate = ca.DM(gains.gamma_gain) * sigma_delta  # (4-31)
         lo, hi = gains.psi_bounds
         bound = ca.DM(gains.gamma_bound * channel_authority(vehicle))
         law.adapt("Gamma_hat", gamma_hat + dt * gamma_rate, -bound, bound)
-        law.adapt("Psi_hat", psi_hat + dt * psi_rate, lo * ca.DM(psi0), hi * ca.DM(psi0))
+        psi_next = law.adapt("Psi_hat", psi_hat + dt * psi_rate, lo * ca.DM(psi0),
+                             hi * ca.DM(psi0))
         law.diagnose("Psi_hat_rate", psi_rate)
         if variant == "afsmc":
             assert fuzzy is not None
-            layer_rate = fuzzy.layer_rate(layer, phi0, ca.fabs(sigma), ca.fabs(psi_rate),
+            # (4-34) reads the rate asked for, or the change the projection let through.
+            fed = psi_rate if fuzzy_rate == "unprojected" else (psi_next - psi_hat) / dt
+            layer_rate = fuzzy.layer_rate(layer, phi0, ca.fabs(sigma), ca.fabs(fed),
                                           ca.DM(psi0))
             law.adapt("Phi", fuzzy.next_layer(layer, phi0, layer_rate, dt) - phi0)    # (4-34)
             law.diagnose("Phi_rate", layer_rate)
     else:
         k_hat = state["K_hat"]
-        drive = ca.fabs(sigma_delta if adapt_on == "sigma_delta" else sigma)
+        drive = ca.fabs(sigma_delta if casmc_adaptation == "sigma_delta" else sigma)
         lo, hi = gains.switching_gain_bounds
         law.adapt("K_hat", k_hat + dt * ca.DM(gains.switching_gain_rate) * drive,
                   lo * kc3, hi * kc3)
@@ -437,7 +492,8 @@ def _build(vehicle: Vehicle, gains: Ch4Gains | None, variant: Variant, *,
         ``Phi = Phi0``); the observer's hook adds ``d_hat(t0) = 0`` and the lag model at the
         first command."""
         e0, ed0 = (np.asarray(v, dtype=float).reshape(-1) for v in errors(y0, r0))
-        parts = {"integral": np.zeros(4), "offset": np.asarray(gains.kc1) * e0 + ed0,
+        offset_gain = gains.kc1 if gain_pairing == "ch3" else gains.kc2
+        parts = {"integral": np.zeros(4), "offset": np.asarray(offset_gain) * e0 + ed0,
                  "Gamma_hat": np.zeros(4), "Psi_hat": psi0, "K_hat": np.asarray(gains.kc3),
                  "Phi": np.zeros(4)}
         return {key: parts[key] for key in sizes}
@@ -452,8 +508,7 @@ def _build(vehicle: Vehicle, gains: Ch4Gains | None, variant: Variant, *,
         parameters["fuzzy"] = fuzzy.to_dict()
     if observer:
         parameters["observer_gains"] = observer_gains.to_dict()
-    if variant == "casmc":
-        parameters["adapt_on"] = adapt_on
+    parameters["readings"] = readings
     return law.build(u, output="motor", initial_state=initial_state, parameters=parameters,
                      guard=True)
 

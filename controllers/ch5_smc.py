@@ -61,6 +61,7 @@ from .quadrotor_channels import (
     channel_references,
     quadrotor_pseudo_inverse,
 )
+from .readings import BOUNDARY_LAYER, PSI_ADAPTATION
 from .sliding_mode import SlidingModeBuilder
 from .smc import PositionLoop
 
@@ -265,7 +266,9 @@ def nominal_parameters(vehicle: Vehicle) -> NominalParameters:
 
 
 def asmc5_law(vehicle: Vehicle, gains: Ch5Gains | None = None, *,
-              position_loop: PositionLoop | None = None) -> ControllerLaw:
+              position_loop: PositionLoop | None = None,
+              boundary_layer: str = BOUNDARY_LAYER.default,
+              psi_adaptation: str = PSI_ADAPTATION.default) -> ControllerLaw:
     """The adaptive SMC of Chapter 5, (5-5), (5-9), (5-11) to (5-13), with (5-20)'s ``L_hat``.
 
     Run by :class:`Ch5Controller` and told the health (an estimate, or the truth), it is the
@@ -281,6 +284,11 @@ def asmc5_law(vehicle: Vehicle, gains: Ch5Gains | None = None, *,
     position_loop
         PD outer loop from the x, y reference to phi_d, theta_d; None (default) takes them from
         the reference and leaves x, y free.
+    boundary_layer
+        The reading of the boundary layer (:data:`controllers.readings.BOUNDARY_LAYER`).
+    psi_adaptation
+        The reading of the ``Psi_hat`` gain (:data:`controllers.readings.PSI_ADAPTATION`):
+        ``"tuned"`` (``gains.psi_gain``) or ``"printed"`` (unit gain, as (5-12) prints).
 
     Returns
     -------
@@ -293,11 +301,13 @@ def asmc5_law(vehicle: Vehicle, gains: Ch5Gains | None = None, *,
         ``health_used`` (``L_hat_c`` after the clip, per motor), ``reference`` (six channels),
         ``valid``.
     """
-    return _build(vehicle, gains, adaptive=True, loop=position_loop)
+    return _build(vehicle, gains, adaptive=True, loop=position_loop,
+                  boundary_layer=boundary_layer, psi_adaptation=psi_adaptation)
 
 
 def csmc5_law(vehicle: Vehicle, gains: Ch5Gains | None = None, *,
-              position_loop: PositionLoop | None = None) -> ControllerLaw:
+              position_loop: PositionLoop | None = None,
+              boundary_layer: str = BOUNDARY_LAYER.default) -> ControllerLaw:
     """The conventional (model-based, non-adaptive) SMC (5-10) of Chapter 5.
 
     ``u = L_hat^-1 B^+ [h^-1 (x_d'' - kc2 e' - kc1 e - f1 g1 - f2 x_2) - h^-1 kc3 sat(sigma)]``
@@ -305,18 +315,21 @@ def csmc5_law(vehicle: Vehicle, gains: Ch5Gains | None = None, *,
     :func:`asmc5_law` with its estimates frozen at their nominal values. Same parameters,
     state and diagnostics.
     """
-    return _build(vehicle, gains, adaptive=False, loop=position_loop)
+    return _build(vehicle, gains, adaptive=False, loop=position_loop,
+                  boundary_layer=boundary_layer)
 
 
 def _build(vehicle: Vehicle, gains: Ch5Gains | None, *, adaptive: bool,
-           loop: PositionLoop | None) -> ControllerLaw:
+           loop: PositionLoop | None, boundary_layer: str = BOUNDARY_LAYER.default,
+           psi_adaptation: str = PSI_ADAPTATION.default) -> ControllerLaw:
     """Assemble the Chapter 5 law (module docstring for the equations)."""
     gains = gains if gains is not None else Ch5Gains()
+    psi_gain = gains.psi_gain if PSI_ADAPTATION.check(psi_adaptation) == "tuned" else (1.0,) * 4
     pinv = quadrotor_pseudo_inverse(vehicle, "the Chapter 5 laws (4 motors, Fig. 5.1)")
     nominal = nominal_parameters(vehicle)
     g = vehicle.body.gravity
     name = f"{vehicle.name}_{'asmc5' if adaptive else 'csmc5'}"
-    law = SlidingModeBuilder(name, STATE_LAYOUT.sizes)
+    law = SlidingModeBuilder(name, STATE_LAYOUT.sizes, boundary_layer=boundary_layer)
     y, dt = law.y, law.dt
     kc1, kc2, kc3 = (ca.DM(getattr(gains, k)) for k in ("kc1", "kc2", "kc3"))
     layer = ca.DM(gains.boundary_layer)
@@ -360,7 +373,7 @@ def _build(vehicle: Vehicle, gains: Ch5Gains | None, *, adaptive: bool,
                   -b1, b1)
         law.adapt("Gamma2_hat", gamma2 + dt * ca.DM(gains.gamma2_gain) * x2 * sigma_delta,
                   -b2, b2)
-        law.adapt("Psi_hat", psi - dt * ca.DM(gains.psi_gain) * rho * sigma_delta,
+        law.adapt("Psi_hat", psi - dt * ca.DM(psi_gain) * rho * sigma_delta,
                   lo * psi0, hi * psi0)
     else:
         law.hold("Gamma1_hat", "Gamma2_hat", "Psi_hat")
@@ -389,6 +402,8 @@ def _build(vehicle: Vehicle, gains: Ch5Gains | None, *, adaptive: bool,
         "authority": channel_authority(vehicle).tolist(),
         "position_loop": None if loop is None else asdict(loop),
         "state_layout": law.layout.to_dict(),
+        "readings": {"boundary_layer": boundary_layer,
+                     **({"psi_adaptation": psi_adaptation} if adaptive else {})},
     }
     return law.build(u, output="motor", initial_state=initial_state, parameters=parameters,
                      guard=True)

@@ -36,6 +36,7 @@ import casadi as ca
 import numpy as np
 
 from .base import ControllerLaw, StateLayout
+from .readings import BOUNDARY_LAYER
 
 __all__ = [
     "BoundaryLayerInfo",
@@ -70,6 +71,10 @@ def all_finite(values: Iterable[Symbolic]) -> Symbolic:
     return ca.sum1(1 - flags) == 0
 
 
+def _scaled(value: Any, factor: float) -> Any:
+    return tuple(factor * v for v in value) if isinstance(value, tuple | list) else value * factor
+
+
 @dataclass(frozen=True)
 class BoundaryLayerInfo:
     """What a registered sliding-mode law says of its boundary layer, for the analysis of
@@ -89,6 +94,8 @@ class BoundaryLayerInfo:
         Diagnostic holding the sliding variables.
     layer
         Diagnostic holding ``Phi``.
+    switching_gain
+        The gains' field of the switching gain (``kc3``; Chapter 6's ``kc``).
     """
 
     channels: tuple[str, ...]
@@ -96,14 +103,22 @@ class BoundaryLayerInfo:
     vehicle: str
     sigma: str = "sigma"
     layer: str = "Phi"
+    switching_gain: str = "kc3"
 
-    def scaled_gains(self, scale: float) -> Any:
-        """The default gains with every ``Phi`` multiplied by ``scale``."""
+    def scaled_gains(self, scale: float, *, boundary_layer: str = BOUNDARY_LAYER.default,
+                     halved: bool = False) -> Any:
+        """The default gains with every ``Phi`` multiplied by ``scale``; with ``halved``, also
+        the path through the saturation inside the layer halved: ``Phi`` doubled under the
+        ``"ratio"`` reading (the slope of ``sat(sigma / Phi)`` is ``1 / Phi``), the switching
+        gain halved under ``"clip"`` (whose slope is 1)."""
+        BOUNDARY_LAYER.check(boundary_layer)
         gains = self.gains()
-        phi = gains.boundary_layer
-        wider = (tuple(scale * p for p in phi) if isinstance(phi, tuple | list)
-                 else phi * scale)
-        return dataclasses.replace(gains, boundary_layer=wider)
+        changes: dict[str, Any] = {"boundary_layer": _scaled(gains.boundary_layer, scale)}
+        if halved and boundary_layer == "ratio":
+            changes["boundary_layer"] = _scaled(changes["boundary_layer"], 2.0)
+        elif halved:
+            changes[self.switching_gain] = _scaled(getattr(gains, self.switching_gain), 0.5)
+        return dataclasses.replace(gains, **changes)
 
 
 class StateHook(Protocol):
@@ -143,6 +158,9 @@ class SlidingModeBuilder:
         The law's own state slices, in order (names and sizes); the hooks' follow.
     hooks
         Parts with a state of their own (:class:`StateHook`), in order.
+    boundary_layer
+        The reading of the boundary layer (:data:`controllers.readings.BOUNDARY_LAYER`):
+        ``"ratio"``, the printed ``sat(sigma / Phi)``, or ``"clip"``, ``clip(sigma, -Phi, Phi)``.
 
     Attributes
     ----------
@@ -158,6 +176,7 @@ class SlidingModeBuilder:
     name: str
     sizes: Mapping[str, int]
     hooks: tuple[StateHook, ...] = ()
+    boundary_layer: str = BOUNDARY_LAYER.default
     layout: StateLayout = field(init=False)
     t: ca.SX = field(init=False)
     y: ca.SX = field(init=False)
@@ -167,6 +186,7 @@ class SlidingModeBuilder:
     state: dict[str, ca.SX] = field(init=False)
 
     def __post_init__(self) -> None:
+        BOUNDARY_LAYER.check(self.boundary_layer)
         sizes = dict(self.sizes)
         for hook in self.hooks:
             for key, size in hook.sizes.items():
@@ -198,21 +218,27 @@ class SlidingModeBuilder:
         return e_dot + error_gain * e + integral_gain * integral_value - offset_value
 
     def saturation(self, sigma: Symbolic, width: Symbolic | float) -> Symbolic:
-        """The saturation of the switching term: ``sat(sigma / Phi)`` of (3-27), (4-30), (5-9),
-        (6-30), which the law multiplies by its switching gain."""
+        """The saturation of the switching term of (3-27), (4-30), (5-9), (6-30), which the law
+        multiplies by its switching gain: ``sat(sigma / Phi)`` (the ``"ratio"`` reading, range
+        +-1, slope ``1 / Phi`` inside the layer) or ``clip(sigma, -Phi, Phi)`` (``"clip"``,
+        range +-Phi, slope 1)."""
+        if self.boundary_layer == "clip":
+            return ca.fmin(ca.fmax(sigma, -width), width)
         return sat(sigma, width)
 
     def boundary_distance(self, sigma: Symbolic, width: Symbolic | float) -> Symbolic:
         """``sigma_Delta`` of (3-28), (4-33), (5-13), (6-34): zero inside the layer."""
         return boundary_layer_distance(sigma, width)
 
-    def adapt(self, name: str, value: Symbolic, lower: Any = None, upper: Any = None) -> None:
+    def adapt(self, name: str, value: Symbolic, lower: Any = None, upper: Any = None
+              ) -> Symbolic:
         """The next value of the adaptive parameter ``name``: ``value`` (its forward-Euler
         update, written by the law in its own order of operations) projected onto
-        ``[lower, upper]`` when bounds are given."""
+        ``[lower, upper]`` when bounds are given; returned."""
         if lower is not None and upper is not None:
             value = ca.fmin(ca.fmax(value, lower), upper)
         self._next[name] = value
+        return value
 
     def hold(self, *names: str) -> None:
         """The slices ``names`` keep their value (constants of the law)."""

@@ -21,6 +21,7 @@ from models.validation import positive, positive_vector
 from models.vehicle import Vehicle
 
 from .base import ControllerLaw
+from .readings import BOUNDARY_LAYER
 from .sliding_mode import SlidingModeBuilder
 
 __all__ = [
@@ -187,14 +188,16 @@ def design_model(vehicle: Vehicle) -> DesignModel:
     )
 
 
-def boundary_layer_poles(gains: Ch3Gains, motor_bandwidth: float) -> np.ndarray:
+def boundary_layer_poles(gains: Ch3Gains, motor_bandwidth: float, *,
+                         boundary_layer: str = BOUNDARY_LAYER.default) -> np.ndarray:
     """(6, 4) closed-loop poles per channel inside the boundary layer with a motor lag.
 
     The design model (3-1) has ``x'' = a`` for the demanded acceleration ``a``; with the
     first-order lag (2-11), (2-12) of bandwidth ``w`` the actuated channels obey
     ``x''(1 + s / w) = a``. Inside the layer, ``a = x_d'' - Kc1 e' - Kc2 e - (Kc3 / Phi) sigma``
     with ``sigma = e' + Kc1 e + Kc2 int(e)`` (the e of sigma_0 cancels against z), which gives
-    ``s^4 + w s^3 + w (Kc1 + k) s^2 + w (Kc2 + k Kc1) s + w k Kc2 = 0``, ``k = Kc3 / Phi``.
+    ``s^4 + w s^3 + w (Kc1 + k) s^2 + w (Kc2 + k Kc1) s + w k Kc2 = 0``, ``k = Kc3 / Phi``
+    (the ``"ratio"`` reading of the boundary layer; ``k = Kc3`` under ``"clip"``).
 
     Parameters
     ----------
@@ -202,6 +205,8 @@ def boundary_layer_poles(gains: Ch3Gains, motor_bandwidth: float) -> np.ndarray:
         Surface and switching gains.
     motor_bandwidth
         Motor bandwidth ``w`` in rad/s (``vehicle.actuators.bandwidth``; 15 in Table 3.1).
+    boundary_layer
+        The reading of the boundary layer (:data:`controllers.readings.BOUNDARY_LAYER`).
 
     Returns
     -------
@@ -210,9 +215,10 @@ def boundary_layer_poles(gains: Ch3Gains, motor_bandwidth: float) -> np.ndarray:
         as if those channels were actuated).
     """
     w = positive("motor_bandwidth", motor_bandwidth)
+    clip = BOUNDARY_LAYER.check(boundary_layer) == "clip"
     rows = []
     for a, b, c in zip(gains.kc1, gains.kc2, gains.kc3, strict=True):
-        k = c / gains.boundary_layer
+        k = c if clip else c / gains.boundary_layer
         rows.append(np.roots([1.0, w, w * (a + k), w * (b + k * a), w * k * b]))
     return np.array(rows)
 
@@ -325,6 +331,7 @@ def nsmc_law(
     *,
     position_loop: PositionLoop | None = None,
     output: Literal["motor", "virtual"] = "motor",
+    boundary_layer: str = BOUNDARY_LAYER.default,
 ) -> ControllerLaw:
     """Integral SMC with bounded-uncertainty gain (NSMC), (3-11) to (3-13), (3-20), (3-27).
 
@@ -348,6 +355,9 @@ def nsmc_law(
         ``nu = E u`` (U_z, U_phi, U_theta, U_psi; ``E = vehicle.effectiveness``), for an
         allocator to distribute (e.g. ``yawlast-wls``, which gives up yaw when the demand
         is unattainable). With a pseudo-inverse of the healthy ``E`` the two are the same.
+    boundary_layer
+        The reading of the boundary layer (:data:`controllers.readings.BOUNDARY_LAYER`):
+        ``"ratio"`` (``Kc3 sat(sigma / Phi)``) or ``"clip"`` (``Kc3 clip(sigma, -Phi, Phi)``).
 
     Returns
     -------
@@ -361,7 +371,7 @@ def nsmc_law(
     gains = gains if gains is not None else Ch3Gains()
     model = design_model(vehicle)
     return _build_law(f"{vehicle.name}_nsmc", vehicle, model, gains, position_loop,
-                      adaptation=None, output=output)
+                      adaptation=None, output=output, boundary_layer=boundary_layer)
 
 
 def asmc_law(
@@ -372,6 +382,7 @@ def asmc_law(
     adapt_unactuated: bool = False,
     position_loop: PositionLoop | None = None,
     output: Literal["motor", "virtual"] = "motor",
+    boundary_layer: str = BOUNDARY_LAYER.default,
 ) -> ControllerLaw:
     """Adaptive integral SMC (ASMC), (3-29) to (3-31), (3-39), with the fixes of the docstring.
 
@@ -392,7 +403,7 @@ def asmc_law(
         1e-4 separates the adaptation from the sliding motion (module docstring, "Gamma").
     adapt_unactuated
         Also adapt the x, y columns of ``B^+_hat`` (regressor ``w`` instead of ``P w``).
-    position_loop, output
+    position_loop, output, boundary_layer
         As for :func:`nsmc_law`.
 
     Returns
@@ -407,7 +418,8 @@ def asmc_law(
     gamma = positive("adaptation_gain", adaptation_gain)
     model = design_model(vehicle)
     return _build_law(f"{vehicle.name}_asmc", vehicle, model, gains, position_loop,
-                      adaptation=(gamma, bool(adapt_unactuated)), output=output)
+                      adaptation=(gamma, bool(adapt_unactuated)), output=output,
+                      boundary_layer=boundary_layer)
 
 
 def _build_law(
@@ -418,6 +430,7 @@ def _build_law(
     loop: PositionLoop | None,
     adaptation: tuple[float, bool] | None,
     output: Literal["motor", "virtual"] = "motor",
+    boundary_layer: str = BOUNDARY_LAYER.default,
 ) -> ControllerLaw:
     """Assemble NSMC (``adaptation=None``) or ASMC (``(Gamma, adapt_unactuated)``)."""
     if output not in ("motor", "virtual"):
@@ -427,7 +440,7 @@ def _build_law(
     if output == "virtual":
         name = f"{name}_virtual"
     sizes = {"z": n, **({"B_pinv_hat": m * n} if adaptation is not None else {})}
-    law = SlidingModeBuilder(name, sizes)
+    law = SlidingModeBuilder(name, sizes, boundary_layer=boundary_layer)
     z = law.state["z"]
     srf = _surface(law.y, law.r, model, loop)
     sigma = sliding_variable(srf.e, srf.e_dot, z)                                # (3-11)
@@ -440,7 +453,8 @@ def _build_law(
     if adaptation is None:
         gain_matrix = ca.DM(b0_pinv)
         extra: list[tuple[str, ca.SX]] = []
-        parameters = _parameters(gains, model, loop, law="nsmc")
+        parameters = _parameters(gains, model, loop, law="nsmc",
+                                 readings={"boundary_layer": boundary_layer})
     else:
         gamma, adapt_unactuated = adaptation
         gain_matrix = ca.reshape(law.state["B_pinv_hat"], n, m).T  # row-major (m, 6)
@@ -453,7 +467,8 @@ def _build_law(
         extra = [("B_pinv_hat", ca.reshape(gain_matrix.T, m * n, 1)),
                  ("adaptive_parameter", gain_matrix[0, _THETA])]
         parameters = _parameters(gains, model, loop, law="asmc", adaptation_gain=gamma,
-                                 adapt_unactuated=adapt_unactuated)
+                                 adapt_unactuated=adapt_unactuated,
+                                 readings={"boundary_layer": boundary_layer})
 
     u0 = ca.mtimes(gain_matrix, v)
     u1 = -ca.mtimes(gain_matrix, switching)

@@ -54,6 +54,7 @@ from models.validation import positive_vector
 from models.vehicle import Vehicle
 
 from .base import ControllerLaw, StateLayout
+from .readings import BOUNDARY_LAYER
 from .sliding_mode import SlidingModeBuilder
 
 __all__ = [
@@ -225,7 +226,8 @@ def _error_function(vehicle: Vehicle) -> ca.Function:
 
 
 def asmca_law(vehicle: Vehicle, gains: Ch6Gains | None = None, *, adaptive: bool = True,
-              name: str | None = None) -> ControllerLaw:
+              name: str | None = None,
+              boundary_layer: str = BOUNDARY_LAYER.default) -> ControllerLaw:
     """Adaptive (ASMCA, (6-33) to (6-35)) or normal (NSMCA, (6-31)) sliding-mode virtual control.
 
     Parameters
@@ -239,6 +241,9 @@ def asmca_law(vehicle: Vehicle, gains: Ch6Gains | None = None, *, adaptive: bool
         True: ``Upsilon_hat`` follows (6-35) (ASMCA). False: it stays at ``h_i^-1`` (NSMCA).
     name
         Function name (a C identifier); ``"asmca"`` or ``"nsmca"`` by default.
+    boundary_layer
+        The reading of the boundary layer (:data:`controllers.readings.BOUNDARY_LAYER`):
+        ``"ratio"`` (``kc sat(sigma / Phi)``) or ``"clip"`` (``kc clip(sigma, -Phi, Phi)``).
 
     Returns
     -------
@@ -253,7 +258,7 @@ def asmca_law(vehicle: Vehicle, gains: Ch6Gains | None = None, *, adaptive: bool
     k1, k2, kc = (ca.DM(getattr(gains, key)) for key in ("k1", "k2", "kc"))
     layer, gamma = ca.DM(gains.boundary_layer), ca.DM(gains.adaptation_gain)
 
-    law = SlidingModeBuilder(name, STATE_LAYOUT.sizes)
+    law = SlidingModeBuilder(name, STATE_LAYOUT.sizes, boundary_layer=boundary_layer)
     upsilon = law.state["upsilon"]
     x = channel_state(law.y, vehicle)
     f, h, _ = channel_affine_function(vehicle)(x, 0.0, ca.DM.zeros(6), vehicle.nominal_uncertain)
@@ -282,10 +287,11 @@ def asmca_law(vehicle: Vehicle, gains: Ch6Gains | None = None, *, adaptive: bool
 
     return law.build(nu, output="virtual", initial_state=initial_state, parameters={
         "scheme": "ASMCA" if adaptive else "NSMCA", "adaptive": adaptive,
-        "upsilon_nominal": upsilon0.tolist(), **gains.to_dict()})
+        "upsilon_nominal": upsilon0.tolist(), **gains.to_dict(),
+        "readings": {"boundary_layer": boundary_layer}})
 
 
-def nsmca_law(vehicle: Vehicle, gains: Ch6Gains | None = None, *,
-              name: str = "nsmca") -> ControllerLaw:
+def nsmca_law(vehicle: Vehicle, gains: Ch6Gains | None = None, *, name: str = "nsmca",
+              boundary_layer: str = BOUNDARY_LAYER.default) -> ControllerLaw:
     """The normal sliding-mode control allocation (6-31): :func:`asmca_law` without adaptation."""
-    return asmca_law(vehicle, gains, adaptive=False, name=name)
+    return asmca_law(vehicle, gains, adaptive=False, name=name, boundary_layer=boundary_layer)

@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 
 from .claims import Claim, MetricsTable
@@ -29,7 +30,8 @@ __all__ = [
 
 
 def run(name: str, out_dir: str | Path = "results", *, quick: bool = False,
-        engine: str = "stepwise") -> list[Path]:
-    """Run study ``name`` into ``out_dir/name`` (``engine``: "stepwise" or "fused"); return the
-    files it wrote."""
-    return get_study(name).run(Path(out_dir), quick=quick, engine=engine)
+        engine: str = "stepwise", readings: Mapping[str, str] | None = None) -> list[Path]:
+    """Run study ``name`` into ``out_dir/name`` (``engine``: "stepwise" or "fused";
+    ``readings``: readings of the thesis other than the defaults, :mod:`studies.readings`);
+    return the files it wrote."""
+    return get_study(name).run(Path(out_dir), quick=quick, engine=engine, readings=readings)

@@ -206,7 +206,8 @@ def _design_summary(spec: CampaignSpec, rows: Sequence[Mapping[str, str]]
     return out
 
 
-def run_atlas(study: Study, out_dir: Path, quick: bool = False) -> list[Path]:
+def run_atlas(study: Study, out_dir: Path, quick: bool = False, *,
+              readings: Mapping[str, str] | None = None) -> list[Path]:
     """Run every part of an atlas (a campaign each), then the agreement tables.
 
     Writes ``<part>/results.csv``, ``<part>/campaign.json``, ``<part>/figures/`` and

@@ -33,7 +33,7 @@ from .claims import (
 )
 from .designs import designs
 from .figures import CH3_FIGURES
-from .metrics import AfterFaultChattering, AfterFaultRMSE
+from .metrics import AfterFaultChattering, AfterFaultHighFrequencyChattering, AfterFaultRMSE
 from .scenario import Plant, Scenario
 from .study import Study
 
@@ -93,7 +93,8 @@ def on_plants(base: Scenario, **changes: Any) -> tuple[Scenario, ...]:
 
 
 chapter3 = partial(Study, designs=("NSMC", "ASMC"), figures=CH3_FIGURES,
-                   columns=(AfterFaultRMSE("theta"), AfterFaultChattering()))
+                   columns=(AfterFaultRMSE("theta"), AfterFaultChattering(),
+                            AfterFaultHighFrequencyChattering()))
 
 CH3_STUDIES = (
     # Section 3.4.1: both designs compensate quickly; NSMC tracks better, with more effort.

@@ -18,20 +18,33 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from functools import cache
 from types import MappingProxyType
 
 from controllers.fuzzy_boundary_layer import FuzzyBoundaryLayer
+from controllers.readings import BOUNDARY_LAYER, GAIN_PAIRING
 from models.disturbances import ParametricUncertainty, StepDisturbance
 from models.fault_information import NoInformation
 from simulation.loss import LossCriteria
+from simulation.results import SimulationResult
 
 from .ch3 import CALIBRATION, PLANTS, on_plants, plant_description
-from .claims import Above, Below, Claim, Completed, Lower, Quantity, for_each
+from .claims import (
+    CHATTERING_AFTER_FAULT,
+    Above,
+    Below,
+    Claim,
+    Completed,
+    Lower,
+    Quantity,
+    for_each,
+)
 from .designs import Design, parse_design
 from .figures import CH4_FIGURES, SurfaceFigure
 from .metrics import (
+    AfterFaultChattering,
+    AfterFaultHighFrequencyChattering,
     AfterFaultRMSE,
     MotorPeak,
     ObserverError,
@@ -50,13 +63,15 @@ __all__ = [
     "CH4_STUDIES",
     "DISTURBANCE",
     "DOB_LAWS",
-    "EXPECTED_OFFSET",
     "FLIGHT",
     "LAWS",
     "PAYLOAD",
+    "PITCH_ERROR_GAIN",
     "TABLE44_PLANTS",
     "TABLE44_SCENARIOS",
     "TABLE_4_4",
+    "OffsetToExpected",
+    "expected_offset",
 ]
 
 #: The thesis' name of each design (Table 4.4) and the Chapter 4 law of
@@ -166,15 +181,47 @@ PAYLOAD_STUDY = Study(
 #: The step of Section 4.5: d = 0.5 on the pitch channel of (4-12), an angular acceleration
 #: (rad/s^2, applied as the torque I_yy d), from 10 s on.
 STEP = StepDisturbance("pitch", 0.5, 10.0)
-#: Pitch boundary layer and switching gain of Section 4.6 (Phi = 0.2, k_c3 = 12): without the
-#: observer the constant d is held inside the layer by k_c3 sat(sigma / Phi), which leaves
-#: sigma = d Phi / k_c3 and a pitch offset of that order, rad.
+#: Pitch boundary layer and switching gain of Section 4.6 (Phi = 0.2, k_c3 = 12). Without the
+#: observer the constant d is held inside the layer by the switching term: sigma settles at
+#: d Phi / k_c3 (rad/s; ``"ratio"`` reading) or d / k_c3 (``"clip"``), and a surface without
+#: the integral, sigma = e' + lambda e, would keep a pitch offset sigma / lambda (rad), lambda
+#: the error gain of sigma (k_c1 = 20 with the Chapter 3 pairing, k_c2 = 100 as printed).
 PHI_PITCH, KC3_PITCH = 0.2, 12.0
-EXPECTED_OFFSET = STEP.magnitude * PHI_PITCH / KC3_PITCH
-#: "Of the order of": within this factor of :data:`EXPECTED_OFFSET`, either way.
+#: The error gain lambda of the pitch sliding variable under each reading of the pairing.
+PITCH_ERROR_GAIN: Mapping[str, float] = MappingProxyType({"ch3": 20.0, "printed": 100.0})
+#: "Of the order of": within this factor of :func:`expected_offset`, either way.
 ORDER_FACTOR = 3.0
-#: "(Near) zero": below this fraction of :data:`EXPECTED_OFFSET`.
+#: "(Near) zero": below this fraction of :func:`expected_offset`.
 NEAR_ZERO = 0.1
+
+
+def expected_offset(readings: Mapping[str, str] | None = None) -> float:
+    """The steady pitch offset, rad, that the thesis' "constant tracking error" (Figs. 4.8,
+    4.9) is of the order of under ``readings``: ``sigma_ss / lambda`` with ``sigma_ss`` the
+    sliding variable a constant ``d`` leaves inside the layer."""
+    readings = dict(readings or {})
+    reading = readings.get("boundary_layer", BOUNDARY_LAYER.default)
+    pairing = readings.get("gain_pairing", GAIN_PAIRING.default)
+    sigma = STEP.magnitude * (PHI_PITCH if reading == "ratio" else 1.0) / KC3_PITCH
+    return sigma / PITCH_ERROR_GAIN[pairing]
+
+
+@dataclass(frozen=True)
+class OffsetToExpected:
+    """``offset_to_expected``: the steady pitch offset (``theta_offset``, :class:`SteadyOffset`)
+    over :func:`expected_offset` of the run's readings; NaN for a lost run."""
+
+    window: float = 5.0
+
+    @property
+    def name(self) -> str:
+        """Column header."""
+        return "offset_to_expected"
+
+    def __call__(self, result: SimulationResult, scenario: Scenario) -> float:
+        """The ratio."""
+        offset = SteadyOffset("theta_offset", "theta", self.window)(result, scenario)
+        return offset / expected_offset(result.metadata.get("readings"))
 #: Steady values are means over the last seconds of the run.
 STEADY_WINDOW = 5.0
 
@@ -189,7 +236,9 @@ OFFSET = Quantity("theta_offset", "steady pitch offset", unit="deg", fmt=".3g")
 #: The disturbance's transient: the largest pitch error in the 5 s after its onset, deg.
 _TRANSIENT = (STEP.start, STEP.start + 5.0)
 D_HAT_ERROR = Quantity("d_hat_error", "observer error |d_hat - d|", unit="rad/s^2", fmt=".3g")
-_EXPECTED_DEG = math.degrees(EXPECTED_OFFSET)
+OFFSET_RATIO = Quantity("offset_to_expected", "steady pitch offset / (sigma_ss / lambda)",
+                        fmt=".3g")
+_EXPECTED_DEG = math.degrees(expected_offset())
 _OBSERVED = ("ASMC-DOB", "AFSMC-DOB")
 
 DISTURBANCE_STUDY = Study(
@@ -197,26 +246,28 @@ DISTURBANCE_STUDY = Study(
     "Qball-X4 with 8 N motors (Table 4.4 calibration), pitch steps (3-41), a step disturbance "
     "d = 0.5 rad/s^2 on the pitch channel of (4-12) at 10 s: the proposed ASMC and AFSMC "
     "without and with the nonlinear disturbance observer (4-39)-(4-44), motors at 15 and "
-    "100 rad/s; steady pitch offset against d Phi / k_c3, observer estimate against d.",
+    "100 rad/s; steady pitch offset against d Phi / (k_c3 lambda), observer estimate against d.",
     scenarios=on_plants(DISTURBANCE),
     designs=(_design("ASMC"), _design("ASMC-DOB"), _design("AFSMC"), _design("AFSMC-DOB")),
     figures=CH4_FIGURES,
     columns=(AfterFaultRMSE("theta"), SteadyOffset(OFFSET.column, "theta", STEADY_WINDOW),
              WindowPeakError("peak_theta_error_disturbance", "theta", *_TRANSIENT),
+             OffsetToExpected(STEADY_WINDOW),
              SignalMean("d_hat_theta", "d_hat", 1, STEADY_WINDOW),
              ObserverError(D_HAT_ERROR.column, "d_hat", 1, STEADY_WINDOW)),
     claims=(
         for_each(_PAYLOAD_PLANTS, "{scenario}: with the observer the steady pitch error "
-                 f"returns to (near) zero (below {NEAR_ZERO:g} d Phi / k_c3 = "
-                 f"{NEAR_ZERO * _EXPECTED_DEG:.3g} deg)",
+                 f"returns to (near) zero (below {NEAR_ZERO:g} sigma_ss / lambda; "
+                 f"{NEAR_ZERO * _EXPECTED_DEG:.3g} deg with the default readings)",
                  Completed(designs=_OBSERVED),
-                 Below(OFFSET, NEAR_ZERO * _EXPECTED_DEG, designs=_OBSERVED))
+                 Below(OFFSET_RATIO, NEAR_ZERO, designs=_OBSERVED))
         + for_each(_PAYLOAD_PLANTS, "{scenario}: without the observer a steady offset of the "
-                   f"order of d Phi / k_c3 = {_EXPECTED_DEG:.3g} deg remains (within a factor "
+                   "order of sigma_ss / lambda remains (d Phi / (k_c3 lambda) = "
+                   f"{_EXPECTED_DEG:.3g} deg with the default readings; within a factor "
                    f"{ORDER_FACTOR:g}; proposed ASMC, fixed Phi)",
                    Completed(designs="ASMC"),
-                   Above(OFFSET, _EXPECTED_DEG / ORDER_FACTOR, designs="ASMC"),
-                   Below(OFFSET, _EXPECTED_DEG * ORDER_FACTOR, designs="ASMC"))
+                   Above(OFFSET_RATIO, 1.0 / ORDER_FACTOR, designs="ASMC"),
+                   Below(OFFSET_RATIO, ORDER_FACTOR, designs="ASMC"))
         + for_each(_PAYLOAD_PLANTS, "{scenario}: the observer estimates d to within 10 %",
                    Completed(designs=_OBSERVED),
                    Below(D_HAT_ERROR, 0.1 * STEP.magnitude, designs=_OBSERVED))),
@@ -296,6 +347,9 @@ def _table44_claims(plant: str) -> tuple[Claim, ...]:
               "control input", Completed(loe30, "ASMC"),
               Lower(E_RMSE, "ASMC", "compared-ASMC", scenario=loe30),
               Lower(MAX_U1, "ASMC", "compared-ASMC", scenario=loe30)),
+        Claim(f"{plant}: at 30 % the compared ASMC chatters and the proposed ASMC does not "
+              "(Figs. 4.14, 4.15: less chattering after the fault)", Completed(loe30, "ASMC"),
+              Lower(CHATTERING_AFTER_FAULT, "ASMC", "compared-ASMC", scenario=loe30)),
         Claim(f"{plant}: at 50 % AFSMC beats the proposed ASMC in e_RMSE and max control input",
               Completed(loe50, "AFSMC"), Lower(E_RMSE, "AFSMC", "ASMC", scenario=loe50),
               Lower(MAX_U1, "AFSMC", "ASMC", scenario=loe50)),
@@ -339,7 +393,8 @@ TABLE44_STUDY = Study(
     figures=replace(CH4_FIGURES, once=(FUZZY_SURFACE,)),
     columns=(TrackingRMSE(E_RMSE.column, "theta", degrees=True), MotorPeak(1, "max_u"),
              ThesisValue("thesis_e_rmse", _thesis(0)), ThesisValue("thesis_max_u", _thesis(1)),
-             AfterFaultRMSE("theta")),
+             AfterFaultRMSE("theta"), AfterFaultChattering(),
+             AfterFaultHighFrequencyChattering()),
     claims=tuple(claim for plant in TABLE44_PLANTS for claim in _table44_claims(plant)),
 )
 

@@ -444,7 +444,8 @@ ESTIMATION_CLAIMS = _estimation_claims()
 
 
 def run_estimation(study: Study, out_dir: Path, quick: bool = False, *,
-                   model_dir: str | Path | None = None) -> list[Path]:
+                   model_dir: str | Path | None = None,
+                   readings: Mapping[str, str] | None = None) -> list[Path]:
     """``ch5-estimation``: one ASMC5 flight per scenario, both estimators replayed on it."""
     out = Path(out_dir) / study.name
     rnn = load_rnn(model_dir)
@@ -511,7 +512,8 @@ ACTIVE_CLAIMS = _active_claims()
 
 
 def run_active(study: Study, out_dir: Path, quick: bool = False, *,
-               model_dir: str | Path | None = None) -> list[Path]:
+               model_dir: str | Path | None = None,
+               readings: Mapping[str, str] | None = None) -> list[Path]:
     """``ch5-active-ftc``: every design of :data:`ACTIVE_DESIGNS` on every scenario."""
     out = Path(out_dir) / study.name
     rnn = load_rnn(model_dir)

@@ -19,6 +19,10 @@ from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
+from controllers.readings import Reading
+
+from .readings import CHATTERING
+
 __all__ = [
     "CHATTERING_AFTER_FAULT",
     "COMPARISON_MARGIN",
@@ -34,6 +38,7 @@ __all__ = [
     "Lower",
     "MetricsTable",
     "Quantity",
+    "ReadingQuantity",
     "Row",
     "Verdict",
     "for_each",
@@ -154,6 +159,45 @@ class Quantity:
     def suffix(self) -> str:
         """`` deg``, or nothing for a unit-less quantity."""
         return f" {self.unit}" if self.unit else ""
+
+
+@dataclass(frozen=True)
+class ReadingQuantity:
+    """A quantity that depends on a reading of the thesis: one :class:`Quantity` per value.
+
+    Unresolved, it behaves as the quantity of the reading's default; :meth:`Claim.resolved`
+    puts the quantity of the readings flown in its place.
+
+    Parameters
+    ----------
+    reading
+        The reading (:mod:`studies.readings`).
+    choices
+        The quantity of each of its values.
+    """
+
+    reading: Reading
+    choices: Mapping[str, Quantity]
+
+    def __post_init__(self) -> None:
+        if set(self.choices) != set(self.reading.values):
+            raise ValueError(f"quantity of reading {self.reading.key}: choices for "
+                             f"{sorted(self.choices)}, values {sorted(self.reading.values)}")
+
+    def resolve(self, readings: Mapping[str, str]) -> Quantity:
+        """The quantity of ``readings`` (its reading's default if it is not there)."""
+        return self.choices[readings.get(self.reading.key, self.reading.default)]
+
+    @property
+    def default(self) -> Quantity:
+        """The quantity of the reading's default."""
+        return self.choices[self.reading.default]
+
+    def __getattr__(self, name: str) -> Any:
+        # column, label, unit, shown, format, ...: those of the default.
+        if name in ("reading", "choices"):
+            raise AttributeError(name)
+        return getattr(self.default, name)
 
 
 @dataclass(frozen=True)
@@ -434,6 +478,22 @@ class Claim:
             return Verdict(holds, "; ".join(v.detail for v in verdicts), scenarios.pop())
         return Verdict(holds, "; ".join(v.located() for v in verdicts))
 
+    def resolved(self, readings: Mapping[str, str]) -> Claim:
+        """This claim with the quantities of ``readings`` (:class:`ReadingQuantity`)."""
+        checks = []
+        for check in self.checks:
+            quantity = getattr(check, "quantity", None)
+            if isinstance(quantity, ReadingQuantity):
+                check = replace(check, quantity=quantity.resolve(readings))
+            checks.append(check)
+        return Claim(self.text, *checks)
+
+    def reading_keys(self) -> tuple[str, ...]:
+        """The readings the claim's quantities depend on."""
+        return tuple(dict.fromkeys(
+            check.quantity.reading.key for check in self.checks
+            if isinstance(getattr(check, "quantity", None), ReadingQuantity)))
+
     def names(self) -> tuple[set[str], set[str]]:
         """Every scenario and design the checks refer to."""
         scenarios: set[str] = set()
@@ -468,8 +528,14 @@ PITCH_RMSE = Quantity("rmse_theta", "pitch RMSE", unit="deg", fmt=".4f")
 #: Pitch RMSE from the fault on (column of :class:`studies.metrics.AfterFaultRMSE`).
 PITCH_RMSE_AFTER_FAULT = Quantity("rmse_theta_after_fault", "pitch RMSE after the fault",
                                   unit="deg", fmt=".4f")
-#: Chattering from the fault on (:class:`studies.metrics.AfterFaultChattering`).
-CHATTERING_AFTER_FAULT = Quantity("chattering_after_fault", "chattering after the fault",
-                                  unit="1/s", fmt=".3g")
+#: Chattering from the fault on, as the reading ``chattering`` measures it: command motion
+#: (:class:`studies.metrics.AfterFaultChattering`) or high-frequency content
+#: (:class:`studies.metrics.AfterFaultHighFrequencyChattering`).
+CHATTERING_AFTER_FAULT = ReadingQuantity(CHATTERING, {
+    "motion": Quantity("chattering_after_fault", "chattering after the fault (command motion)",
+                       unit="1/s", fmt=".3g"),
+    "high_frequency": Quantity("chattering_hf_after_fault",
+                               "chattering after the fault (RMS above 2 Hz)", fmt=".3g"),
+})
 #: RMS of the virtual-control error (6-14).
 VIRTUAL_ERROR = Quantity("virtual_error_rms", "virtual_error_rms", unit="(N, N m)", fmt=".4f")

@@ -16,9 +16,11 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from allocation.registry import CASADI_METHODS
+from controllers.readings import BOUNDARY_LAYER
 
 from .command_line import CommandError, output_directory
 from .fdd_commands import add_fdd_parser, run_fdd
+from .readings import READINGS, parse_readings
 from .registry import STUDIES, get_study
 
 __all__ = ["main"]
@@ -31,9 +33,9 @@ CODEGEN_VEHICLES = ("octorotor", "qball_x4")
 
 
 def _run_and_report(names: Sequence[str], out: Path, quick: bool,
-                    engine: str = "stepwise") -> None:
+                    engine: str = "stepwise", readings: dict[str, str] | None = None) -> None:
     for name in names:
-        written = get_study(name).run(out, quick=quick, engine=engine)
+        written = get_study(name).run(out, quick=quick, engine=engine, readings=readings)
         for path in written:
             if path.name == "metrics.md":
                 print(f"\n## {name}\n")
@@ -80,16 +82,18 @@ def _boundary_layer_request(args: argparse.Namespace) -> dict:
     if vehicle not in ANALYSIS_VEHICLES:
         raise CommandError(f"unknown vehicle {vehicle!r}; known: {', '.join(ANALYSIS_VEHICLES)}")
     return {"law": spec.name, "vehicle": vehicle, "bandwidth": bandwidth,
-            "drag": not args.without_drag, "discrete": args.discrete, "period": 1.0 / rate}
+            "drag": not args.without_drag, "discrete": args.discrete, "period": 1.0 / rate,
+            "boundary_layer": args.boundary_layer}
 
 
 def _analyse_boundary_layer(law: str, vehicle: str, bandwidth: float, drag: bool,
-                            discrete: bool, period: float) -> int:
+                            discrete: bool, period: float, boundary_layer: str) -> int:
     from controllers.analysis import analysis_vehicle, boundary_layer_stability
 
     report = boundary_layer_stability(
         law, analysis_vehicle(vehicle, drag=drag), bandwidth,
-        time_domain="discrete" if discrete else "continuous", control_period=period)
+        time_domain="discrete" if discrete else "continuous", control_period=period,
+        boundary_layer=boundary_layer)
     print(report.to_text())
     return 0
 
@@ -120,12 +124,17 @@ def _parser() -> argparse.ArgumentParser:
     study = sub.add_parser("study", help="list or run studies")
     study_sub = study.add_subparsers(dest="action", required=True)
     study_sub.add_parser("list", help="list the studies")
+    study_sub.add_parser("readings", help="list the readings of the thesis a study can be "
+                         "flown under (--reading KEY=VALUE), their values and defaults")
     run = study_sub.add_parser("run", help="run one study")
     run.add_argument("name", help="a study of 'rotorftc study list'")
     run.add_argument("--out", default="results", help="results directory")
     run.add_argument("--quick", action="store_true", help="shortened run (for checks)")
     run.add_argument("--engine", choices=("stepwise", "fused"), default="stepwise",
                      help="fused: the whole loop in generated C (same results, faster)")
+    run.add_argument("--reading", action="append", default=[], metavar="KEY=VALUE",
+                     help="a reading of the thesis other than the study's default (repeatable; "
+                     "'rotorftc study readings' lists them), e.g. boundary_layer=clip")
     codegen = sub.add_parser("codegen", help="write standalone C code")
     codegen_sub = codegen.add_subparsers(dest="target", required=True)
     alloc = codegen_sub.add_parser(
@@ -150,6 +159,11 @@ def _parser() -> argparse.ArgumentParser:
                        help="the sampled loop the simulator flies (law and RK4 plant step)")
     layer.add_argument("--control-rate", default="1000",
                        help="control rate, Hz (sets the law's dt; default 1000)")
+    layer.add_argument("--boundary-layer", choices=tuple(BOUNDARY_LAYER.values),
+                       default=BOUNDARY_LAYER.default,
+                       help="reading of the boundary layer: ratio, kc3 sat(sigma/Phi) (in-layer "
+                       "gain kc3/Phi), or clip, kc3 clip(sigma, -Phi, Phi) (in-layer gain kc3); "
+                       f"default {BOUNDARY_LAYER.default}")
     campaign = sub.add_parser("campaign", help="fault campaigns: thousands of flights on Dask")
     campaign_sub = campaign.add_subparsers(dest="campaign_action", required=True)
     crun = campaign_sub.add_parser(
@@ -236,8 +250,17 @@ def _dispatch(args: argparse.Namespace) -> int:
         for study_ in STUDIES.values():
             print(f"{study_.name}\n    {study_.description}")
         return 0
-    get_study(args.name)  # an unknown name fails before the output is touched
-    _run_and_report([args.name], output_directory(args.out), args.quick, args.engine)
+    if args.action == "readings":
+        for reading in READINGS.values():
+            print(f"{reading.key} (default {reading.default})")
+            for value, meaning in reading.values.items():
+                print(f"    {value}: {meaning}")
+            print(f"    thesis: {reading.thesis}")
+        return 0
+    # An unknown study, reading or value fails before the output is touched.
+    readings = get_study(args.name).resolve_readings(parse_readings(args.reading))
+    _run_and_report([args.name], output_directory(args.out), args.quick, args.engine,
+                    readings)
     return 0
 
 

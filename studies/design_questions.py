@@ -55,9 +55,14 @@ from .claims import (
     Verdict,
 )
 from .designs import Design
-from .metrics import UNITS, AfterFaultChattering, AfterFaultRMSE
+from .metrics import (
+    UNITS,
+    AfterFaultChattering,
+    AfterFaultHighFrequencyChattering,
+    AfterFaultRMSE,
+)
 from .output import format_markdown_table, save_figure, write_table
-from .runner import identical_notes, metrics_row, run_design
+from .runner import identical_notes, metrics_row, readings_line, run_design
 from .scenario import Plant, Scenario
 from .study import Study
 
@@ -206,8 +211,9 @@ def _outcome(row: Row) -> str:
 
 
 #: How the summary table names a failed part of a claim.
-_PART_NAMES: Mapping[str, str] = {PITCH_RMSE_AFTER_FAULT.column: "pitch RMSE",
-                                  CHATTERING_AFTER_FAULT.column: "chattering"}
+_PART_NAMES: Mapping[str, str] = {
+    PITCH_RMSE_AFTER_FAULT.column: "pitch RMSE",
+    **{quantity.column: "chattering" for quantity in CHATTERING_AFTER_FAULT.choices.values()}}
 
 
 def _verdict_cell(claim: Claim, verdict: Verdict, table: MetricsTable) -> str:
@@ -383,7 +389,8 @@ def _plot_pitch(traces: Mapping[str, Mapping[str, _PitchTrace]], plant: str,
         plt.close(fig)
 
 
-def run_thrust_margin(study: Study, out_dir: Path, quick: bool = False) -> list[Path]:
+def run_thrust_margin(study: Study, out_dir: Path, quick: bool = False, *,
+                      readings: Mapping[str, str] | None = None) -> list[Path]:
     """Fly every scenario of ``study`` with its designs (the circle with the position loop),
     then write the metrics, the claims, ``thrust_margin.md``/``.csv`` and the figures.
 
@@ -395,6 +402,7 @@ def run_thrust_margin(study: Study, out_dir: Path, quick: bool = False) -> list[
         ``thrust_margin.md``, ``thrust_margin.png``, ``pitch_error_<plant>.png``, ``run.json``.
     """
     out = Path(out_dir) / study.name
+    readings = dict(readings or {})
     rows: list[Row] = []
     written: list[Path] = []
     notes: list[str] = []
@@ -407,7 +415,7 @@ def run_thrust_margin(study: Study, out_dir: Path, quick: bool = False) -> list[
             runs: dict[str, SimulationResult] = {}
             for design in _designs_for(study, scenario):
                 result = run_design(scenario, design, quick=quick,
-                                    control_rate=study.control_rate)
+                                    control_rate=study.control_rate, readings=readings)
                 runs[design.label] = result
                 # No per-run time series: the sweep's 36 runs would take 1.3 GB, and its 8 N
                 # runs are those that ch3-case2 and ch3-case3 keep.
@@ -417,7 +425,8 @@ def run_thrust_margin(study: Study, out_dir: Path, quick: bool = False) -> list[
             if scenario.reference == CASE2.reference:
                 pitch[scenario.name] = {label: _PitchTrace.of(r) for label, r in runs.items()}
     table = MetricsTable(tuple(rows))
-    verdicts = {claim.text: claim.evaluate(table) for claim in study.claims}
+    claims = [claim.resolved(readings) for claim in study.claims]
+    verdicts = {claim.text: claim.evaluate(table) for claim in claims}
     body = CASE2_SCENARIOS[LIMITS[0], "lag100"].vehicle.build().body
     weight = body.mass * body.gravity
     lines = ["", "## Identical designs", "", *notes] if notes else []
@@ -425,7 +434,7 @@ def run_thrust_margin(study: Study, out_dir: Path, quick: bool = False) -> list[
               *(f"- {'HOLDS' if v.holds else 'DOES NOT HOLD'}: {text} — {v.located()}"
                 for text, v in verdicts.items())]
     prefix = ("> Quick run (`--quick`): every flight shortened for checks; these are not the "
-              "study's results.\n\n" if quick else "")
+              "study's results.\n\n" if quick else "") + readings_line(readings)
     written += write_table(table.as_dicts(), out, "metrics", markdown_suffix="\n".join(lines),
                            markdown_prefix=prefix, units=UNITS)
     summary = thrust_margin_rows(table)
@@ -439,6 +448,7 @@ def run_thrust_margin(study: Study, out_dir: Path, quick: bool = False) -> list[
         "control_rate": study.control_rate, "limits_N": list(LIMITS),
         "scenarios": [s.name for s in study.scenarios],
         "designs": [d.label for d in study.designs],
+        "readings": readings,
         "claims": [{"text": t, "holds": v.holds, "detail": v.located()}
                    for t, v in verdicts.items()],
         "identical": notes, "summary": summary,
@@ -458,6 +468,7 @@ CH3_THRUST_MARGIN = Study(
     scenarios=(*CASE2_SCENARIOS.values(), *CIRCLE_SCENARIOS.values()),
     designs=("NSMC", "ASMC"),
     claims=tuple(m.claim for m in MARGIN_CLAIMS),
-    columns=(AfterFaultRMSE("theta"), AfterFaultChattering()),
+    columns=(AfterFaultRMSE("theta"), AfterFaultChattering(),
+             AfterFaultHighFrequencyChattering()),
     runner=run_thrust_margin,
 )

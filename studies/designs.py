@@ -79,9 +79,16 @@ class Design:
         """The ``allocator`` column of the metrics table: the label, or ``"none"``."""
         return self.allocator if self.allocator is not None else "none"
 
-    def build_law(self, vehicle: Vehicle) -> ControllerLaw:
-        """The control law for ``vehicle``."""
-        return get_law(self.law).build(vehicle, **self.law_options)
+    def build_law(self, vehicle: Vehicle, *,
+                  readings: Mapping[str, str] | None = None) -> ControllerLaw:
+        """The control law for ``vehicle`` under ``readings`` (those the law takes,
+        :meth:`controllers.registry.LawSpec.build`)."""
+        return get_law(self.law).build(vehicle, readings=readings, **self.law_options)
+
+    @property
+    def reading_keys(self) -> tuple[str, ...]:
+        """The readings of the design's law (:attr:`controllers.registry.LawSpec.readings`)."""
+        return get_law(self.law).readings
 
     def build_allocator(self, vehicle: Vehicle) -> Allocator | None:
         """The allocator over ``vehicle``'s effectiveness and command limits (None without)."""

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
+from scipy import signal
 
 from estimation.metrics import ESTIMATION_METRICS, EstimationCriteria, estimation_metrics
 from simulation.results import SimulationResult
@@ -19,9 +20,11 @@ if TYPE_CHECKING:
     from .scenario import Scenario
 
 __all__ = [
+    "CHATTERING_CUTOFF_HZ",
     "SAME_RUN_TOL",
     "UNITS",
     "AfterFaultChattering",
+    "AfterFaultHighFrequencyChattering",
     "AfterFaultRMSE",
     "Column",
     "CommandRise",
@@ -37,6 +40,7 @@ __all__ = [
     "WindowPeakError",
     "chattering",
     "disturbance_acceleration",
+    "high_frequency_chattering",
     "identical_runs",
     "limit_cycle",
     "loss_columns",
@@ -59,15 +63,44 @@ def rmse(result: SimulationResult, channel: str, t0: float | None = None,
     return float(np.sqrt(np.mean(error ** 2))) if error.size else math.nan
 
 
+#: Frequency above which the motion of a motor command counts as chattering, Hz: above the
+#: sliding motions (at most 10 rad/s, 1.6 Hz), the pitch pre-filter (2 rad/s) and the
+#: adaptations, below the 4 Hz boundary-layer limit cycles and the switching of sign(sigma).
+CHATTERING_CUTOFF_HZ = 2.0
+
+
 def chattering(result: SimulationResult, t0: float | None = None,
                t1: float | None = None) -> float:
-    """Mean absolute change of the motor commands per second, averaged over the motors."""
+    """Mean absolute change of the motor commands per second, averaged over the motors (the
+    ``"motion"`` reading of chattering: any motion of the commands counts, a smooth
+    adaptation too)."""
     mask = _window(result.t, t0, t1)
     u = result.command[mask]
     if len(u) < 2:
         return math.nan  # no window (e.g. a run lost before t0): nothing to measure
     dt = float(np.median(np.diff(result.t)))
     return float(np.mean(np.abs(np.diff(u, axis=0))) / dt)
+
+
+def high_frequency_chattering(result: SimulationResult, t0: float | None = None,
+                              t1: float | None = None, *,
+                              cutoff: float = CHATTERING_CUTOFF_HZ) -> float:
+    """RMS of the motor commands' content above ``cutoff`` Hz, over the motors (the
+    ``"high_frequency"`` reading of chattering).
+
+    The commands of ``[t0, t1]`` pass a fourth-order Butterworth high-pass filter forwards and
+    backwards (zero phase, ``scipy.signal.sosfiltfilt``): the high-frequency switching the
+    thesis' figures call chattering (Figs. 3.9, 4.15) stays, slow command motion (a reference
+    step, an adaptation, a fault compensated) goes. NaN for a window too short to filter.
+    """
+    mask = _window(result.t, t0, t1)
+    u = result.command[mask]
+    if len(u) < 64:
+        return math.nan
+    dt = float(np.median(np.diff(result.t)))
+    sos = signal.butter(4, cutoff, btype="highpass", fs=1.0 / dt, output="sos")
+    high = signal.sosfiltfilt(sos, u, axis=0)
+    return float(np.sqrt(np.mean(high ** 2)))
 
 
 def virtual_error_rms(result: SimulationResult, t0: float | None = None,
@@ -170,7 +203,7 @@ UNITS: dict[str, str] = {
     "recovery_time_s": "s", "completed": "", "lost_control_at_s": "s",
     "lost_control_reason": "", "rmse_theta_after_fault": "rad", "rmse_z_after_fault": "m",
     "rmse_phi_after_fault": "rad", "rmse_psi_after_fault": "rad",
-    "chattering_after_fault": "1/s", "yaw_rate_final": "rad/s",
+    "chattering_after_fault": "1/s", "chattering_hf_after_fault": "1", "yaw_rate_final": "rad/s",
     # Chapter 4 (studies.ch4)
     "e_rmse": "deg", "thesis_e_rmse": "as printed", "thesis_max_u": "1",
     "theta_offset": "rad", "d_hat_theta": "rad/s^2",
@@ -265,6 +298,21 @@ class AfterFaultChattering:
     def __call__(self, result: SimulationResult, scenario: Scenario) -> float:
         """Chattering over ``[fault_time, end]``."""
         return chattering(result, t0=scenario.fault_time)
+
+
+@dataclass(frozen=True)
+class AfterFaultHighFrequencyChattering:
+    """``chattering_hf_after_fault``: :func:`high_frequency_chattering` from the scenario's
+    fault time."""
+
+    @property
+    def name(self) -> str:
+        """Column header."""
+        return "chattering_hf_after_fault"
+
+    def __call__(self, result: SimulationResult, scenario: Scenario) -> float:
+        """High-frequency chattering over ``[fault_time, end]``."""
+        return high_frequency_chattering(result, t0=scenario.fault_time)
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ runner rather than a comparison of designs.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 
 import matplotlib
@@ -61,7 +62,8 @@ def _metrics(vehicle: Vehicle, fault: str, result: SimulationResult) -> dict:
     }
 
 
-def run_open_loop_faults(study: Study, out_dir: Path, quick: bool = False) -> list[Path]:
+def run_open_loop_faults(study: Study, out_dir: Path, quick: bool = False, *,
+                         readings: Mapping[str, str] | None = None) -> list[Path]:
     """Run the study into ``out_dir/<study.name>``; return the files written."""
     out = Path(out_dir) / study.name
     duration = 2.0 if quick else 5.0

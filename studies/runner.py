@@ -36,7 +36,7 @@ if TYPE_CHECKING:
 
     from .figures import FigureSet
 
-__all__ = ["Comparison", "fly", "metrics_row", "run_comparison", "run_design"]
+__all__ = ["Comparison", "fly", "metrics_row", "readings_line", "run_comparison", "run_design"]
 
 
 class Comparison(Protocol):
@@ -86,6 +86,14 @@ class Comparison(Protocol):
         ...
 
 
+def readings_line(readings: Mapping[str, str]) -> str:
+    """The line under which ``metrics.md`` names the readings flown (empty without any)."""
+    if not readings:
+        return ""
+    shown = ", ".join(f"`{key}={value}`" for key, value in readings.items())
+    return f"Readings of the thesis (`docs/theory.md`, \"Readings\"): {shown}.\n\n"
+
+
 def fly(vehicle: Vehicle, controller: Controller, allocator: Allocator | None,
         config: SimulationConfig, **conditions: Any) -> SimulationResult:
     """Simulate ``vehicle`` under ``controller`` (and ``allocator`` for a virtual-output law).
@@ -108,7 +116,8 @@ def fly(vehicle: Vehicle, controller: Controller, allocator: Allocator | None,
 
 
 def run_design(scenario: Scenario, design: Design, *, quick: bool = False,
-               control_rate: float = 1000.0, engine: Engine = "stepwise") -> SimulationResult:
+               control_rate: float = 1000.0, engine: Engine = "stepwise",
+               readings: Mapping[str, str] | None = None) -> SimulationResult:
     """Fly ``design`` on ``scenario``.
 
     Parameters
@@ -123,16 +132,22 @@ def run_design(scenario: Scenario, design: Design, *, quick: bool = False,
         ``"stepwise"`` or ``"fused"`` (the loop as generated C; a design that is not made of
         CasADi functions is flown stepwise with a note), see
         :func:`simulation.simulate`.
+    readings
+        Readings of the thesis (:mod:`studies.readings`); the law takes those it has, and the
+        run's metadata records them all.
     """
     vehicle = scenario.vehicle.build()
-    controller = CasadiController(design.build_law(vehicle), 1.0 / control_rate)
+    readings = dict(readings or {})
+    controller = CasadiController(design.build_law(vehicle, readings=readings),
+                                  1.0 / control_rate)
     return fly(
         vehicle, controller, design.build_allocator(vehicle),
         SimulationConfig(duration=scenario.duration_for(quick), control_rate=control_rate),
         reference=scenario.build_reference(), faults=scenario.fault_schedule(vehicle.n_motors),
         information=scenario.information, loss=scenario.loss,
         disturbances=scenario.disturbance_set(), parameters=scenario.parameter_schedule(vehicle),
-        metadata={"scenario": scenario.name, "design": design.label, "quick": quick},
+        metadata={"scenario": scenario.name, "design": design.label, "quick": quick,
+                  "readings": readings},
         engine=engine,
     )
 
@@ -168,10 +183,12 @@ def identical_notes(study: Comparison, results: Mapping[str, Mapping[str, Simula
 
 
 def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
-                   engine: Engine = "stepwise") -> list[Path]:
+                   engine: Engine = "stepwise",
+                   readings: Mapping[str, str] | None = None) -> list[Path]:
     """Run every design of ``study`` on every scenario and write the study's files.
 
-    ``engine`` is that of :func:`run_design`.
+    ``engine`` and ``readings`` (the readings flown, checked: :meth:`studies.study.Study.run`)
+    are those of :func:`run_design`; the claims are judged under the readings too.
 
     Returns
     -------
@@ -186,7 +203,7 @@ def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
     jobs = [(s, d) for s in study.scenarios for d in study.designs]
     for scenario, design in tqdm(jobs, desc=study.name, unit="run"):
         result = run_design(scenario, design, quick=quick, control_rate=study.control_rate,
-                            engine=engine)
+                            engine=engine, readings=readings)
         results[scenario.name][design.shown] = result
         written += list(result.save(out / scenario.name / design.label.replace("/", "_")))
         rows.append(metrics_row(study, scenario, design, result))
@@ -195,14 +212,16 @@ def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
         for scenario in study.scenarios:
             written += study.figures.draw(scenario, results[scenario.name], out / scenario.name)
         written += study.figures.draw_once(out)
-    verdicts = [(claim.text, claim.evaluate(table)) for claim in study.claims]
+    readings = dict(readings or {})
+    verdicts = [(claim.text, claim.resolved(readings).evaluate(table))
+                for claim in study.claims]
     notes = identical_notes(study, results)
     lines = ["", "## Identical designs", "", *notes] if notes else []
     lines += ["", "## Thesis claims", ""] if verdicts else []
     lines += [f"- {'HOLDS' if v.holds else 'DOES NOT HOLD'}: {text} — {v.located()}"
               for text, v in verdicts]
     prefix = ("> Quick run (`--quick`): every flight shortened for checks; these are not the "
-              "study's results.\n\n" if quick else "")
+              "study's results.\n\n" if quick else "") + readings_line(readings)
     written += write_table(table.as_dicts(), out, "metrics", markdown_suffix="\n".join(lines),
                            markdown_prefix=prefix, units=UNITS)
     meta = {
@@ -210,6 +229,7 @@ def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
         "control_rate": study.control_rate,
         "scenarios": [s.name for s in study.scenarios],
         "designs": [d.label for d in study.designs],
+        "readings": readings,
         "claims": [{"text": t, "holds": v.holds, "detail": v.located()} for t, v in verdicts],
         "identical": notes,
         "setup": [s.describe() for s in study.scenarios],

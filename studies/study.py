@@ -6,14 +6,17 @@ flies no controller) gives its own ``runner`` and is registered the same way.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
+from typing import Any
 
 from .claims import Claim
 from .designs import Design, parse_design
 from .figures import FigureSet
 from .metrics import Column
+from .readings import READINGS, resolve
 from .runner import run_comparison
 from .scenario import Scenario
 
@@ -44,8 +47,12 @@ class Study:
     control_rate
         Controller rate, Hz.
     runner
-        ``runner(study, out_dir, quick) -> files`` for a study that is not a comparison of
-        designs over scenarios; None runs :func:`studies.runner.run_comparison`.
+        ``runner(study, out_dir, quick, readings=...) -> files`` for a study that is not a
+        comparison of designs over scenarios; None runs :func:`studies.runner.run_comparison`.
+    runner_readings
+        The readings a ``runner`` takes besides those of the study's designs and claims.
+    default_readings
+        The study's own defaults of its readings (the readings' defaults otherwise).
     """
 
     name: str
@@ -56,7 +63,9 @@ class Study:
     figures: FigureSet | None = None
     columns: Sequence[Column] = ()
     control_rate: float = 1000.0
-    runner: Callable[[Study, Path, bool], list[Path]] | None = None
+    runner: Callable[..., list[Path]] | None = None
+    runner_readings: tuple[str, ...] = ()
+    default_readings: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         designs = tuple(parse_design(d) if isinstance(d, str) else d for d in self.designs)
@@ -70,6 +79,11 @@ class Study:
         _unique(self.name, "design", [d.label for d in designs])
         _unique(self.name, "design name", [d.shown for d in designs])
         _unique(self.name, "column", [c.name for c in self.columns])
+        object.__setattr__(self, "default_readings",
+                           MappingProxyType(dict(self.default_readings)))
+        unknown = sorted(set(self.runner_readings) - set(READINGS))
+        if unknown:
+            raise ValueError(f"study {self.name}: unknown reading(s) {unknown}")
         scenario_names = {s.name for s in self.scenarios}
         design_names = {d.label for d in designs} | {d.law for d in designs} \
             | {d.name for d in designs if d.name is not None}
@@ -80,8 +94,38 @@ class Study:
                 raise ValueError(f"study {self.name}: claim {claim.text!r} names unknown "
                                  f"scenario(s) or design(s) {unknown}")
 
+    @property
+    def reading_keys(self) -> tuple[str, ...]:
+        """The readings the study takes: those of its designs' laws, of its claims'
+        quantities and of its runner (in the order of :data:`studies.readings.READINGS`)."""
+        keys: set[str] = set(self.runner_readings)
+        for design in self.designs:
+            keys.update(design.reading_keys)
+        for claim in self.claims:
+            keys.update(claim.reading_keys())
+        return tuple(key for key in READINGS if key in keys)
+
+    def resolve_readings(self, readings: Mapping[str, Any] | None = None) -> dict[str, str]:
+        """The readings to fly: ``readings``, else the study's defaults, else the readings'.
+
+        Raises
+        ------
+        ValueError
+            For a reading the study does not take (naming those it does) or an unknown value.
+        """
+        given = {**self.default_readings, **(readings or {})}
+        keys = self.reading_keys
+        for key in given:
+            if key in READINGS and key not in keys:
+                raise ValueError(f"study {self.name}: the reading {key} does not apply to it "
+                                 f"(its readings: {', '.join(keys) or 'none'})")
+        try:
+            return resolve(given, keys)
+        except ValueError as exc:
+            raise ValueError(f"study {self.name}: {exc}") from None
+
     def run(self, out_dir: str | Path = "results", quick: bool = False,
-            engine: str = "stepwise") -> list[Path]:
+            engine: str = "stepwise", readings: Mapping[str, Any] | None = None) -> list[Path]:
         """Run the study into ``out_dir/<name>``; return the files it wrote.
 
         Parameters
@@ -94,12 +138,16 @@ class Study:
             ``"stepwise"`` or ``"fused"`` (the whole loop in generated C; designs that cannot be
             fused fly stepwise and say so in their run metadata). A study with its own runner
             flies stepwise.
+        readings
+            Readings of the thesis other than the defaults (:meth:`resolve_readings`).
         """
         if engine not in ("stepwise", "fused"):
             raise ValueError(f"engine must be 'stepwise' or 'fused', got {engine!r}")
+        resolved = self.resolve_readings(readings)
         if self.runner is not None:
-            return self.runner(self, Path(out_dir), quick)
-        return run_comparison(self, Path(out_dir), quick=quick, engine=engine)
+            return self.runner(self, Path(out_dir), quick, readings=resolved)
+        return run_comparison(self, Path(out_dir), quick=quick, engine=engine,
+                              readings=resolved)
 
 
 def _unique(study: str, what: str, names: Sequence[str]) -> None:

@@ -339,7 +339,7 @@ def test_every_registry_law_with_a_boundary_layer_is_analysable():
         assert has_layer == (name.lower() in BOUNDARY_LAYER_LAWS), name
     assert boundary_layer_law("ASMCA") is boundary_layer_law("asmca")
     with pytest.raises(ValueError, match=r"not a law of controllers\.registry"):
-        BoundaryLayerLaw("FSMC", lambda v, s: None, ("z",), (2,), "qball_x4")
+        BoundaryLayerLaw("FSMC", lambda v, s, reading, halved: None, ("z",), (2,), "qball_x4")
 
 
 @pytest.mark.parametrize(("name", "bandwidth", "message"), [

@@ -61,7 +61,7 @@ VARIANTS = {
     "asmc4": (asmc4_law, {}),
     "afsmc": (afsmc_law, {}),
     "casmc": (casmc_law, {}),
-    "casmc_sigma": (casmc_law, {"adapt_on": "sigma"}),
+    "casmc_sigma": (casmc_law, {"casmc_adaptation": "sigma"}),
     "asmc4_dob": (asmc4_law, {"observer": True}),
     "afsmc_dob_command": (afsmc_law, {"observer": True,
                                       "observer_gains": ObserverGains((4.0, 6.0, 8.0),
@@ -287,8 +287,8 @@ def test_gains_reject_invalid_values(kwargs, message):
 
 
 def test_bad_options_are_rejected(quad):
-    with pytest.raises(ValueError, match="adapt_on"):
-        casmc_law(quad, adapt_on="always")
+    with pytest.raises(ValueError, match="casmc_adaptation: unknown value 'always'"):
+        casmc_law(quad, casmc_adaptation="always")
     with pytest.raises(ValueError, match="torque_input"):
         ObserverGains(torque_input="lagged")
     with pytest.raises(ValueError, match="gain needs 3"):
@@ -363,7 +363,8 @@ def test_step_equals_numpy_transcription_for_random_states(quad, variant):
         dt = (1e-3, 2e-2, 1.0)[i % 3]  # the last one drives estimates into their bounds
         u, s_next, diag = call(law, y, r, s, dt)
         u_ref, s_ref, d_ref = numpy_step(quad, gains, y, r, s, dt, kind,
-                                         adapt_on=options.get("adapt_on", "sigma_delta"),
+                                         adapt_on=options.get("casmc_adaptation",
+                                                              "sigma_delta"),
                                          observer=options.get("observer", False),
                                          observer_gains=options.get("observer_gains"),
                                          position_loop=options.get("position_loop"),

@@ -22,7 +22,7 @@ from studies import Plant, Study, get_study
 from studies.ch4 import (
     DISTURBANCE,
     DOB_LAWS,
-    EXPECTED_OFFSET,
+    expected_offset,
     FUZZY,
     FUZZY_SURFACE,
     LAWS,
@@ -92,7 +92,11 @@ def test_payload_and_disturbance_scenarios_carry_the_section_4_5_conditions():
     assert DISTURBANCE.disturbances == (StepDisturbance("pitch", 0.5, 10.0),)
     assert DISTURBANCE.disturbance_set().sample(np.array([9.9, 10.0]), np.array(
         [0.03, 0.03, 0.04]))[:, 4].tolist() == [0.0, 0.015]
-    assert EXPECTED_OFFSET == pytest.approx(0.5 * 0.2 / 12.0)
+    # sigma_ss / lambda: d Phi / k_c3 over the error gain of sigma (k_c1 = 20, Chapter 3's
+    # pairing); d / k_c3 for the clip reading; k_c2 = 100 for the printed pairing.
+    assert expected_offset() == pytest.approx(0.5 * 0.2 / 12.0 / 20.0)
+    assert expected_offset({"boundary_layer": "clip"}) == pytest.approx(0.5 / 12.0 / 20.0)
+    assert expected_offset({"gain_pairing": "printed"}) == pytest.approx(0.5 * 0.2 / 12 / 100)
 
 
 def test_the_study_constants_are_those_of_the_laws():

@@ -1,0 +1,69 @@
+"""The readings of the thesis a study can be flown and judged under.
+
+The control laws' readings (:data:`controllers.readings.LAW_READINGS`: the boundary layer, the
+compared ASMC's adaptation, the Psi gain, the fuzzy layer's input, the gain pairing) and the
+studies' own: how a claim about chattering measures it (:data:`CHATTERING`). Every study takes
+the readings of its laws and claims (:meth:`studies.study.Study.reading_keys`); ``rotorftc study
+run NAME --reading KEY=VALUE`` changes one, and every ``run.json`` and ``metrics.md`` records
+the readings flown. The study ``readings`` (:mod:`studies.readings_study`) flies the thesis'
+claims under each.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from types import MappingProxyType
+
+from controllers.readings import LAW_READINGS, Reading, check_reading, check_readings
+
+__all__ = ["CHATTERING", "READINGS", "STUDY_READINGS", "parse_readings", "resolve"]
+
+#: How "chattering" is measured when a claim compares it.
+CHATTERING = Reading(
+    "chattering",
+    {"motion": "mean |du/dt| of the motor commands (any motion of the commands counts)",
+     "high_frequency": "RMS of the motor commands above 2 Hz (the high-frequency switching the "
+                       "thesis' figures show)"},
+    "motion",
+    "Figs. 3.9, 4.15: 'the control chattering appears'; the thesis gives no measure, and an "
+    "adapting law that moves its commands smoothly moves them more")
+
+#: The studies' own readings, by key.
+STUDY_READINGS: Mapping[str, Reading] = MappingProxyType({CHATTERING.key: CHATTERING})
+
+#: Every reading, by key: the laws', then the studies'.
+READINGS: Mapping[str, Reading] = MappingProxyType({**LAW_READINGS, **STUDY_READINGS})
+
+
+def resolve(given: Mapping[str, object] | None, keys: Sequence[str]) -> dict[str, str]:
+    """The readings ``keys`` (of :data:`READINGS`): each one ``given`` if there, else its
+    default, in the order of :data:`READINGS`.
+
+    Raises
+    ------
+    ValueError
+        For a key of ``given`` that is not among ``keys`` (naming them) or an unknown value.
+    """
+    ordered = [key for key in READINGS if key in set(keys)]
+    return check_readings(given, READINGS, ordered)
+
+
+def parse_readings(texts: Sequence[str]) -> dict[str, str]:
+    """``KEY=VALUE`` texts (``--reading``) as a mapping; values are checked against
+    :data:`READINGS`.
+
+    Raises
+    ------
+    ValueError
+        For a text without ``=``, a key given twice, an unknown key or value.
+    """
+    out: dict[str, str] = {}
+    for text in texts:
+        key, sep, value = str(text).partition("=")
+        key, value = key.strip(), value.strip()
+        if not sep or not key or not value:
+            raise ValueError(f"--reading must be KEY=VALUE, got {text!r}")
+        if key in out:
+            raise ValueError(f"--reading {key} given twice")
+        out[key] = check_reading(READINGS, key, value)
+    return out
