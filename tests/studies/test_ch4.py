@@ -22,7 +22,6 @@ from studies import Plant, Study, get_study
 from studies.ch4 import (
     DISTURBANCE,
     DOB_LAWS,
-    expected_offset,
     FUZZY,
     FUZZY_SURFACE,
     LAWS,
@@ -31,6 +30,7 @@ from studies.ch4 import (
     TABLE44_PLANTS,
     TABLE44_SCENARIOS,
     TABLE_4_4,
+    expected_offset,
 )
 from studies.claims import Claim, Completed
 from studies.cli import main
