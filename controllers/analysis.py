@@ -631,11 +631,14 @@ class _Analysis:
         # The law, and the law with its path through the saturation halved (module docstring).
         laws = [spec.with_layer(vehicle, layer_scale, boundary_layer, halved)
                 for halved in (False, True)]
-        s0 = np.asarray(laws[0].initial_state(y0, r0), dtype=float)
+        # Each law at its own initial state: a switching gain that is a state (cASMC's K_hat)
+        # starts at the halved gain in the halved law.
+        starts = [np.asarray(law.initial_state(y0, r0), dtype=float) for law in laws]
+        s0 = starts[0]
 
         def jacobians(domain: TimeDomain) -> list[_LawJacobians]:
-            return [_law_jacobians(law, spec, y0, r0.reshape(-1), s0, dt, domain)
-                    for law in laws]
+            return [_law_jacobians(law, spec, y0, r0.reshape(-1), start, dt, domain)
+                    for law, start in zip(laws, starts, strict=True)]
 
         own = jacobians(time_domain)
         rate = own if time_domain == "continuous" else jacobians("continuous")
