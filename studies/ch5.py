@@ -373,7 +373,7 @@ def _write_claims(out: Path, table: MetricsTable, claims: Sequence[Claim], rows:
                   per_motor: list[dict[str, Any]], units: Mapping[str, str]) -> list[Path]:
     verdicts = [(claim.text, claim.evaluate(table)) for claim in claims]
     lines = ["", "## Thesis claims", ""] + [
-        f"- {'HOLDS' if v.holds else 'DOES NOT HOLD'}: {text} — {v.located()}"
+        v.line(text)
         for text, v in verdicts]
     prefix = ("> Quick run (`--quick`): every flight shortened for checks; these are not the "
               "study's results.\n\n" if quick else "")
@@ -383,7 +383,7 @@ def _write_claims(out: Path, table: MetricsTable, claims: Sequence[Claim], rows:
     meta = {"study": study.name, "description": study.description, "quick": quick,
             "control_rate": study.control_rate,
             "scenarios": [s.name for s in study.scenarios],
-            "claims": [{"text": t, "holds": v.holds, "detail": v.located()}
+            "claims": [v.record(t)
                        for t, v in verdicts],
             "setup": [s.describe() for s in study.scenarios],
             "criteria": CRITERIA.to_dict(), "noise_std": list(NOISE_STD),

@@ -203,15 +203,34 @@ class ReadingQuantity:
 @dataclass(frozen=True)
 class Verdict:
     """Whether a check holds, the numbers that decided it, and the scenario they are from
-    (None: several), which :meth:`Claim.evaluate` names once in front of the details."""
+    (None: several), which :meth:`Claim.evaluate` names once in front of the details.
+
+    ``tie``: the check does not hold only because a comparison is within its margin (every
+    failing comparison a tie, nothing else failing).
+    """
 
     holds: bool
     detail: str
     scenario: str | None = None
+    tie: bool = False
 
     def located(self) -> str:
         """The detail with its scenario in front (``"info: ..."``)."""
         return f"{self.scenario}: {self.detail}" if self.scenario is not None else self.detail
+
+    @property
+    def word(self) -> str:
+        """``HOLDS``, ``tie`` or ``DOES NOT HOLD``."""
+        return "HOLDS" if self.holds else "tie" if self.tie else "DOES NOT HOLD"
+
+    def line(self, text: str) -> str:
+        """The claim ``text`` with this verdict, as a Markdown list item."""
+        word = "DOES NOT HOLD (a tie)" if self.tie and not self.holds else self.word
+        return f"- {word}: {text} — {self.located()}"
+
+    def record(self, text: str) -> dict[str, Any]:
+        """The claim ``text`` with this verdict, as ``run.json`` stores it."""
+        return {"text": text, "holds": self.holds, "tie": self.tie, "detail": self.located()}
 
 
 class Check(Protocol):
@@ -288,8 +307,10 @@ class Lower:
                 if abs(best - other) <= self.margin * max(abs(best), abs(other))]
         if tied:
             margin += f"; a tie with {', '.join(tied)}"
+        beaten_or_tied = all(best < (1.0 - self.margin) * other or name in tied
+                             for name, other in others)
         return Verdict(holds, f"{self.quantity.label} {shown}{self.quantity.suffix}{margin}",
-                       scenario)
+                       scenario, tie=not holds and beaten_or_tied)
 
     def at(self, scenario: str) -> Lower:
         """This comparison in ``scenario``."""
@@ -473,10 +494,11 @@ class Claim:
         the scenario named once when all checks look at the same one."""
         verdicts = [check.evaluate(table) for check in self.checks]
         holds = all(v.holds for v in verdicts)
+        tie = not holds and all(v.holds or v.tie for v in verdicts)
         scenarios = {v.scenario for v in verdicts}
         if len(scenarios) == 1:
-            return Verdict(holds, "; ".join(v.detail for v in verdicts), scenarios.pop())
-        return Verdict(holds, "; ".join(v.located() for v in verdicts))
+            return Verdict(holds, "; ".join(v.detail for v in verdicts), scenarios.pop(), tie)
+        return Verdict(holds, "; ".join(v.located() for v in verdicts), tie=tie)
 
     def resolved(self, readings: Mapping[str, str]) -> Claim:
         """This claim with the quantities of ``readings`` (:class:`ReadingQuantity`)."""

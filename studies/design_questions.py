@@ -303,7 +303,7 @@ def _markdown(rows: Sequence[Mapping[str, Any]], verdicts: Mapping[str, Verdict]
         "## Claims\n", format_markdown_table(claims),
         "## Runs\n", format_markdown_table(runs),
         "## Claim details\n",
-        *(f"- {'HOLDS' if v.holds else 'DOES NOT HOLD'}: {text} — {v.located()}"
+        *(v.line(text)
           for text, v in verdicts.items()),
     ]
     return "\n".join(line for line in lines if line) + "\n"
@@ -431,7 +431,7 @@ def run_thrust_margin(study: Study, out_dir: Path, quick: bool = False, *,
     weight = body.mass * body.gravity
     lines = ["", "## Identical designs", "", *notes] if notes else []
     lines += ["", "## Thesis claims", "",
-              *(f"- {'HOLDS' if v.holds else 'DOES NOT HOLD'}: {text} — {v.located()}"
+              *(v.line(text)
                 for text, v in verdicts.items())]
     prefix = ("> Quick run (`--quick`): every flight shortened for checks; these are not the "
               "study's results.\n\n" if quick else "") + readings_line(readings)
@@ -449,7 +449,7 @@ def run_thrust_margin(study: Study, out_dir: Path, quick: bool = False, *,
         "scenarios": [s.name for s in study.scenarios],
         "designs": [d.label for d in study.designs],
         "readings": readings,
-        "claims": [{"text": t, "holds": v.holds, "detail": v.located()}
+        "claims": [v.record(t)
                    for t, v in verdicts.items()],
         "identical": notes, "summary": summary,
         "setup": [{**s.describe(), "max_thrust": s.vehicle.thrust_limit}

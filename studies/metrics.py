@@ -88,10 +88,12 @@ def high_frequency_chattering(result: SimulationResult, t0: float | None = None,
     """RMS of the motor commands' content above ``cutoff`` Hz, over the motors (the
     ``"high_frequency"`` reading of chattering).
 
-    The commands of ``[t0, t1]`` pass a fourth-order Butterworth high-pass filter forwards and
-    backwards (zero phase, ``scipy.signal.sosfiltfilt``): the high-frequency switching the
-    thesis' figures call chattering (Figs. 3.9, 4.15) stays, slow command motion (a reference
-    step, an adaptation, a fault compensated) goes. NaN for a window too short to filter.
+    The commands of ``[t0, t1]``, less their linear trend, pass a fourth-order Butterworth
+    high-pass filter forwards and backwards (zero phase, ``scipy.signal.sosfiltfilt``, padded
+    by three periods of the cutoff so that the window's edges add no transient): the
+    high-frequency switching the thesis' figures call chattering (Figs. 3.9, 4.15) stays, slow
+    command motion (a ramp, an adaptation, a fault compensated) goes. NaN for a window too
+    short to filter.
     """
     mask = _window(result.t, t0, t1)
     u = result.command[mask]
@@ -99,7 +101,8 @@ def high_frequency_chattering(result: SimulationResult, t0: float | None = None,
         return math.nan
     dt = float(np.median(np.diff(result.t)))
     sos = signal.butter(4, cutoff, btype="highpass", fs=1.0 / dt, output="sos")
-    high = signal.sosfiltfilt(sos, u, axis=0)
+    pad = min(len(u) - 1, int(math.ceil(3.0 / (cutoff * dt))))
+    high = signal.sosfiltfilt(sos, signal.detrend(u, axis=0), axis=0, padlen=pad)
     return float(np.sqrt(np.mean(high ** 2)))
 
 

@@ -12,7 +12,7 @@ from typing import Any
 
 from codegen.files import atomic_write_text, publish
 
-__all__ = ["format_markdown_table", "save_figure", "write_table"]
+__all__ = ["csv_text", "format_markdown_table", "save_figure", "write_table"]
 
 
 def _cell(value: Any) -> str:
@@ -36,19 +36,25 @@ def format_markdown_table(rows: Sequence[Mapping[str, Any]],
     return "\n".join(lines) + "\n"
 
 
-def write_table(rows: Sequence[Mapping[str, Any]], directory: Path, stem: str, *,
-                markdown_suffix: str = "", markdown_prefix: str = "",
-                units: Mapping[str, str] | None = None) -> list[Path]:
-    """Write ``stem.csv`` and ``stem.md`` (the table, then ``markdown_suffix``) atomically;
-    return their paths."""
+def csv_text(rows: Sequence[Mapping[str, Any]]) -> str:
+    """CSV of ``rows`` with one column per key of the first row (floats to 4 significant
+    digits, as in the Markdown tables); empty without rows."""
     buffer = io.StringIO()
     if rows:
         writer = csv.DictWriter(buffer, fieldnames=list(rows[0]), lineterminator="\n")
         writer.writeheader()
         writer.writerows({k: _cell(v) if isinstance(v, float) else v for k, v in row.items()}
                          for row in rows)
+    return buffer.getvalue()
+
+
+def write_table(rows: Sequence[Mapping[str, Any]], directory: Path, stem: str, *,
+                markdown_suffix: str = "", markdown_prefix: str = "",
+                units: Mapping[str, str] | None = None) -> list[Path]:
+    """Write ``stem.csv`` and ``stem.md`` (the table, then ``markdown_suffix``) atomically;
+    return their paths."""
     return [
-        atomic_write_text(directory / f"{stem}.csv", buffer.getvalue()),
+        atomic_write_text(directory / f"{stem}.csv", csv_text(rows)),
         atomic_write_text(directory / f"{stem}.md", markdown_prefix
                           + format_markdown_table(rows, units)
                           + (markdown_suffix + "\n" if markdown_suffix else "")),

@@ -1,7 +1,7 @@
 """The named studies that ``rotorftc study`` and :func:`studies.run` know, derived from the
 :class:`~studies.study.Study` declarations of the chapter modules: the studies of scenarios
-(:data:`studies.catalog.BASE_STUDIES`, which campaigns may start from) and the atlas studies,
-which are campaigns over them."""
+(:data:`studies.catalog.BASE_STUDIES`, which campaigns may start from), the atlas studies,
+which are campaigns over them, and the readings study (:mod:`studies.readings_study`)."""
 
 from __future__ import annotations
 
@@ -10,14 +10,16 @@ from types import MappingProxyType
 
 from .atlas import ATLAS_STUDIES
 from .catalog import BASE_STUDIES
+from .readings_study import READINGS_STUDY
 from .study import Study
 
 __all__ = ["STUDIES", "get_study"]
 
 #: Every study by name, in the order ``rotorftc study list`` shows them: the studies of
-#: scenarios, then the atlas campaigns over them.
+#: scenarios, the atlas campaigns over them, then the readings study, which flies the
+#: thesis' studies under each reading.
 STUDIES: Mapping[str, Study] = MappingProxyType(
-    {**BASE_STUDIES, **{study.name: study for study in ATLAS_STUDIES}})
+    {**BASE_STUDIES, **{study.name: study for study in (*ATLAS_STUDIES, READINGS_STUDY)}})
 
 
 def get_study(name: str) -> Study:

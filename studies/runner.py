@@ -218,7 +218,7 @@ def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
     notes = identical_notes(study, results)
     lines = ["", "## Identical designs", "", *notes] if notes else []
     lines += ["", "## Thesis claims", ""] if verdicts else []
-    lines += [f"- {'HOLDS' if v.holds else 'DOES NOT HOLD'}: {text} — {v.located()}"
+    lines += [v.line(text)
               for text, v in verdicts]
     prefix = ("> Quick run (`--quick`): every flight shortened for checks; these are not the "
               "study's results.\n\n" if quick else "") + readings_line(readings)
@@ -230,7 +230,7 @@ def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
         "scenarios": [s.name for s in study.scenarios],
         "designs": [d.label for d in study.designs],
         "readings": readings,
-        "claims": [{"text": t, "holds": v.holds, "detail": v.located()} for t, v in verdicts],
+        "claims": [v.record(t) for t, v in verdicts],
         "identical": notes,
         "setup": [s.describe() for s in study.scenarios],
         "versions": package_versions(),

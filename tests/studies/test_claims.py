@@ -51,6 +51,25 @@ def test_a_tie_is_not_a_win():
     assert Lower(RMSE, "A", "B", scenario="s", margin=0.0).evaluate(table).holds
 
 
+def test_a_claim_is_a_tie_only_when_nothing_but_ties_fail_it():
+    table = _table({("s", "A/wpi"): 1.00, ("s", "B/wpi"): 1.01, ("s", "C/wpi"): 0.5},
+                   completed={("s", "A/wpi"): False})
+    tie = Lower(RMSE, "A", "B", scenario="s").evaluate(table)
+    assert tie.tie and tie.word == "tie"
+    assert tie.line("A wins").startswith("- DOES NOT HOLD (a tie): A wins — s: RMSE A 1.00")
+    assert tie.record("A wins") == {"text": "A wins", "holds": False, "tie": True,
+                                    "detail": tie.located()}
+    # Beaten by C, tied with B: a loss, not a tie.
+    assert not Lower(RMSE, "A", ("B", "C"), scenario="s").evaluate(table).tie
+    # A tie beside a lost run: the claim fails on the loss.
+    lost = Claim("A completes and wins", Completed("s", "A"), Lower(RMSE, "A", "B", scenario="s"))
+    assert not lost.evaluate(table).holds and not lost.evaluate(table).tie
+    only_ties = Claim("A wins", Lower(RMSE, "A", "B", scenario="s"))
+    assert only_ties.evaluate(table).tie
+    held = Lower(RMSE, "C", "B", scenario="s").evaluate(table)
+    assert held.holds and not held.tie and held.word == "HOLDS"
+
+
 def test_a_nan_never_satisfies_a_claim():
     table = _table({("s", "A/wpi"): math.nan, ("s", "B/wpi"): 1.0})
     assert not Lower(RMSE, "A", "B", scenario="s").evaluate(table).holds

@@ -6,6 +6,7 @@ limit cycle are measured."""
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -15,7 +16,14 @@ from models import coaxial_octorotor_vehicle, hover_trim
 from simulation import SimulationConfig, simulate
 from simulation.loss import LossCriteria
 from studies import Plant, Scenario
-from studies.metrics import AfterFaultChattering, identical_runs, run_metrics
+from studies.metrics import (
+    CHATTERING_CUTOFF_HZ,
+    AfterFaultChattering,
+    chattering,
+    high_frequency_chattering,
+    identical_runs,
+    run_metrics,
+)
 
 
 @pytest.fixture(scope="module")
@@ -66,3 +74,36 @@ def test_limit_cycle_measures_the_amplitude_and_frequency_of_an_oscillation():
     assert abs(frequency - 24.0) < 2 * math.pi / 5.0  # the resolution of a 5 s window
     short = SimpleNamespace(t=t[:20_000], tracking_error=lambda channel: error[:20_000])
     assert all(math.isnan(v) for v in limit_cycle(short, "theta", 25.0, 30.0))
+
+
+def _commands(u: np.ndarray, rate: float = 1000.0) -> SimpleNamespace:
+    # The chattering measures read only the sample times and the motor commands.
+    return SimpleNamespace(t=np.arange(len(u)) / rate, command=np.repeat(u[:, None], 4, axis=1))
+
+
+def test_the_two_chattering_measures_rank_a_smooth_ramp_and_a_square_wave_oppositely():
+    t = np.arange(2000) / 1000.0
+    ramp = _commands(0.3 + 0.25 * t)                                  # 0.25 1/s, no switching
+    square = _commands(0.5 + 0.001 * np.sign(np.sin(2 * np.pi * 25.0 * t + 0.1)))
+    # Command motion: the ramp "chatters" more (0.25 against 50 jumps/s of 0.002 = 0.1 1/s).
+    assert chattering(ramp) == pytest.approx(0.25, rel=1e-6)
+    assert chattering(square) == pytest.approx(0.1, rel=0.03)
+    assert chattering(ramp) > chattering(square)
+    # High-frequency content (above 2 Hz): the square wave switches, the ramp does not.
+    assert high_frequency_chattering(square) == pytest.approx(0.001, rel=0.05)
+    assert high_frequency_chattering(ramp) < 1e-6
+    assert high_frequency_chattering(square) > 1000 * high_frequency_chattering(ramp)
+
+
+def test_high_frequency_chattering_passes_content_above_its_cutoff_only():
+    t = np.arange(4000) / 1000.0
+    slow = _commands(0.5 + 0.01 * np.sin(2 * np.pi * 0.5 * t))
+    fast = _commands(0.5 + 0.01 * np.sin(2 * np.pi * 20.0 * t))
+    assert high_frequency_chattering(slow, cutoff=CHATTERING_CUTOFF_HZ) < 1e-4
+    assert high_frequency_chattering(fast) == pytest.approx(0.01 / math.sqrt(2), rel=0.02)
+
+
+def test_chattering_of_a_window_too_short_is_nan():
+    short = _commands(np.full(10, 0.5))
+    assert math.isnan(chattering(short, t0=1.0))
+    assert math.isnan(high_frequency_chattering(short))
