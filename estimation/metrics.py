@@ -24,9 +24,10 @@ class EstimationCriteria:
     Parameters
     ----------
     settle
-        Seconds after each change of a motor's fault state (onset, recovery) that its estimate
-        is given to settle ("within a few seconds"): excluded from ``rmse_after_settle``, from
-        the false-alarm check after a recovery and from ``min_when_healthy``. 3 s.
+        Seconds after each change of a motor's fault state (onset, change of level, recovery)
+        that its estimate is given to settle ("within a few seconds"): excluded from
+        ``rmse_after_settle``, from the false-alarm check after a recovery and from
+        ``min_when_healthy``. 3 s.
     band
         ``|estimate - truth|`` within which an estimate has settled (0.1).
     alarm
@@ -37,6 +38,12 @@ class EstimationCriteria:
     hold
         An estimate has settled only if it then stays within ``band`` at least this long, s
         (0.5; a run that ends sooner has not shown that it settled).
+    jump
+        A change of the true health of a faulty motor by more than this from one sample to the
+        next is an abrupt change of level (Table 5.3: 20 % rising abruptly to 35 %), a change of
+        its fault state like an onset: its estimate is given ``settle`` seconds again, and its
+        settling time and detection delay are measured from it too (0.01; an incipient fault
+        (5-26) moves by ``loss alpha dt``, 7.5e-5 per 1 ms sample for Table 5.2's).
     """
 
     settle: float = 3.0
@@ -44,11 +51,12 @@ class EstimationCriteria:
     alarm: float = 0.9
     persistence: float = 0.1
     hold: float = 0.5
+    jump: float = 0.01
 
     def to_dict(self) -> dict[str, float]:
         """JSON-able description."""
         return {"settle": self.settle, "band": self.band, "alarm": self.alarm,
-                "persistence": self.persistence, "hold": self.hold}
+                "persistence": self.persistence, "hold": self.hold, "jump": self.jump}
 
 
 #: The names :func:`estimation_metrics` gives per motor, with their units.
@@ -83,7 +91,9 @@ def estimation_metrics(t: np.ndarray, truth: np.ndarray, estimate: np.ndarray,
         ``{"1": {...}, ..., "m": {...}}`` with, per motor (units in :data:`ESTIMATION_METRICS`):
 
         - ``rmse_after_settle``: RMSE of ``estimate - truth`` outside the ``settle`` seconds
-          after each change of the motor's fault state (NaN if nothing is left);
+          after each change of the motor's fault state (NaN if nothing is left): an onset, a
+          recovery, or an abrupt change of level of a fault (a jump of the truth by more than
+          ``jump``), which counts as an onset below;
         - ``max_error_after_settle``: the largest ``|estimate - truth|`` there;
         - ``settling_time_s``: the largest, over the motor's fault onsets, time from the onset
           after which the error stays within ``band`` until the fault state changes again, for
@@ -106,7 +116,8 @@ def estimation_metrics(t: np.ndarray, truth: np.ndarray, estimate: np.ndarray,
     for j in range(truth.shape[1]):
         true_j, est_j = truth[:, j], estimate[:, j]
         faulty = true_j < 1.0 - 1e-9
-        changes = np.flatnonzero(np.diff(faulty.astype(np.int8)) != 0) + 1
+        level_jump = (np.abs(np.diff(true_j)) > c.jump) & faulty[1:] & faulty[:-1]
+        changes = np.flatnonzero((np.diff(faulty.astype(np.int8)) != 0) | level_jump) + 1
         settling = np.zeros(t.size, dtype=bool)
         for k in changes:
             settling |= (t >= t[k]) & (t < t[k] + c.settle)

@@ -15,7 +15,11 @@ Fault windows are half-open, ``[start, end)``: the fault is present from ``start
 and the motor is healthy again from ``end`` on (recovery). ``end=None`` means permanent.
 
 Several faults may act at once, also on the same motor; their healths multiply,
-``l_c = prod_k (1 - loss_k)``. A :class:`StuckAt` fault does not change the health: it freezes
+``l_c = prod_k (1 - loss_k)``. A fault that *changes level* (Table 5.3: 20 % from 5 s, 35 % from
+15 s) is a chain of :class:`LossOfEffectiveness` stages on one motor with consecutive windows,
+each stage ending where the next begins (:func:`staged_loss` builds it); a stage can evolve from
+the level its predecessor reached (``base``), and the schedule's events call the hand-over a
+change of level, not a recovery. A :class:`StuckAt` fault does not change the health: it freezes
 the motor's normalised command at a value (a lock-in-place fault, beyond the thesis), and the
 health of that motor still scales the frozen command.
 """
@@ -42,6 +46,7 @@ __all__ = [
     "fault_from_dict",
     "format_fault",
     "parse_fault",
+    "staged_loss",
 ]
 
 FaultProfile: TypeAlias = Literal["abrupt", "incipient", "ramp"]
@@ -121,6 +126,12 @@ class LossOfEffectiveness(_FaultSpec):
     ramp_time
         Duration of the linear rise in s, > 0; required for, and only accepted with,
         ``"ramp"``.
+    base
+        The loss already present at ``start``, from which an incipient or ramp profile evolves
+        towards ``loss``: ``base + (loss - base) shape(t - start)`` (None: 0, a fault on a
+        healthy motor). It makes a stage of a fault that changes level (:func:`staged_loss`)
+        continue from the level its predecessor reached; only accepted with ``"incipient"``
+        and ``"ramp"`` (an abrupt stage is at ``loss`` at once whatever came before).
     """
 
     motor: int
@@ -130,6 +141,7 @@ class LossOfEffectiveness(_FaultSpec):
     profile: FaultProfile = "abrupt"
     rate: float | None = None
     ramp_time: float | None = None
+    base: float | None = None
 
     kind: ClassVar[str] = "loe"
 
@@ -151,6 +163,15 @@ class LossOfEffectiveness(_FaultSpec):
             object.__setattr__(self, "ramp_time", positive("ramp_time", self.ramp_time))
         elif self.ramp_time is not None:
             raise ValueError(f"ramp_time is only used by the ramp profile, not {self.profile!r}")
+        if self.base is not None:
+            if self.profile == "abrupt":
+                raise ValueError("base is only used by the incipient and ramp profiles (an "
+                                 "abrupt loss is at its level at once)")
+            object.__setattr__(self, "base", fraction("base", self.base))
+
+    def level_at_start(self) -> float:
+        """The loss at ``start`` (``base``, or 0)."""
+        return 0.0 if self.base is None else self.base
 
     def loss_at(self, t: np.ndarray) -> np.ndarray:
         """Loss fraction ``l_f(t)`` (same shape as ``t``); 0 outside ``[start, end)``."""
@@ -164,19 +185,25 @@ class LossOfEffectiveness(_FaultSpec):
             shape = np.clip(elapsed / self.ramp_time, 0.0, 1.0)
         else:
             shape = np.ones_like(t)
-        return np.where(_active(t, self.start, self.end), self.loss * shape, 0.0)
+        if self.base is None:
+            level = self.loss * shape
+        else:
+            level = self.base + (self.loss - self.base) * shape
+        return np.where(_active(t, self.start, self.end), level, 0.0)
 
     def summary(self) -> str:
         """One-line human-readable description of the onset."""
+        origin = _percent(self.level_at_start())
         if self.profile == "incipient":
             return (
                 f"motor {self.motor}: incipient loss towards {_percent(self.loss)} "
                 f"(alpha = {self.rate:g} 1/s)"
+                + (f" from {origin}" if self.base is not None else "")
             )
         if self.profile == "ramp":
             return (
-                f"motor {self.motor}: loss ramping 0 to {_percent(self.loss)} "
-                f"over {self.ramp_time:g} s"
+                f"motor {self.motor}: loss ramping {origin if self.base is not None else 0} to "
+                f"{_percent(self.loss)} over {self.ramp_time:g} s"
             )
         return f"motor {self.motor}: {_percent(self.loss)} loss"
 
@@ -464,13 +491,37 @@ class FaultSchedule:
         return mask, values
 
     def events(self) -> list[tuple[float, str]]:
-        """Onset and recovery times with human-readable descriptions, sorted by time."""
+        """Onset, change-of-level and recovery times with human-readable descriptions, sorted
+        by time.
+
+        A loss of effectiveness that ends where another on the same motor begins (a stage of
+        a fault that changes level, :func:`staged_loss`) is not a recovery: the next stage's
+        onset reads ``motor j: loss changes to ...``.
+        """
+        handovers = {(f.motor, f.start) for f in self.faults
+                     if isinstance(f, LossOfEffectiveness)}
+        continued = {(f.motor, f.end) for f in self.faults
+                     if isinstance(f, LossOfEffectiveness) and f.end is not None
+                     and (f.motor, f.end) in handovers}
         events: list[tuple[float, str]] = []
         for fault in self.faults:
-            events.append((fault.start, fault.summary()))
-            if fault.end is not None:
+            text = fault.summary()
+            if isinstance(fault, LossOfEffectiveness) and (fault.motor, fault.start) in continued:
+                text = text.replace(f"motor {fault.motor}: ", f"motor {fault.motor}: loss "
+                                    "changes to ", 1)
+            events.append((fault.start, text))
+            if fault.end is not None and not (isinstance(fault, LossOfEffectiveness)
+                                              and (fault.motor, fault.end) in continued):
                 events.append((fault.end, f"motor {fault.motor}: {_RECOVERY_TEXT[fault.kind]}"))
         return sorted(events, key=lambda event: event[0])
+
+    def change_times(self, motor: int) -> tuple[float, ...]:
+        """The times at which ``motor``'s faults begin, change level or end, sorted (each
+        once): onsets, the hand-overs between the stages of a fault that changes level, and
+        recoveries."""
+        times = {f.start for f in self.faults if f.motor == motor}
+        times |= {f.end for f in self.faults if f.motor == motor and f.end is not None}
+        return tuple(sorted(times))
 
     def summary(self) -> str:
         """Multi-line summary of the schedule's events."""
@@ -515,7 +566,7 @@ _KIND_ALIASES: dict[str, str] = {
 }
 
 _TEXT_FIELDS: dict[str, tuple[str, ...]] = {
-    "loe": ("motor", "loss", "start", "end", "profile", "rate", "ramp_time"),
+    "loe": ("motor", "loss", "start", "end", "profile", "rate", "ramp_time", "base"),
     "fail": ("motor", "start", "end"),
     "intermittent": ("motor", "loss", "start", "end", "period", "duty"),
     "stuck": ("motor", "value", "start", "end"),
@@ -530,7 +581,7 @@ def _parse_value(key: str, text: str) -> Any:
             return int(text)
         except ValueError:
             raise ValueError(f"field 'motor': {text!r} is not an integer") from None
-    if key in ("end", "rate", "ramp_time") and text.lower() == "none":
+    if key in ("end", "rate", "ramp_time", "base") and text.lower() == "none":
         return None
     try:
         return float(text)
@@ -588,6 +639,74 @@ def parse_fault(text: str) -> Fault:
             if spec.default is MISSING and spec.name not in given
         ]
         raise ValueError(f"missing field(s) {', '.join(missing)} for {kind!r}") from None
+
+
+def staged_loss(motor: int, stages: Sequence[Sequence[Any]], end: float | None = None,
+                *, continuous: bool = True) -> tuple[LossOfEffectiveness, ...]:
+    """A loss of effectiveness of one motor that changes level: one stage after another.
+
+    Table 5.3's scenarios are of this kind: "a 20% loss of control effectiveness fault occurs
+    at 5 s and then it undergoes a severer trend up to 35% loss of control effectiveness at
+    15 s" (the time periods "5-15 & 15-30"). Stage ``i`` acts over ``[start_i, start_{i+1})``,
+    the last one up to ``end``; their healths never multiply, since their windows do not
+    overlap.
+
+    Parameters
+    ----------
+    motor
+        1-based motor number.
+    stages
+        ``(start, loss)`` or ``(start, loss, profile, rate_or_ramp_time)`` per stage, starts
+        strictly increasing: ``profile`` as :class:`LossOfEffectiveness` (``"abrupt"`` by
+        default), the fourth item its ``rate`` (incipient) or ``ramp_time`` (ramp).
+    end
+        Recovery time of the last stage, s (None: permanent).
+    continuous
+        An incipient or ramp stage after another starts from the level the previous stage
+        reached at the hand-over (``base``), so that the loss does not drop back to 0 before
+        rising; False: every stage starts from no loss.
+
+    Returns
+    -------
+    tuple of LossOfEffectiveness
+        The stages, in time order (a :class:`FaultSchedule` takes them as they are).
+
+    Raises
+    ------
+    ValueError
+        For no stage, a malformed stage, starts that do not increase, an ``end`` not after the
+        last start, or an invalid stage (naming it).
+    """
+    items = [tuple(stage) for stage in stages]
+    if not items:
+        raise ValueError("a staged loss needs at least one stage")
+    starts = []
+    for i, stage in enumerate(items):
+        if len(stage) not in (2, 4):
+            raise ValueError(f"stage {i + 1}: expected (start, loss) or (start, loss, profile, "
+                             f"rate_or_ramp_time), got {stage!r}")
+        starts.append(finite(f"stage {i + 1} start", stage[0]))
+    if any(b <= a for a, b in zip(starts, starts[1:], strict=False)):
+        raise ValueError(f"stage starts must increase strictly, got {starts}")
+    if end is not None and finite("end", end) <= starts[-1]:
+        raise ValueError(f"end {end:g} must come after the last stage's start {starts[-1]:g}")
+    out: list[LossOfEffectiveness] = []
+    for i, stage in enumerate(items):
+        stop = starts[i + 1] if i + 1 < len(items) else end
+        profile = stage[2] if len(stage) == 4 else "abrupt"
+        extra: dict[str, Any] = {}
+        if len(stage) == 4:
+            extra["rate" if profile == "incipient" else "ramp_time"] = stage[3]
+        if continuous and out and profile in ("incipient", "ramp"):
+            before = out[-1]
+            extra["base"] = float(before.loss_at(np.array([np.nextafter(starts[i], -np.inf)
+                                                           ]))[0])
+        try:
+            out.append(LossOfEffectiveness(motor=motor, loss=stage[1], start=starts[i],
+                                           end=stop, profile=profile, **extra))
+        except ValueError as exc:
+            raise ValueError(f"stage {i + 1}: {exc}") from None
+    return tuple(out)
 
 
 def format_fault(fault: Fault) -> str:

@@ -47,3 +47,27 @@ def test_an_estimate_that_never_settles_has_no_settling_time():
     values, per_motor = estimation_row_values(t, truth, estimate)
     assert values["faulty_motors"] == "1" and math.isnan(values["est_settling_s"])
     assert values["false_alarms"] == 1 and per_motor["2"]["false_alarm"]
+
+
+def test_an_abrupt_change_of_level_is_a_change_of_the_fault_state():
+    # Table 5.3's scenario 1 in small: 20 % from 2 s, 35 % from 6 s; the estimate follows each
+    # change 0.5 s late.
+    t = np.arange(0, 12, 0.01)
+    truth = np.ones((t.size, 1))
+    truth[(t >= 2) & (t < 6), 0] = 0.8
+    truth[t >= 6, 0] = 0.65
+    estimate = truth.copy()
+    estimate[(t >= 2.0) & (t < 2.5), 0] = 1.0
+    estimate[(t >= 6.0) & (t < 6.5), 0] = 0.8
+    m = estimation_metrics(t, truth, estimate)["1"]
+    # The 0.15 lag after 6 s is inside the settling window of the change of level.
+    assert m["rmse_after_settle"] == 0.0 and m["max_error_after_settle"] == 0.0
+    assert m["settling_time_s"] == pytest.approx(0.5)  # from each change, the worst
+    assert m["detection_delay_s"] == pytest.approx(0.5)
+    # An incipient fault is no change of level: its slow drift is followed, not excused.
+    slow = np.ones((t.size, 1))
+    slow[t >= 2, 0] = 1.0 - 0.35 * -np.expm1(-0.3 * (t[t >= 2] - 2.0))
+    lagging = np.vstack([np.ones((50, 1)), slow[:-50]])
+    drift = estimation_metrics(t, slow, lagging)["1"]
+    assert drift["rmse_after_settle"] > 0.0
+    assert EstimationCriteria().to_dict()["jump"] == 0.01

@@ -20,6 +20,7 @@ from models.faults import (
     fault_from_dict,
     format_fault,
     parse_fault,
+    staged_loss,
 )
 
 T = np.linspace(0.0, 30.0, 3001)  # 0.01 s grid
@@ -276,3 +277,65 @@ def test_incipient_loss_is_monotone_and_bounded_by_its_final_value(loss, start, 
     values = fault.loss_at(t)
     assert np.all(np.diff(values) >= 0.0)
     assert np.all((values >= 0.0) & (values <= loss))
+
+
+# ---- a fault that changes level (Table 5.3) ------------------------------------------------
+
+
+def test_table_5_3_scenario_1_is_20_percent_from_5_s_then_35_from_15_s() -> None:
+    stages = staged_loss(1, [(5.0, 0.2), (15.0, 0.35)], end=30.0)
+    assert [(f.start, f.end, f.loss) for f in stages] == [(5.0, 15.0, 0.2), (15.0, 30.0, 0.35)]
+    schedule = FaultSchedule(stages, n_motors=4)
+    health = schedule.health(np.array([4.99, 5.0, 14.99, 15.0, 29.99, 30.0]))[:, 0]
+    # The stages hand over: 0.65 from 15 s, not 0.8 x 0.65 (their windows do not overlap).
+    np.testing.assert_allclose(health, [1.0, 0.8, 0.8, 0.65, 0.65, 1.0])
+    assert schedule.events() == [(5.0, "motor 1: 20 % loss"),
+                                 (15.0, "motor 1: loss changes to 35 % loss"),
+                                 (30.0, "motor 1: recovered")]
+    assert schedule.change_times(1) == (5.0, 15.0, 30.0)
+    assert schedule.change_times(2) == ()
+    assert all(parse_fault(format_fault(f)) == f for f in stages)
+
+
+def test_table_5_3_scenario_2_is_an_incipient_stage_then_an_abrupt_one() -> None:
+    stages = staged_loss(1, [(5.0, 0.2, "incipient", 0.3), (15.0, 0.35)], end=30.0)
+    health = FaultSchedule(stages, 4).health(np.array([5.0, 10.0, 14.999, 15.0]))[:, 0]
+    np.testing.assert_allclose(health[:3], 1.0 - 0.2 * -np.expm1(-0.3 * np.array(
+        [0.0, 5.0, 9.999])))
+    assert health[3] == pytest.approx(0.65)
+    assert stages[1].base is None  # an abrupt stage is at its level at once
+
+
+def test_a_gradual_stage_continues_from_the_level_reached() -> None:
+    first, second = staged_loss(2, [(5.0, 0.2), (15.0, 0.35, "incipient", 0.5)])
+    assert second.base == pytest.approx(0.2) and second.end is None
+    loss = second.loss_at(np.array([15.0, 16.0, 100.0]))
+    np.testing.assert_allclose(loss, [0.2, 0.2 + 0.15 * -math.expm1(-0.5), 0.35])
+    # Without continuity the incipient stage would start again from no loss.
+    _, fresh = staged_loss(2, [(5.0, 0.2), (15.0, 0.35, "incipient", 0.5)], continuous=False)
+    assert fresh.base is None and fresh.loss_at(np.array([15.0]))[0] == 0.0
+    ramp = LossOfEffectiveness(1, 0.6, 10.0, profile="ramp", ramp_time=2.0, base=0.2)
+    np.testing.assert_allclose(ramp.loss_at(np.array([10.0, 11.0, 13.0])), [0.2, 0.4, 0.6])
+    assert "from 20 %" in second.summary() and "ramping 20 % to 60 %" in ramp.summary()
+    text = format_fault(second)
+    assert "base=" in text and parse_fault(text) == second
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda: staged_loss(1, []), "at least one stage"),
+        (lambda: staged_loss(1, [(5.0,)]), "stage 1: expected (start, loss)"),
+        (lambda: staged_loss(1, [(5.0, 0.2), (5.0, 0.3)]), "starts must increase strictly"),
+        (lambda: staged_loss(1, [(5.0, 0.2), (15.0, 0.3)], end=10.0),
+         "end 10 must come after the last stage's start 15"),
+        (lambda: staged_loss(1, [(5.0, 0.2), (15.0, 1.3)]), "stage 2: loss 1.3 outside [0, 1]"),
+        (lambda: LossOfEffectiveness(1, 0.5, 5.0, base=0.2), "base is only used by the "
+         "incipient and ramp"),
+        (lambda: LossOfEffectiveness(1, 0.5, 5.0, profile="incipient", rate=1.0, base=2.0),
+         "base 2 outside [0, 1]"),
+    ],
+)
+def test_bad_stages_raise_value_error_naming_the_problem(make, message) -> None:
+    with pytest.raises(ValueError, match=re.escape(message)):
+        make()
