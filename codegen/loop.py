@@ -9,12 +9,13 @@ SHA-256 of the source, compiler, flags, CasADi version and machine) and loaded w
 
 Data flow: the caller owns every array. One :class:`LoopIO` record (a C struct, mirrored here
 by :data:`FIELDS`) names the time-tabulated inputs (time, reference, noise, true and reported
-health, disturbances, parameters, stuck motors), the constants, the state carried between
-steps (plant and controller state, previous command) and the output tables (states, commands,
-logs); ``rotorftc_loop_run`` runs steps ``k0 .. k1 - 1`` on them with no allocation beyond its
-work vectors and no state of its own. A run can therefore be cut in chunks (progress), resumed
-after a step the caller did itself (``RL_FALLBACK``), and independent runs can be flown from
-independent records (``rotorftc_loop_run_many``, for batches of scenarios).
+health, disturbances, parameters, stuck motors, actuator noise), the constants, the state
+carried between steps (plant and controller state, previous command) and the output tables
+(states, commands, logs); ``rotorftc_loop_run`` runs steps ``k0 .. k1 - 1`` on them with no
+allocation beyond its work vectors and no state of its own. A run can therefore be cut in
+chunks (progress), resumed after a step the caller did itself (``RL_FALLBACK``), and
+independent runs can be flown from independent records (``rotorftc_loop_run_many``, for batches
+of scenarios).
 
 This module knows C and the driver's record only; what the loop means (the simulator, the
 flight-control system, the allocator's statuses) is :mod:`simulation.fused`'s business, and
@@ -92,6 +93,7 @@ FIELDS: tuple[tuple[str, str], ...] = (
     ("noise", "const casadi_real*"), ("health", "const casadi_real*"),
     ("dist", "const casadi_real*"), ("theta", "const casadi_real*"),
     ("stuck_mask", "const unsigned char*"), ("stuck_value", "const casadi_real*"),
+    ("act_noise", "const casadi_real*"),
     ("ctrl_dt", "double"), ("plant_dt", "double"),
     # Loss criteria.
     ("has_ground", "int"), ("ground_level", "double"), ("max_tilt", "double"),

@@ -26,6 +26,7 @@ health of that motor still scales the frozen command.
 
 from __future__ import annotations
 
+import itertools
 import operator
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import MISSING, asdict, dataclass, fields
@@ -686,7 +687,7 @@ def staged_loss(motor: int, stages: Sequence[Sequence[Any]], end: float | None =
             raise ValueError(f"stage {i + 1}: expected (start, loss) or (start, loss, profile, "
                              f"rate_or_ramp_time), got {stage!r}")
         starts.append(finite(f"stage {i + 1} start", stage[0]))
-    if any(b <= a for a, b in zip(starts, starts[1:], strict=False)):
+    if any(b <= a for a, b in itertools.pairwise(starts)):
         raise ValueError(f"stage starts must increase strictly, got {starts}")
     if end is not None and finite("end", end) <= starts[-1]:
         raise ValueError(f"end {end:g} must come after the last stage's start {starts[-1]:g}")

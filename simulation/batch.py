@@ -42,7 +42,8 @@ __all__ = ["FLIGHT_KEYS", "BatchResult", "simulate_batch"]
 
 #: The keywords of :func:`~simulation.simulate` a flight of a batch may set.
 FLIGHT_KEYS: tuple[str, ...] = ("reference", "faults", "information", "disturbances",
-                                "parameters", "noise", "initial_state", "loss", "metadata")
+                                "parameters", "noise", "initial_state", "loss", "metadata",
+                                "actuator_noise")
 
 T = TypeVar("T")
 

@@ -1,11 +1,12 @@
 """One flight's conditions, checked and tabulated: what either engine flies from.
 
 Everything that depends on time only (reference, faults, the health the control system is told,
-disturbances, payload and parameter changes, sensor noise) is tabulated on the controller's time
-grid before the loop starts (:func:`prepare_flight`, :class:`Tabulated`), so an engine's loop
-(:mod:`simulation.stepwise`, :mod:`simulation.fused`) does only one step of the control system
-and one step of the plant per control period, and returns a :class:`Flown`;
-:meth:`PreparedFlight.result` turns that into the :class:`~simulation.results.SimulationResult`.
+disturbances, payload and parameter changes, sensor noise, actuator noise) is tabulated on the
+controller's time grid before the loop starts (:func:`prepare_flight`, :class:`Tabulated`), so
+an engine's loop (:mod:`simulation.stepwise`, :mod:`simulation.fused`) does only one step of
+the control system and one step of the plant per control period, and returns a :class:`Flown`;
+:meth:`PreparedFlight.result` turns that into the
+:class:`~simulation.results.SimulationResult`.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from models.disturbances import DisturbanceSet, ParameterSchedule
 from models.fault_information import HealthInformation, PerfectInformation
 from models.faults import FaultSchedule
 from models.references import CHANNELS, Reference
-from models.sensors import MeasurementNoise
+from models.sensors import ActuatorNoise, MeasurementNoise
 from models.trim import hover_trim
 from models.vehicle import Vehicle
 
@@ -156,6 +157,7 @@ def prepare_flight(
     loss: LossCriteria | None = None,
     metadata: Mapping[str, Any] | None = None,
     samples: dict[int, tuple[Any, np.ndarray]] | None = None,
+    actuator_noise: ActuatorNoise | None = None,
 ) -> PreparedFlight:
     """Check and tabulate the conditions of one flight (the keywords of
     :func:`~simulation.simulator.simulate`).
@@ -182,7 +184,8 @@ def prepare_flight(
             table = hit[1]
     run = _tabulate(vehicle, config, reference=reference, faults=faults,
                     information=information, disturbances=disturbances, parameters=parameters,
-                    noise=noise, initial_state=initial_state, reference_table=table)
+                    noise=noise, initial_state=initial_state, reference_table=table,
+                    actuator_noise=actuator_noise)
     if samples is not None and table is None:
         samples[id(reference)] = (reference, run.ref)
     described = {
@@ -191,6 +194,7 @@ def prepare_flight(
         "disturbances": _describe(disturbances),
         "parameters": _describe(parameters),
         "noise": _describe(noise),
+        "actuator_noise": _describe(actuator_noise),
         "reference": _describe(reference),
         "loss_criteria": loss.to_dict(),
     }
@@ -201,7 +205,12 @@ def prepare_flight(
 @dataclass
 class Tabulated:
     """What a run depends on in time only, on the controller's grid (n rows each), and the
-    initial state: what either engine flies from."""
+    initial state: what either engine flies from.
+
+    ``act_noise`` is the actuator noise added to each applied command (zero where a motor is
+    stuck, so that either engine adds it to the stuck value or the command alike), and
+    ``act_noisy`` whether there is any.
+    """
 
     t: np.ndarray
     dt: float
@@ -217,6 +226,8 @@ class Tabulated:
     meas_noise: np.ndarray
     noisy: bool
     x0: np.ndarray
+    act_noise: np.ndarray | None = None
+    act_noisy: bool = False
 
     @property
     def n(self) -> int:
@@ -245,7 +256,8 @@ def _tabulate(vehicle: Vehicle, config: SimulationConfig, *, reference: Referenc
               faults: FaultSchedule, information: HealthInformation,
               disturbances: DisturbanceSet | None, parameters: ParameterSchedule | None,
               noise: MeasurementNoise | None, initial_state: np.ndarray | None,
-              reference_table: np.ndarray | None = None) -> Tabulated:
+              reference_table: np.ndarray | None = None,
+              actuator_noise: ActuatorNoise | None = None) -> Tabulated:
     """Everything that depends on time only, tabulated once, and the initial state
     (``reference_table``: the reference already sampled on this grid)."""
     t = config.time_grid()
@@ -261,6 +273,9 @@ def _tabulate(vehicle: Vehicle, config: SimulationConfig, *, reference: Referenc
     dist = (disturbances.sample(t, theta[0, 1:4]) if disturbances is not None
             else np.zeros((n, 6)))
     meas_noise = noise.sample(n) if noise is not None else np.zeros((n, 12))
+    act_noise = (actuator_noise.sample(n, vehicle.n_motors) if actuator_noise is not None
+                 else np.zeros((n, vehicle.n_motors)))
+    act_noise[stuck_mask] = 0.0  # a stuck motor stays at its frozen value
 
     if initial_state is None:
         start = tuple(ref[0, CHANNELS.index(c), 0] for c in ("x", "y", "z"))
@@ -278,4 +293,5 @@ def _tabulate(vehicle: Vehicle, config: SimulationConfig, *, reference: Referenc
     return Tabulated(t=t, dt=config.dt, ref=ref, health=health, stuck_mask=stuck_mask,
                      stuck_value=stuck_value, any_stuck=any_stuck, reported=reported,
                      report_changes=report_changes, theta=theta, dist=dist,
-                     meas_noise=meas_noise, noisy=noise is not None, x0=x)
+                     meas_noise=meas_noise, noisy=noise is not None, x0=x,
+                     act_noise=act_noise, act_noisy=actuator_noise is not None)

@@ -267,6 +267,8 @@ class FusedFlight:
         io.stuck_mask = ptr(np.ascontiguousarray(run.stuck_mask, dtype=bool).view(np.uint8),
                             np.uint8)
         io.stuck_value = ptr(_f64(run.stuck_value))
+        io.act_noise = (ptr(_f64(run.act_noise)) if run.act_noisy and run.act_noise is not None
+                        else None)
         io.ctrl_dt, io.plant_dt = parts.law.dt, run.dt
         io.has_ground = int(loss.ground is not None)
         io.ground_level = loss.ground - GROUND_TOLERANCE if loss.ground is not None else 0.0

@@ -20,7 +20,7 @@ from models.disturbances import DisturbanceSet, ParameterSchedule
 from models.fault_information import HealthInformation
 from models.faults import FaultSchedule
 from models.references import Reference
-from models.sensors import MeasurementNoise
+from models.sensors import ActuatorNoise, MeasurementNoise
 from models.vehicle import Vehicle
 
 from .flight import Flown, SimulationConfig, prepare_flight
@@ -52,6 +52,7 @@ def simulate(
     loss: LossCriteria | None = None,
     metadata: Mapping[str, Any] | None = None,
     engine: Engine = "stepwise",
+    actuator_noise: ActuatorNoise | None = None,
 ) -> SimulationResult:
     """Run one closed loop and record every signal a study needs.
 
@@ -79,6 +80,10 @@ def simulate(
         True mass and inertia over time (payload events, uncertainty); nominal if None.
     noise
         Measurement noise on the 12 rigid-body states.
+    actuator_noise
+        Noise on the commands the motors are applied (:class:`~models.sensors.ActuatorNoise`,
+        Section 5.4.1): the control system is not told it; the result's ``applied`` holds the
+        noisy command, ``command`` what the control system sent.
     initial_state
         Full initial state; if None, hover trim at the reference's initial position for the
         health at t0 (or for the healthy vehicle if that cannot hover).
@@ -114,7 +119,7 @@ def simulate(
     flight = prepare_flight(vehicle, config, reference=reference, faults=faults,
                             information=information, disturbances=disturbances,
                             parameters=parameters, noise=noise, initial_state=initial_state,
-                            loss=loss, metadata=metadata)
+                            loss=loss, metadata=metadata, actuator_noise=actuator_noise)
     flown: Flown | None = None
     engine_meta: dict[str, Any] = {"engine": "stepwise"}
     if engine == "fused":

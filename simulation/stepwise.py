@@ -30,6 +30,7 @@ def fly_stepwise(vehicle: Vehicle, system: ControlSystem, config: SimulationConf
     ref, reported, report_changes = run.ref, run.reported, run.report_changes
     stuck_mask, stuck_value, any_stuck = run.stuck_mask, run.stuck_value, run.any_stuck
     meas_noise, noisy = run.meas_noise, run.noisy
+    act_noise, act_noisy = run.act_noise, run.act_noisy
     max_tilt = loss.max_tilt
     x = run.x0.copy()
     u_prev = x[12:].copy()
@@ -67,6 +68,8 @@ def fly_stepwise(vehicle: Vehicle, system: ControlSystem, config: SimulationConf
         invalid[k] = not valid
         commands[k] = command
         u_apply = np.where(stuck_mask[k], stuck_value[k], command) if any_stuck[k] else command
+        if act_noisy:
+            u_apply = u_apply + act_noise[k]  # zero on a stuck motor (tabulated so)
         applied[k] = u_apply
         flat_in[:nx] = x
         flat_in[nx:nx + m] = u_apply

@@ -307,7 +307,7 @@ def test_table_5_3_scenario_2_is_an_incipient_stage_then_an_abrupt_one() -> None
 
 
 def test_a_gradual_stage_continues_from_the_level_reached() -> None:
-    first, second = staged_loss(2, [(5.0, 0.2), (15.0, 0.35, "incipient", 0.5)])
+    _, second = staged_loss(2, [(5.0, 0.2), (15.0, 0.35, "incipient", 0.5)])
     assert second.base == pytest.approx(0.2) and second.end is None
     loss = second.loss_at(np.array([15.0, 16.0, 100.0]))
     np.testing.assert_allclose(loss, [0.2, 0.2 + 0.15 * -math.expm1(-0.5), 0.35])

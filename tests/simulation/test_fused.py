@@ -31,7 +31,7 @@ from controllers.smc import PositionLoop
 from models.disturbances import DisturbanceSet, ParameterSchedule, PayloadEvent, StepDisturbance
 from models.fault_information import PerfectInformation
 from models.references import Constant, Reference
-from models.sensors import MeasurementNoise
+from models.sensors import ActuatorNoise, MeasurementNoise
 from models.trim import hover_trim
 from models.vehicle import coaxial_octorotor_vehicle, qball_x4
 from simulation.flight import SimulationConfig
@@ -224,6 +224,20 @@ def test_rate_limits_noise_disturbance_and_payload(case2):
         parameters=ParameterSchedule(body.mass, body.inertia, events=[PayloadEvent(1.0, 0.3)]))
     assert_same_run(stepwise, fused)
     assert np.max(np.abs(np.diff(fused.command, axis=0))) <= 20.0 * 1e-3 + 1e-12
+
+
+def test_actuator_noise_and_a_stuck_motor_fly_the_same_fused(case2):
+    vehicle, law, conditions = case2
+    faults = CASE2[0].variant("stuck", faults=("stuck:motor=3,value=0.7,start=0.5,end=1.5",))
+    stepwise, fused = fly_both(
+        vehicle, asmca(vehicle, law, "wls"), SimulationConfig(duration=2.0),
+        **{**conditions, "faults": faults.fault_schedule(8)},
+        actuator_noise=ActuatorNoise(std=0.03, seed=5))
+    assert_same_run(stepwise, fused)
+    stuck = (fused.t >= 0.5) & (fused.t < 1.5)
+    assert np.all(fused.applied[stuck, 2] == 0.7)
+    noise = ActuatorNoise(std=0.03, seed=5).sample(fused.t.size, 8)
+    np.testing.assert_array_equal(fused.applied[~stuck], fused.command[~stuck] + noise[~stuck])
 
 
 def test_chunked_runs_with_a_progress_bar_equal_one_call(case2):

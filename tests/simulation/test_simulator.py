@@ -3,6 +3,8 @@ disturbance act, bad commands are flagged, noise is reproducible, the allocator 
 what the information model reports, the compiled and the virtual-machine plants fly the same,
 and bad set-ups are refused."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from doubles import FixedVirtual, NanController
@@ -12,7 +14,7 @@ from models.disturbances import DisturbanceSet, ParameterSchedule, PayloadEvent,
 from models.fault_information import PartialInformation
 from models.faults import FaultSchedule, LossOfEffectiveness, StuckAt
 from models.references import hover_reference
-from models.sensors import MeasurementNoise
+from models.sensors import ActuatorNoise, MeasurementNoise
 from models.trim import hover_trim
 from models.vehicle import coaxial_octorotor_vehicle, qball_x4
 from simulation.flight import SimulationConfig
@@ -128,6 +130,46 @@ def test_measurement_noise_is_reproducible_by_seed(quad):
         runs.append(np.array(rec.seen))
     np.testing.assert_array_equal(runs[0], runs[1])
     assert not np.allclose(runs[0], runs[2])
+
+
+def test_actuator_noise_is_added_to_the_applied_command_only(quad):
+    # Section 5.4.1's "noises ... added to actuators": the plant gets command + noise, the
+    # control system only its own command; a stuck motor stays at its value; seeded.
+    trim = hover_trim(quad)
+    faults = FaultSchedule([StuckAt(motor=3, value=0.2, start=0.05)], 4)
+    noise = ActuatorNoise(std=(0.02, 0.02, 0.02, 0.0), seed=11)
+    kwargs = dict(initial_state=trim.state, faults=faults)
+    runs = [simulate(quad, OpenLoop(trim.command), SimulationConfig(0.1), actuator_noise=n,
+                     **kwargs) for n in (noise, noise, replace(noise, seed=12), None)]
+    first, again, other, quiet = runs
+    np.testing.assert_array_equal(first.command, np.broadcast_to(trim.command, (100, 4)))
+    drawn = noise.sample(100, 4)
+    late = first.t >= 0.05
+    np.testing.assert_array_equal(first.applied[~late], trim.command + drawn[~late])
+    np.testing.assert_array_equal(first.applied[late][:, [0, 1]],
+                                  trim.command[[0, 1]] + drawn[late][:, [0, 1]])
+    assert np.all(first.applied[late, 2] == 0.2)                   # stuck: no noise
+    np.testing.assert_array_equal(first.applied[:, 3], trim.command[3])  # std 0
+    np.testing.assert_array_equal(first.state, again.state)
+    assert not np.array_equal(first.state, other.state)
+    assert not np.array_equal(first.state, quiet.state)
+    np.testing.assert_array_equal(quiet.applied[~late], np.broadcast_to(trim.command,
+                                                                        (50, 4)))
+    assert first.metadata["actuator_noise"] == {"type": "actuator_noise",
+                                                "std": [0.02, 0.02, 0.02, 0.0], "seed": 11}
+    assert quiet.metadata["actuator_noise"] is None
+
+
+@pytest.mark.parametrize(("make", "message"), [
+    (lambda: ActuatorNoise(std=-0.1), "non-negative finite"),
+    (lambda: ActuatorNoise(std=float("nan")), "non-negative finite"),
+    (lambda: ActuatorNoise(std=[[0.1]]), "one or one per motor"),
+    (lambda: ActuatorNoise(std=0.1, seed=1.5), "seed must be an integer"),
+    (lambda: ActuatorNoise(std=(0.1, 0.1)).sample(3, 4), "2 std values, the vehicle 4 motors"),
+])
+def test_bad_actuator_noise_is_refused(make, message):
+    with pytest.raises(ValueError, match=message):
+        make()
 
 
 class RecordingAllocator:
