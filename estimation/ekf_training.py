@@ -24,7 +24,8 @@ Choices and readings (``docs/theory.md``, "Chapter 5: RNN estimator bank and EKF
   U_k)``, where ``F_k`` can only stand for the network function ``f`` of (5-15): it is the
   innovation of (5-18), ``d_k - Y_k``. Line 13 updates "if alpha_k > 0.05"; read literally a
   network that overestimates the health would never be corrected, so the threshold is taken
-  on ``|alpha_k|``: a dead zone. When it is not exceeded neither ``W`` nor ``P`` changes
+  on ``|alpha_k|``: a dead zone, of width :attr:`TrainingSettings.alpha_threshold` (0.05, the
+  printed value; 0 updates on every sample). When it is not exceeded neither ``W`` nor ``P`` changes
   (lines 14 and 15 are both inside the ``if``), so ``Q_omega`` is not added either.
 - **Jacobian.** Back-propagation through time truncated two steps back, as (5-30) writes it:
   the network is unrolled over samples ``k-1`` and ``k`` from the context ``X_h1(k-2)``,
@@ -37,9 +38,14 @@ Choices and readings (``docs/theory.md``, "Chapter 5: RNN estimator bank and EKF
   weights (that would undo every epoch's training); read as the recurrent state, which is
   the context.
 - **Annealing** (Section 5.4.3, Remark 5.1): the learning rate from 1 to 1e-5, ``Q_omega``
-  from 1e-2 to 1e-6 and ``Q_nu`` from 100 to 5 over the epochs. The shape is not given:
-  geometric (linear in the logarithm), ``a (b / a)^(e / (E - 1))`` at epoch ``e`` of ``E``,
-  because the ranges span up to five decades and each epoch then scales by the same factor.
+  from 1e-2 to 1e-6 and ``Q_nu`` from 100 to 5 "with the change of training epoch". The shape
+  is not given (:data:`SCHEDULES`): ``"geometric"`` (the default; linear in the logarithm),
+  ``a (b / a)^(e / (E - 1))`` at epoch ``e`` of ``E``, because the ranges span up to five
+  decades and each epoch then scales by the same factor (the learning rate is below 0.1 from
+  epoch 40 of 200 on); or ``"linear"`` in the values themselves, ``a + (b - a) e / (E - 1)``
+  (the learning rate stays above 0.5 for the first 100 epochs of 200 and drops to 1e-5 only
+  at the last). Both run from the printed first value at epoch 0 to the printed last one at
+  epoch ``E - 1``.
 - **Initial weights:** "small random values", ``N(0, 0.1^2)`` from
   ``numpy.random.default_rng(seed)``, network 1's vector first.
 - **Input normalisation:** offset and scale per network and input from the training points
@@ -75,6 +81,7 @@ from codegen import compile_function
 from .rnn_estimator import RNNArchitecture, RNNBank, network_output
 
 __all__ = [
+    "SCHEDULES",
     "TrainingData",
     "TrainingReport",
     "TrainingSettings",
@@ -90,6 +97,15 @@ __all__ = [
 # --------------------------------------------------------------------------------------------
 # data and settings
 # --------------------------------------------------------------------------------------------
+
+#: The annealing schedules of Section 5.4.3 ("changes from 1 to 1e-5 ... with the change of
+#: training epoch"; the shape is not printed), by name (:func:`annealed`).
+SCHEDULES: dict[str, str] = {
+    "geometric": "linear in the logarithm: every epoch multiplies by the same factor (the "
+                 "learning rate below 0.1 from epoch 40 of 200)",
+    "linear": "linear in the value: the learning rate above 0.5 for the first half of the "
+              "epochs, 1e-5 only at the last",
+}
 
 
 @dataclass
@@ -164,9 +180,13 @@ class TrainingSettings:
     learning_rate, q_omega, q_nu
         ``(first epoch, last epoch)`` of the annealed learning rate ``eta`` (1 to 1e-5), the
         process noise ``Q_omega`` (1e-2 to 1e-6) and the measurement noise ``Q_nu`` (100 to
-        5), geometric in between (:func:`annealed`).
+        5), along ``annealing`` in between (:func:`annealed`).
+    annealing
+        The shape of the annealing schedule, a key of :data:`SCHEDULES`: ``"geometric"``
+        (default) or ``"linear"`` (``model.json`` records it as ``schedule``).
     alpha_threshold
-        An update is made only when ``|alpha_k|`` exceeds it (0.05, Algorithm 1 line 13).
+        The update dead zone: an update is made only when ``|alpha_k|`` exceeds it (0.05,
+        Algorithm 1 line 13; 0: every sample updates).
     warmup
         Samples run without updating at the start of each epoch and flight (2: "run the
         network twice", updates from ``k = 3``).
@@ -189,6 +209,7 @@ class TrainingSettings:
     q_omega: tuple[float, float] = (1e-2, 1e-6)
     q_nu: tuple[float, float] = (100.0, 5.0)
     alpha_threshold: float = 0.05
+    annealing: str = "geometric"
     warmup: int = 2
     reset_covariance: bool = True
     init_std: float = 0.1
@@ -208,8 +229,13 @@ class TrainingSettings:
         for name in ("p0", "init_std"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"{name} must be positive and finite")
-        if not (math.isfinite(self.alpha_threshold) and self.alpha_threshold >= 0):
-            raise ValueError("alpha_threshold must be non-negative and finite")
+        if not (isinstance(self.alpha_threshold, int | float)
+                and math.isfinite(self.alpha_threshold) and self.alpha_threshold >= 0):
+            raise ValueError(f"alpha_threshold (the update dead zone) must be non-negative and "
+                             f"finite, got {self.alpha_threshold!r}")
+        if self.annealing not in SCHEDULES:
+            raise ValueError(f"unknown annealing schedule {self.annealing!r}; valid: "
+                             f"{', '.join(SCHEDULES)}")
         for name in ("learning_rate", "q_omega", "q_nu"):
             pair = tuple(float(v) for v in getattr(self, name))
             if len(pair) != 2 or not all(math.isfinite(v) and v > 0 for v in pair):
@@ -227,7 +253,7 @@ class TrainingSettings:
 
     def schedule(self, epoch: int) -> tuple[float, float, float]:
         """``(eta, Q_omega, Q_nu)`` of epoch ``epoch`` (0-based)."""
-        return tuple(annealed(pair, epoch, self.epochs)
+        return tuple(annealed(pair, epoch, self.epochs, self.annealing)
                      for pair in (self.learning_rate, self.q_omega, self.q_nu))
 
     def to_dict(self) -> dict[str, Any]:
@@ -236,16 +262,31 @@ class TrainingSettings:
         out["architecture"] = self.architecture.to_dict()
         for name in ("learning_rate", "q_omega", "q_nu"):
             out[name] = list(out[name])
-        out["schedule"] = "geometric"
+        out["schedule"] = out.pop("annealing")
         return out
 
 
-def annealed(pair: Sequence[float], epoch: int, epochs: int) -> float:
-    """Geometric annealing from ``pair[0]`` (epoch 0) to ``pair[1]`` (epoch ``epochs - 1``)."""
+def annealed(pair: Sequence[float], epoch: int, epochs: int,
+             schedule: str = "geometric") -> float:
+    """The annealed value at ``epoch``: from ``pair[0]`` (epoch 0) to ``pair[1]`` (epoch
+    ``epochs - 1``), geometric (``a (b / a)^(e / (E - 1))``) or linear (``a + (b - a) e /
+    (E - 1)``) in between (:data:`SCHEDULES`).
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``schedule``.
+    """
     first, last = float(pair[0]), float(pair[1])
+    if schedule not in SCHEDULES:
+        raise ValueError(f"unknown annealing schedule {schedule!r}; valid: "
+                         f"{', '.join(SCHEDULES)}")
     if epochs <= 1:
         return first
-    return first * (last / first) ** (epoch / (epochs - 1))
+    fraction = epoch / (epochs - 1)
+    if schedule == "linear":
+        return (1.0 - fraction) * first + fraction * last   # exactly the endpoints
+    return first * (last / first) ** fraction
 
 
 @dataclass

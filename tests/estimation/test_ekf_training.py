@@ -4,6 +4,8 @@ effectiveness, so that the command and the tracking error tell the loss."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy.linalg import blas
@@ -250,6 +252,31 @@ def test_the_annealing_is_geometric_between_the_thesis_endpoints():
     assert annealed((3.0, 1.0), 0, 1) == 3.0
 
 
+def test_the_linear_annealing_runs_between_the_same_endpoints_linearly():
+    settings = TrainingSettings(annealing="linear")
+    assert settings.schedule(0) == (1.0, 1e-2, 100.0)
+    np.testing.assert_allclose(settings.schedule(199), (1e-5, 1e-6, 5.0), rtol=1e-12)
+    eta = [settings.schedule(e)[0] for e in range(200)]
+    np.testing.assert_allclose(np.diff(eta), np.diff(eta)[0], rtol=1e-9)   # one step per epoch
+    assert eta[99] > 0.5 and annealed((1.0, 1e-5), 99, 200) < 0.01        # vs geometric
+    assert annealed((1.0, 1e-5), 40, 200) < 0.1 < annealed((1.0, 1e-5), 40, 200, "linear")
+    assert TrainingSettings().to_dict()["schedule"] == "geometric"
+    assert settings.to_dict()["schedule"] == "linear" and "annealing" not in settings.to_dict()
+    with pytest.raises(ValueError, match="unknown annealing schedule 'cosine'; valid: "
+                                         "geometric, linear"):
+        annealed((1.0, 0.1), 1, 3, "cosine")
+
+
+def test_the_schedule_and_the_dead_zone_change_the_training(data):
+    base = TrainingSettings.quick(epochs=3, points=600)
+    _, geometric = train_bank(data, base, progress=False)
+    bank_linear, linear = train_bank(data, replace(base, annealing="linear"), progress=False)
+    bank_wide, wide = train_bank(data, replace(base, alpha_threshold=0.2), progress=False)
+    assert not np.array_equal(linear.rmse, geometric.rmse)
+    assert np.all(wide.updates < geometric.updates)   # a wider dead zone skips more samples
+    assert not np.array_equal(bank_wide.weight_matrix, bank_linear.weight_matrix)
+
+
 def test_the_default_settings_are_the_thesis():
     s = TrainingSettings()
     assert (s.epochs, s.points, s.p0, s.alpha_threshold, s.warmup) == (200, 8000, 100.0, 0.05, 2)
@@ -279,6 +306,7 @@ def test_invalid_training_data_is_refused(make):
 @pytest.mark.parametrize("changes", [
     {"epochs": 0}, {"points": -1}, {"p0": 0.0}, {"learning_rate": (1.0, -1.0)},
     {"q_nu": (1.0,)}, {"alpha_threshold": float("nan")}, {"warmup": -1},
+    {"alpha_threshold": -0.1}, {"alpha_threshold": "0.05"}, {"annealing": "cosine"},
 ])
 def test_invalid_settings_are_refused(changes):
     with pytest.raises(ValueError):
