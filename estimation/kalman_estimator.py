@@ -10,7 +10,12 @@ filter in its plain, one-stage form, so that the RNN bank is compared with somet
   motor commands u* of (2-12)) and the effectiveness ``l = (l_1 .. l_4)`` (1 healthy);
 * transition: the vehicle's own CasADi RK4 step (``models.vehicle.Vehicle.step``, the same
   equations the simulated plant uses) ``x_{k+1} = step(x_k, u_k, l_k, 0, theta0, dt)`` at the
-  nominal mass and inertia, ``l_{k+1} = l_k + w_l`` (random walk);
+  mass and inertia ``theta0`` of its model (the nominal ones unless it is given others:
+  ``model_uncertain``), ``l_{k+1} = l_k + w_l`` (random walk);
+* actuator noise (Section 5.4.1): a white noise of std ``sigma_u`` on the applied command
+  enters the lagged commands, which it moves by ``(1 - exp(-omega dt)) sigma_u`` per period
+  (the lag (2-12) over one period): that variance is added to their process noise
+  (:attr:`KalmanSettings.command_noise_std`);
 * measurement: the 12 rigid-body states with white noise, ``y = x_rigid + v``;
 * Jacobians of the step by CasADi (``ca.jacobian``), never a hand-written model.
 
@@ -80,6 +85,12 @@ class KalmanSettings:
         ``l`` is projected onto ``[lo, hi]`` after each update: (0, 1.2). The upper bound is
         above 1 so that noise around a healthy motor is not clipped into a bias; the
         estimator reports ``min(l, 1)``.
+    command_noise_std
+        Std of the white noise the filter assumes on each applied motor command, per control
+        period, in units of the normalised command (0: none). It adds
+        ``((1 - exp(-omega dt)) command_noise_std)^2`` per period to the variance of each
+        lagged command u* (``omega`` the motor bandwidth): the noise reaches the plant through
+        the motor lag only.
     """
 
     measurement_std: float | tuple[float, ...] = (0.002, 0.002, 0.002, 0.01, 0.01, 0.01,
@@ -90,6 +101,7 @@ class KalmanSettings:
     lag_std: float = 1e-3
     initial_health_std: float = 0.05
     health_bounds: tuple[float, float] = (0.0, 1.2)
+    command_noise_std: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "measurement_std",
@@ -102,6 +114,10 @@ class KalmanSettings:
         if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 <= lo < 1.0 < hi):
             raise ValueError(f"health_bounds must satisfy 0 <= lo < 1 < hi, got {(lo, hi)}")
         object.__setattr__(self, "health_bounds", (lo, hi))
+        noise = self.command_noise_std
+        if not (isinstance(noise, int | float) and np.isfinite(noise) and noise >= 0.0):
+            raise ValueError(f"command_noise_std must be non-negative and finite, got {noise!r}")
+        object.__setattr__(self, "command_noise_std", float(noise))
 
     def process_density(self, n_motors: int) -> np.ndarray:
         """(16 + m,) process-noise densities: position, velocity, angles, rates, u*, l."""
@@ -117,15 +133,28 @@ class KalmanSettings:
                 for key, value in asdict(self).items()}
 
 
-def kalman_step_function(vehicle: Vehicle, settings: KalmanSettings | None = None
-                         ) -> ca.Function:
+def _model_uncertain(vehicle: Vehicle, model_uncertain: Sequence[float] | None) -> np.ndarray:
+    """The ``[m, I_xx, I_yy, I_zz]`` a filter predicts with (the vehicle's nominal ones if
+    None), checked."""
+    if model_uncertain is None:
+        return np.asarray(vehicle.nominal_uncertain, dtype=float).copy()
+    theta = np.asarray(model_uncertain, dtype=float).reshape(-1)
+    if theta.shape != (4,) or not np.all(np.isfinite(theta)) or np.any(theta <= 0.0):
+        raise ValueError(f"model_uncertain must be 4 positive values [m, I_xx, I_yy, I_zz], got "
+                         f"{model_uncertain!r}")
+    return theta
+
+
+def kalman_step_function(vehicle: Vehicle, settings: KalmanSettings | None = None, *,
+                         model_uncertain: Sequence[float] | None = None) -> ca.Function:
     """The filter's predict-update cycle as one CasADi function.
 
     ``ekf(X, P, u, y, dt) -> (X_next, P_next, innovation)`` with ``X`` the augmented state
     (16 + m), ``P`` its covariance (dense, column-major), ``u`` the command applied over the
     period, ``y`` the 12 measured rigid-body states at its end and ``dt`` the period. The
-    prediction uses ``vehicle.step(1)`` at the nominal mass and inertia and its CasADi
-    Jacobian; the update processes the measurements one by one.
+    prediction uses ``vehicle.step(1)`` at the mass and inertia ``model_uncertain``
+    (``[m, I_xx, I_yy, I_zz]``; the nominal ones if None) and its CasADi Jacobian; the update
+    processes the measurements one by one.
     """
     settings = settings if settings is not None else KalmanSettings()
     m = vehicle.n_motors
@@ -135,12 +164,19 @@ def kalman_step_function(vehicle: Vehicle, settings: KalmanSettings | None = Non
     p_flat, dt = ca.SX.sym("P", n * n), ca.SX.sym("dt")
     P = ca.reshape(p_flat, n, n)
     x, l_c = xa[:nx], xa[nx:]
-    theta0 = ca.DM(vehicle.nominal_uncertain)
+    theta0 = ca.DM(_model_uncertain(vehicle, model_uncertain))
     x_next = vehicle.step(1)(x, u, l_c, ca.DM.zeros(6), theta0, dt)
     pred = ca.vertcat(x_next, l_c)
     F = ca.jacobian(pred, xa)
     q = ca.DM(settings.process_density(m) ** 2)
-    P = ca.mtimes([F, P, F.T]) + ca.diag(q * dt)
+    Q = q * dt
+    if settings.command_noise_std > 0.0:
+        # Actuator noise through the lag over one period: (1 - exp(-omega dt)) sigma_u on u*.
+        passed = (1.0 - ca.exp(-vehicle.actuators.bandwidth * dt)) * settings.command_noise_std
+        lag = ca.DM.zeros(n)
+        lag[12:nx] = 1.0
+        Q = Q + lag * passed ** 2
+    P = ca.mtimes([F, P, F.T]) + ca.diag(Q)
     X = pred
     r = np.asarray(settings.measurement_std) ** 2
     innovation = []
@@ -172,6 +208,10 @@ class KalmanEstimator:
         Noise model and bounds (:class:`KalmanSettings`).
     compiled
         Run the cycle as compiled C (default) or in CasADi's virtual machine.
+    model_uncertain
+        The ``[m, I_xx, I_yy, I_zz]`` the filter's model predicts with (None: the vehicle's
+        nominal ones). An oracle is given the plant's own; a filter designed on a model that
+        is off is given those of its model.
 
     Notes
     -----
@@ -185,10 +225,12 @@ class KalmanEstimator:
     """
 
     def __init__(self, vehicle: Vehicle, settings: KalmanSettings | None = None, *,
-                 compiled: bool = True) -> None:
+                 compiled: bool = True, model_uncertain: Sequence[float] | None = None
+                 ) -> None:
         self.vehicle = vehicle
         self.settings = settings if settings is not None else KalmanSettings()
-        fn = kalman_step_function(vehicle, self.settings)
+        self.model_uncertain = _model_uncertain(vehicle, model_uncertain)
+        fn = kalman_step_function(vehicle, self.settings, model_uncertain=self.model_uncertain)
         self._fn = compile_function(fn) if compiled else VirtualMachineFunction(fn)
         self._m = vehicle.n_motors
         self._nx = vehicle.n_states
@@ -255,4 +297,5 @@ class KalmanEstimator:
     def describe(self) -> dict[str, Any]:
         """JSON-able description for run metadata."""
         return {"type": "kalman", "vehicle": self.vehicle.name,
-                "settings": self.settings.to_dict()}
+                "settings": self.settings.to_dict(),
+                "model_uncertain": self.model_uncertain.tolist()}

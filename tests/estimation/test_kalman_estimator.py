@@ -113,3 +113,41 @@ def test_compiled_and_virtual_machine_agree(vehicle):
                         trim.command * (1 + 0.01 * k))[0] for k in range(5)]
         runs.append(np.array(out))
     assert np.allclose(runs[0], runs[1], rtol=1e-12, atol=1e-14)
+
+
+def test_the_model_can_be_another_mass_and_inertia(vehicle):
+    trim = hover_trim(vehicle)
+    x = np.concatenate([trim.state, np.ones(4)])
+    n = x.size
+    u = trim.command + 0.01
+    heavier = np.asarray(vehicle.nominal_uncertain) * 1.1
+    plant = vehicle.step(1)
+    x_pred = np.asarray(plant(trim.state, u, np.ones(4), np.zeros(6), heavier, 1e-3)).reshape(-1)
+    huge = kalman_step_function(vehicle, KalmanSettings(measurement_std=1e6),
+                                model_uncertain=heavier)
+    x_next = np.asarray(huge(x, 1e-6 * np.eye(n).reshape(-1), u, x_pred[:12], 1e-3)[0])
+    assert np.allclose(x_next.reshape(-1)[:16], x_pred, atol=1e-12)
+    est = KalmanEstimator(vehicle, model_uncertain=heavier, compiled=False)
+    assert est.describe()["model_uncertain"] == pytest.approx(heavier.tolist())
+    with pytest.raises(ValueError, match="model_uncertain must be 4 positive"):
+        KalmanEstimator(vehicle, model_uncertain=(1.0, 0.0, 1.0, 1.0))
+
+
+def test_actuator_noise_adds_the_lag_s_share_to_the_lagged_commands(vehicle):
+    trim = hover_trim(vehicle)
+    x = np.concatenate([trim.state, np.ones(4)])
+    n = x.size
+    p0 = np.zeros((n, n)).reshape(-1)
+    y = trim.state[:12]
+    covariances = []
+    for sigma in (0.0, 0.05):
+        fn = kalman_step_function(vehicle, KalmanSettings(command_noise_std=sigma,
+                                                          measurement_std=1e6))
+        covariances.append(np.asarray(fn(x, p0, trim.command, y, 1e-3)[1]).reshape(n, n))
+    extra = covariances[1] - covariances[0]
+    passed = (1.0 - np.exp(-vehicle.actuators.bandwidth * 1e-3)) * 0.05
+    np.testing.assert_allclose(np.diag(extra)[12:16], passed ** 2, rtol=1e-6)
+    assert np.allclose(np.delete(np.diag(extra), range(12, 16)), 0.0, atol=1e-15)
+    assert KalmanSettings(command_noise_std=0.02).to_dict()["command_noise_std"] == 0.02
+    with pytest.raises(ValueError, match="command_noise_std"):
+        KalmanSettings(command_noise_std=-1.0)
