@@ -17,6 +17,11 @@ magnitudes" of faults, losses from 0 to 0.8, and says nothing more. Here (every 
 - **Sensor noise** (the thesis gives none): white, on every measured state, :data:`NOISE_STD`
   (2 mm, 1 cm/s, 2 mrad = 0.11 deg, 5 mrad/s), of the order of a motion-capture system and a
   MEMS gyro at 1 kHz. Each episode has its own noise seed.
+- **Actuator noise** (Section 5.4.1: "noises are added to actuators to make the diagnosis
+  process more challenging"): white, on the command each motor is applied,
+  :attr:`DataSettings.actuator_noise_std` (the ``actuator_noise=thesis`` reading of the
+  studies, :data:`studies.readings.ACTUATOR_NOISE_STD`), a seed of its own per episode. The
+  networks read the command sent, not the noisy one.
 - **Samples.** The networks are sampled every :attr:`DataSettings.sample_period` (20 ms), on
   the means over that period of the previous command and the tracking errors (5-4)
   (:func:`estimation.sampled.period_means`, the same means
@@ -53,13 +58,14 @@ from estimation.sampled import period_means
 from models.fault_information import NoInformation, PerfectInformation
 from models.faults import FaultSchedule, LossOfEffectiveness, format_fault
 from models.references import PrefilteredSteps, Reference
-from models.sensors import MeasurementNoise
+from models.sensors import ActuatorNoise, MeasurementNoise
 from simulation.flight import SimulationConfig
 from simulation.flight_control import FlightControlSystem
 from simulation.loss import LossCriteria
 from simulation.results import SimulationResult
 from simulation.simulator import simulate
 
+from .readings import ACTUATOR_NOISE_STD
 from .scenario import Plant
 
 if TYPE_CHECKING:
@@ -111,11 +117,12 @@ class DataSettings:
     Parameters
     ----------
     episodes
-        Flights (18).
+        Flights (18; ``fdd train --flights``).
     duration
-        Length of each, s (12). 18 x 12 s at 20 ms give 10800 samples, the 8000 of Section
-        5.4.3 (the training uses the first ``points``) with margin for the episodes cut short
-        by a loss of control (about a third: losses beyond 0.57 are not flyable).
+        Length of each, s (12; ``fdd train --flight-duration``). 18 x 12 s at 20 ms give
+        10800 samples, the 8000 of Section 5.4.3 (the training uses the first ``points``) with
+        margin for the episodes cut short by a loss of control (about a third: losses beyond
+        0.57 are not flyable).
     sample_period
         The estimator's sampling period, s (0.02): a multiple of the control period.
     control_rate
@@ -139,6 +146,9 @@ class DataSettings:
         Seconds between attitude steps, uniform (2, 5).
     noise_std
         Sensor noise, :data:`NOISE_STD`.
+    actuator_noise_std
+        Std of the white noise on the applied motor commands (Section 5.4.1),
+        :data:`studies.readings.ACTUATOR_NOISE_STD` (0: none; ``fdd train --actuator-noise``).
     told_share
         Probability that an episode is flown by the active FTC (5-20), told an imperfect
         health (:class:`ImperfectInformation`), rather than without fault information (0.5).
@@ -167,6 +177,7 @@ class DataSettings:
     amplitude_deg: float = 5.0
     step_interval: tuple[float, float] = (2.0, 5.0)
     noise_std: tuple[float, ...] = NOISE_STD
+    actuator_noise_std: float = ACTUATOR_NOISE_STD
     told_share: float = 0.5
     told_delay: tuple[float, float] = (0.05, 1.0)
     told_scale: tuple[float, float] = (0.5, 1.5)
@@ -211,6 +222,11 @@ class DataSettings:
                                             for v in self.noise_std):
             raise ValueError("noise_std needs 12 non-negative finite values")
         object.__setattr__(self, "noise_std", tuple(float(v) for v in self.noise_std))
+        if not (isinstance(self.actuator_noise_std, int | float)
+                and math.isfinite(self.actuator_noise_std) and self.actuator_noise_std >= 0):
+            raise ValueError(f"actuator_noise_std must be non-negative and finite, got "
+                             f"{self.actuator_noise_std!r}")
+        object.__setattr__(self, "actuator_noise_std", float(self.actuator_noise_std))
         _ = self.every  # the sample period must be a multiple of the control period
 
     @classmethod
@@ -296,6 +312,9 @@ class Episode:
     told
         What the active FTC is told (:class:`ImperfectInformation`), or None for a flight
         without fault information.
+    actuator_seed
+        Seed of the episode's actuator noise (drawn from a generator of its own, so that the
+        other draws do not depend on whether there is actuator noise).
     """
 
     index: int
@@ -304,6 +323,7 @@ class Episode:
     faults: tuple[str, ...]
     noise_seed: int
     told: ImperfectInformation | None = None
+    actuator_seed: int = 0
 
     def reference(self) -> Reference:
         """Pitch and roll commands; height, position and yaw held at 0."""
@@ -315,7 +335,7 @@ class Episode:
         return {"index": self.index, "faults": list(self.faults),
                 "pitch_steps": [list(v) for v in self.pitch_steps],
                 "roll_steps": [list(v) for v in self.roll_steps],
-                "noise_seed": self.noise_seed,
+                "noise_seed": self.noise_seed, "actuator_seed": self.actuator_seed,
                 "told": None if self.told is None else self.told.to_dict()}
 
 
@@ -366,8 +386,10 @@ def _told(rng: np.random.Generator, settings: DataSettings,
 
 
 def plan_episodes(settings: DataSettings) -> tuple[Episode, ...]:
-    """Draw every episode from ``numpy.random.default_rng(settings.seed)``, in order."""
+    """Draw every episode from ``numpy.random.default_rng(settings.seed)``, in order (the
+    actuator-noise seeds from ``numpy.random.default_rng([settings.seed, 1])``)."""
     rng = np.random.default_rng(settings.seed)
+    actuator_rng = np.random.default_rng([settings.seed, 1])
     episodes = []
     for index in range(settings.episodes):
         pitch = _steps(rng, settings)
@@ -380,7 +402,8 @@ def plan_episodes(settings: DataSettings) -> tuple[Episode, ...]:
         if rng.random() < settings.told_share:
             told = _told(rng, settings, motors)
         episodes.append(Episode(index=index, pitch_steps=pitch, roll_steps=roll, faults=faults,
-                                noise_seed=noise_seed, told=told))
+                                noise_seed=noise_seed, told=told,
+                                actuator_seed=int(actuator_rng.integers(2 ** 31))))
     return tuple(episodes)
 
 
@@ -434,7 +457,10 @@ def _fly(episode: Episode, settings: DataSettings, controllers: tuple[CasadiCont
                       reference=episode.reference(),
                       faults=FaultSchedule.from_text(episode.faults, vehicle.n_motors),
                       information=NoInformation() if told is None else told, noise=noise,
-                      loss=_LOSS, metadata={"episode": episode.index})
+                      loss=_LOSS, metadata={"episode": episode.index},
+                      actuator_noise=ActuatorNoise(std=settings.actuator_noise_std,
+                                                   seed=episode.actuator_seed)
+                      if settings.actuator_noise_std > 0 else None)
     return result, noise
 
 

@@ -86,3 +86,32 @@ def test_the_data_are_what_the_sampled_estimator_sees_in_the_loop():
     replayed = SampledEstimator(Recorder(), 20)
     replay_estimator(replayed, result, noise)
     assert np.allclose(np.array(replayed.inner.rows), inputs, rtol=0, atol=1e-12)
+
+
+def test_the_training_flights_have_actuator_noise_of_their_own_seed():
+    from controllers.base import CasadiController
+    from controllers.ch5_smc import Ch5Controller, asmc5_law
+    from models.sensors import ActuatorNoise
+    from studies.fdd_data import PLANT, _fly
+    from studies.readings import ACTUATOR_NOISE_STD
+
+    settings = DataSettings.quick(duration=5.0, onset_range=(1.0, 3.0))
+    assert settings.actuator_noise_std == ACTUATOR_NOISE_STD == 0.05
+    quiet = replace(settings, actuator_noise_std=0.0)
+    noisy_plan, quiet_plan = plan_episodes(settings), plan_episodes(quiet)
+    # The actuator seeds come from a generator of their own: every other draw is unchanged.
+    assert [replace(e, actuator_seed=0) for e in noisy_plan] == \
+        [replace(e, actuator_seed=0) for e in quiet_plan]
+    assert len({e.actuator_seed for e in noisy_plan}) == len(noisy_plan)
+    assert settings.digest() != quiet.digest()
+    vehicle = PLANT.build()
+    law = asmc5_law(vehicle)
+    controllers = (CasadiController(law, 1e-3), Ch5Controller(law, 1e-3))
+    episode = noisy_plan[0]
+    result, _ = _fly(episode, settings, controllers, vehicle)
+    drawn = ActuatorNoise(std=0.05, seed=episode.actuator_seed).sample(result.t.size, 4)
+    np.testing.assert_array_equal(result.applied, result.command + drawn)
+    still, _ = _fly(episode, quiet, controllers, vehicle)
+    np.testing.assert_array_equal(still.applied, still.command)
+    with pytest.raises(ValueError, match="actuator_noise_std must be non-negative"):
+        DataSettings(actuator_noise_std=-0.01)
