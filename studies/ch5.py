@@ -1,27 +1,36 @@
 """Chapter 5 studies: fault estimation by the bank of RNNs and by a model-based Kalman filter,
 and the active FTC that uses the estimates, on the Qball-X4 (8 N motors, 15 rad/s).
 
-- ``ch5-estimation`` (Section 5.4.4, Table 5.2): the adaptive SMC of Chapter 5 (``ASMC5``,
-  without fault information) flies each fault scenario once; both estimators watch the same
-  flight (replayed period by period, :func:`studies.fdd_data.replay_estimator`): the RNN
-  bank (the shipped model, ``estimation/data/fdd_default``, sampled every 20 ms) and the
-  augmented-state Kalman filter (:mod:`estimation.kalman_estimator`, beyond the thesis).
-  Estimation error after settling, settling time, detection delay and false alarms on the
-  healthy motors (:func:`estimation.metrics.estimation_metrics`); a fourth scenario, beyond
-  Table 5.2, flies the abrupt fault with the mass and inertia 10 % above the nominal values
-  the controller and the Kalman filter are designed with (Section 5.1's argument against
-  model-based estimation).
+- ``ch5-estimation`` (Sections 5.4.4 and 5.5.2, Tables 5.2 and 5.3): the adaptive SMC of
+  Chapter 5 (``ASMC5``, without fault information) flies each fault scenario once; every
+  estimator of :data:`ESTIMATORS` watches the same flight (replayed period by period,
+  :func:`studies.fdd_data.replay_estimator`): the RNN bank (the shipped model,
+  ``estimation/data/fdd_default``, sampled every 20 ms) and two augmented-state Kalman filters
+  (:mod:`estimation.kalman_estimator`, beyond the thesis): the oracle (the plant's own model,
+  the exact noise) and the fair one (a model whose mass and inertia are 10 % off, a guessed
+  actuator noise). Estimation error after settling, settling time, detection delay and false
+  alarms on the healthy motors (:func:`estimation.metrics.estimation_metrics`); a scenario
+  beyond the tables flies the abrupt fault with the mass and inertia 10 % above the nominal
+  values the controller is designed with (Section 5.1's argument against model-based
+  estimation).
 - ``ch5-active-ftc`` (Section 5.5.2 in simulation): the same faults, the conventional SMC
   (5-10) and the adaptive SMC (5-11) without fault estimation against the active FTC (5-20)
-  fed by the RNN bank, by the Kalman filter, and by the true health (perfect information, the
-  upper bound); tracking RMSE after the fault and the largest motor command.
+  fed by the RNN bank, by either Kalman filter, and by the true health (perfect information,
+  the upper bound); tracking RMSE after the fault and the largest motor command. Table 5.3's
+  faults (a 20 % loss on actuator #1 at 5 s growing to 35 % at 15 s, abruptly or after an
+  incipient start) are the faults of the thesis' claims on the active FTC (Figs. 5.10, 5.12).
+
+Both studies take the readings of their laws (``boundary_layer``, ``psi_adaptation``) and
+``actuator_noise`` (Section 5.4.1: "noises are added to actuators"; on by default), recorded in
+every ``run.json`` and in the header of ``metrics.md``.
 
 Table 5.2 prints the time period of scenario 3 garbled ("5, 20" and "3-20"); the text says the
 two faults occur "at the same time": both are flown over 5 to 20 s. The incipient evolution
 rate of (5-26) is not given: ``alpha`` = :data:`INCIPIENT_RATE`. The reference is not given
 for the simulations either: the pitch steps of (3-41) shifted by 2 s (steps at 7, 12, 17,
-22 s), so that neither fault onset nor recovery coincides with a step. Every choice is in
-``docs/theory.md`` ("Chapter 5: controller, Kalman baseline, data and studies").
+22 s), so that neither fault onset nor recovery coincides with a step (Table 5.3's change at
+15 s falls between two of them too). Every choice is in ``docs/theory.md`` ("Chapter 5:
+controller, Kalman baseline, data and studies").
 """
 
 from __future__ import annotations
@@ -41,15 +50,16 @@ from codegen.files import atomic_write_text
 from codegen.provenance import package_versions
 from controllers.base import CasadiController
 from controllers.ch5_smc import Ch5Controller
-from controllers.registry import make_law
+from controllers.registry import get_law
 from estimation.fdd_model import DEFAULT_MODEL
 from estimation.kalman_estimator import KalmanEstimator, KalmanSettings
 from estimation.metrics import EstimationCriteria, estimation_metrics
 from estimation.sampled import SampledEstimator
 from models.disturbances import ParametricUncertainty
 from models.fault_information import NoInformation, PerfectInformation
+from models.faults import format_fault, staged_loss
 from models.references import Reference, pitch_prefilter_steps
-from models.sensors import MeasurementNoise
+from models.sensors import ActuatorNoise, MeasurementNoise
 from simulation.flight import SimulationConfig
 from simulation.flight_control import ESTIMATE_SIGNAL, FlightControlSystem
 from simulation.loss import LossCriteria
@@ -71,6 +81,8 @@ from .fdd_data import NOISE_STD, PLANT, replay_estimator
 from .figures import plot_health_estimates, plot_motor_commands, plot_tracking
 from .metrics import UNITS, loss_columns, rmse, run_metrics
 from .output import write_table
+from .readings import ACTUATOR_NOISE_STD
+from .runner import readings_line
 from .scenario import Scenario
 from .study import Study
 
@@ -81,20 +93,28 @@ __all__ = [
     "CH5_STUDIES",
     "CRITERIA",
     "ESTIMATORS",
+    "ESTIMATOR_NAMES",
+    "FAIR_COMMAND_NOISE",
+    "FAIR_MODEL_ERROR",
     "FAULT_END",
     "FAULT_START",
     "INCIPIENT_RATE",
     "RNN_SMOOTHING",
     "RNN_WARMUP",
     "SCENARIOS",
+    "TABLE_5_2",
+    "TABLE_5_3",
     "Ch5Design",
+    "actuator_noise_std",
     "ch5_reference",
     "estimation_row_values",
     "fly",
     "kalman_estimator",
     "load_rnn",
     "make_estimator",
+    "plant_uncertain",
     "rnn_estimator",
+    "scenario_actuator_noise",
     "scenario_noise",
 ]
 
@@ -112,12 +132,27 @@ RNN_WARMUP = 5
 RNN_SMOOTHING = 0.3
 #: How the estimates are judged (:class:`estimation.metrics.EstimationCriteria`).
 CRITERIA = EstimationCriteria()
+#: The fair Kalman filter's model error: the plant's mass and inertia over its model's (the
+#: model is the nominal one when the plant is 10 % heavier, Section 4.6's level).
+FAIR_MODEL_ERROR = 1.1
+#: The actuator noise the fair Kalman filter assumes, std per 1 kHz period (a design guess:
+#: the ESC's command resolution and supply ripple of about 2 % of the range; the noise the
+#: ``actuator_noise=thesis`` reading flies is 0.05, and none under ``none``).
+FAIR_COMMAND_NOISE = 0.02
 #: The estimators by name.
 ESTIMATORS: Mapping[str, str] = MappingProxyType({
     "rnn": "RNN bank of Section 5.3.2 (the shipped model, sampled every 20 ms)",
-    "kalman": "augmented-state Kalman filter on the CasADi model (beyond the thesis)",
+    "kalman-oracle": "augmented-state Kalman filter on the plant's own CasADi model (its mass "
+                     "and inertia), told the exact sensor and actuator noise, every state at "
+                     "1 kHz (beyond the thesis: an upper bound for a model-based estimator)",
+    "kalman-fair": "the same filter designed on a model whose mass and inertia are 10 % below "
+                   "the plant's (the nominal model, the plant +10 %), assuming an actuator "
+                   f"noise of std {FAIR_COMMAND_NOISE:g} (a design guess) (beyond the thesis)",
 })
-EstimatorKind = Literal["rnn", "kalman"]
+EstimatorKind = Literal["rnn", "kalman-oracle", "kalman-fair"]
+#: Each estimator's name in the tables, figures and claims.
+ESTIMATOR_NAMES: Mapping[str, str] = MappingProxyType({
+    "rnn": "RNN", "kalman-oracle": "KF-oracle", "kalman-fair": "KF-fair"})
 
 
 def ch5_reference() -> Reference:
@@ -126,6 +161,9 @@ def ch5_reference() -> Reference:
     steps); height, roll and yaw held at 0."""
     return Reference(theta=pitch_prefilter_steps(offset=2.0))
 
+
+#: Table 5.3: a 20 % loss on actuator #1 from 5 s, 35 % from 15 s, to 30 s ("5-15 & 15-30").
+T53_START, T53_CHANGE, T53_END = 5.0, 15.0, 30.0
 
 _ABRUPT25 = f"loe:motor=1,loss=0.25,start={FAULT_START:g},end={FAULT_END:g}"
 _INCIPIENT25 = (f"loe:motor=1,loss=0.25,start={FAULT_START:g},end={FAULT_END:g},"
@@ -143,7 +181,13 @@ _BASE = Scenario(
     quick_duration=10.0, fault_time=FAULT_START, recovery_band=math.radians(0.5),
     channels=("theta", "phi"), motors=(1, 2), loss=LossCriteria(ground=-1.0))
 
-#: The scenarios of both studies: Table 5.2 and the model-uncertainty variant.
+_T53_ABRUPT = tuple(format_fault(f) for f in staged_loss(
+    1, [(T53_START, 0.2), (T53_CHANGE, 0.35)], end=T53_END))
+_T53_INCIPIENT = tuple(format_fault(f) for f in staged_loss(
+    1, [(T53_START, 0.2, "incipient", INCIPIENT_RATE), (T53_CHANGE, 0.35)], end=T53_END))
+
+#: The scenarios of both studies: Table 5.2, the model-uncertainty variant and Table 5.3.
+#: Table 5.3's quick runs last 17 s, so that they see the change at 15 s.
 SCENARIOS: Mapping[str, Scenario] = MappingProxyType({s.name: s for s in (
     _BASE.variant("abrupt25", faults=(_ABRUPT25,),
                   description="scenario 1: abrupt 25 % loss on actuator #1, 5-20 s"),
@@ -154,11 +198,23 @@ SCENARIOS: Mapping[str, Scenario] = MappingProxyType({s.name: s for s in (
                   description="scenario 3: abrupt 30 % on #1 and incipient 40 % on #2, 5-20 s"),
     _BASE.variant("abrupt25-uncertain", faults=(_ABRUPT25,), uncertainty=UNCERTAINTY,
                   description="scenario 1 with mass and inertia +10 % (beyond the thesis)"),
+    _BASE.variant("abrupt20-35", faults=_T53_ABRUPT, quick_duration=17.0,
+                  description="Table 5.3 scenario 1, multiple abrupt faults: 20 % loss on "
+                              "actuator #1 at 5 s, 35 % from 15 s, to 30 s"),
+    _BASE.variant("incipient20-abrupt35", faults=_T53_INCIPIENT, quick_duration=17.0,
+                  description=f"Table 5.3 scenario 2, incipient and abrupt faults: incipient "
+                              f"towards 20 % on actuator #1 from 5 s (alpha "
+                              f"{INCIPIENT_RATE:g} 1/s), abruptly 35 % from 15 s, to 30 s"),
 )})
-_TABLE_5_2 = ("abrupt25", "incipient25", "multiple")
+#: The scenarios of Table 5.2 (simulation, Section 5.4.4) and of Table 5.3 (Section 5.5.2).
+TABLE_5_2 = ("abrupt25", "incipient25", "multiple")
+TABLE_5_3 = ("abrupt20-35", "incipient20-abrupt35")
 #: Noise seed of each scenario's flights (different from the training data's).
 _NOISE_SEEDS: Mapping[str, int] = MappingProxyType(
     {name: 5001 + i for i, name in enumerate(SCENARIOS)})
+#: Actuator-noise seed of each scenario's flights.
+_ACTUATOR_SEEDS: Mapping[str, int] = MappingProxyType(
+    {name: 6001 + i for i, name in enumerate(SCENARIOS)})
 
 
 # --------------------------------------------------------------------------------------------
@@ -202,16 +258,62 @@ def rnn_estimator(bank: Any, meta: Mapping[str, Any], control_rate: float,
                             smoothing=RNN_SMOOTHING)
 
 
-def kalman_estimator(vehicle: Any) -> KalmanEstimator:
-    """The Kalman filter on ``vehicle``'s nominal model, told the sensor noise level."""
-    return KalmanEstimator(vehicle, KalmanSettings(measurement_std=NOISE_STD))
+def plant_uncertain(scenario: Scenario, vehicle: Any) -> np.ndarray:
+    """The ``[m, I_xx, I_yy, I_zz]`` the plant of ``scenario`` flies with at its start (the
+    nominal ones scaled by the scenario's uncertainty)."""
+    schedule = scenario.parameter_schedule(vehicle)
+    if schedule is None:
+        return np.asarray(vehicle.nominal_uncertain, dtype=float).copy()
+    return schedule.sample(np.zeros(1))[0]
+
+
+def kalman_estimator(vehicle: Any, kind: Literal["oracle", "fair"] = "oracle", *,
+                     plant: Sequence[float] | None = None,
+                     actuator_noise: float = 0.0) -> KalmanEstimator:
+    """The augmented-state Kalman filter of ``vehicle``, told the sensor noise level.
+
+    Parameters
+    ----------
+    vehicle
+        The vehicle model (its equations, motors and drag).
+    kind
+        ``"oracle"``: the model's mass and inertia are the plant's (``plant``) and it is told
+        the actuator noise the plant has (``actuator_noise``). ``"fair"``: the model's mass
+        and inertia are the plant's divided by :data:`FAIR_MODEL_ERROR` (a model 10 % off:
+        the nominal model when the plant is 10 % heavier) and it assumes the actuator noise
+        :data:`FAIR_COMMAND_NOISE` whatever the plant has.
+    plant
+        The plant's ``[m, I_xx, I_yy, I_zz]`` (:func:`plant_uncertain`; the nominal ones if
+        None).
+    actuator_noise
+        Std of the plant's actuator noise (:func:`actuator_noise_std`), told to the oracle.
+    """
+    theta = (np.asarray(vehicle.nominal_uncertain, dtype=float) if plant is None
+             else np.asarray(plant, dtype=float))
+    if kind == "oracle":
+        return KalmanEstimator(vehicle, KalmanSettings(measurement_std=NOISE_STD,
+                                                       command_noise_std=actuator_noise),
+                               model_uncertain=theta)
+    if kind == "fair":
+        return KalmanEstimator(vehicle, KalmanSettings(measurement_std=NOISE_STD,
+                                                       command_noise_std=FAIR_COMMAND_NOISE),
+                               model_uncertain=theta / FAIR_MODEL_ERROR)
+    raise ValueError(f"unknown Kalman filter {kind!r}; known: oracle, fair")
 
 
 def make_estimator(kind: EstimatorKind, vehicle: Any, control_rate: float,
-                   rnn: tuple[Any, Mapping[str, Any]] | None = None) -> Any:
-    """The estimator called ``kind`` (``"rnn"``: needs the loaded ``(bank, meta)``)."""
-    if kind == "kalman":
-        return kalman_estimator(vehicle)
+                   rnn: tuple[Any, Mapping[str, Any]] | None = None, *,
+                   scenario: Scenario | None = None, actuator_noise: float = 0.0) -> Any:
+    """The estimator called ``kind`` (a key of :data:`ESTIMATORS`).
+
+    ``"rnn"`` needs the loaded ``(bank, meta)``; the Kalman filters take the plant of
+    ``scenario`` (:func:`plant_uncertain`; nominal if None) and the plant's actuator noise std
+    (:func:`kalman_estimator`).
+    """
+    if kind in ("kalman-oracle", "kalman-fair"):
+        plant = None if scenario is None else plant_uncertain(scenario, vehicle)
+        return kalman_estimator(vehicle, "oracle" if kind == "kalman-oracle" else "fair",
+                                plant=plant, actuator_noise=actuator_noise)
     if kind == "rnn":
         if rnn is None:
             raise ValueError("the RNN estimator needs a model")
@@ -235,14 +337,14 @@ class Ch5Design:
     law
         ``"CSMC5"`` (conventional, (5-10)) or ``"ASMC5"`` (adaptive, (5-11)).
     source
-        ``None``: not told anything (no fault estimation); ``"rnn"``, ``"kalman"``: told the
-        estimate of that estimator (the active FTC (5-20)); ``"perfect"``: told the true
+        ``None``: not told anything (no fault estimation); a key of :data:`ESTIMATORS`: told
+        the estimate of that estimator (the active FTC (5-20)); ``"perfect"``: told the true
         health (the upper bound).
     """
 
     name: str
     law: str
-    source: Literal["rnn", "kalman", "perfect"] | None = None
+    source: Literal["rnn", "kalman-oracle", "kalman-fair", "perfect"] | None = None
 
     @property
     def active(self) -> bool:
@@ -255,7 +357,8 @@ ACTIVE_DESIGNS: tuple[Ch5Design, ...] = (
     Ch5Design("SMC", "CSMC5"),
     Ch5Design("ASMC", "ASMC5"),
     Ch5Design("AFTC-RNN", "ASMC5", "rnn"),
-    Ch5Design("AFTC-KF", "ASMC5", "kalman"),
+    Ch5Design("AFTC-KF-oracle", "ASMC5", "kalman-oracle"),
+    Ch5Design("AFTC-KF-fair", "ASMC5", "kalman-fair"),
     Ch5Design("AFTC-perfect", "ASMC5", "perfect"),
 )
 #: The flight the estimators watch in ``ch5-estimation``.
@@ -268,9 +371,30 @@ def scenario_noise(scenario: Scenario) -> MeasurementNoise:
     return MeasurementNoise(std=NOISE_STD, seed=_NOISE_SEEDS.get(scenario.name, 5000))
 
 
+def actuator_noise_std(readings: Mapping[str, str] | None) -> float:
+    """The actuator noise std of the ``actuator_noise`` reading (its default, ``thesis``,
+    if ``readings`` do not give it): :data:`studies.readings.ACTUATOR_NOISE_STD` or 0."""
+    from .readings import ACTUATOR_NOISE
+
+    value = ACTUATOR_NOISE.check(dict(readings or {}).get(ACTUATOR_NOISE.key,
+                                                          ACTUATOR_NOISE.default))
+    return ACTUATOR_NOISE_STD if value == "thesis" else 0.0
+
+
+def scenario_actuator_noise(scenario: Scenario, readings: Mapping[str, str] | None
+                            ) -> ActuatorNoise | None:
+    """The actuator noise of a Chapter 5 flight of ``scenario`` under ``readings``
+    (:func:`actuator_noise_std`, a seed of its own per scenario), None without any."""
+    std = actuator_noise_std(readings)
+    if std == 0.0:
+        return None
+    return ActuatorNoise(std=std, seed=_ACTUATOR_SEEDS.get(scenario.name, 6000))
+
+
 def fly(scenario: Scenario, design: Ch5Design, *, quick: bool = False,
         control_rate: float = 1000.0, rnn: tuple[Any, Mapping[str, Any]] | None = None,
-        duration: float | None = None) -> SimulationResult:
+        duration: float | None = None,
+        readings: Mapping[str, str] | None = None) -> SimulationResult:
     """Fly ``design`` on ``scenario`` with the Chapter 5 sensor noise (stepwise: a law that is
     told the health, or a system with an estimator, cannot be fused).
 
@@ -286,14 +410,20 @@ def fly(scenario: Scenario, design: Ch5Design, *, quick: bool = False,
         The loaded ``(bank, meta)`` for a design fed by the RNN bank.
     duration
         Overrides the scenario's duration, s.
+    readings
+        Readings of the thesis (:mod:`studies.readings`): the law takes those it has
+        (:meth:`controllers.registry.LawSpec.build`); the run's metadata records them all.
     """
     vehicle = scenario.vehicle.build()
     dt = 1.0 / control_rate
-    law = make_law(design.law, vehicle)
+    readings = dict(readings or {})
+    law = get_law(design.law).build(vehicle, readings=readings)
     controller = Ch5Controller(law, dt) if design.active else CasadiController(law, dt)
+    actuator_noise = scenario_actuator_noise(scenario, readings)
     estimator = None
-    if design.source in ("rnn", "kalman"):
-        estimator = make_estimator(design.source, vehicle, control_rate, rnn)
+    if design.source in ESTIMATORS:
+        estimator = make_estimator(design.source, vehicle, control_rate, rnn, scenario=scenario,
+                                   actuator_noise=actuator_noise_std(readings))
     information = PerfectInformation() if design.source == "perfect" else NoInformation()
     length = duration if duration is not None else scenario.duration_for(quick)
     return simulate(
@@ -301,10 +431,10 @@ def fly(scenario: Scenario, design: Ch5Design, *, quick: bool = False,
         SimulationConfig(duration=length, control_rate=control_rate),
         reference=scenario.build_reference(), faults=scenario.fault_schedule(vehicle.n_motors),
         information=information, loss=scenario.loss, noise=scenario_noise(scenario),
-        parameters=scenario.parameter_schedule(vehicle),
+        parameters=scenario.parameter_schedule(vehicle), actuator_noise=actuator_noise,
         metadata={"scenario": scenario.name, "design": design.name, "quick": quick,
                   "information": design.source or "none",
-                  "noise_seed": scenario_noise(scenario).seed})
+                  "noise_seed": scenario_noise(scenario).seed, "readings": readings})
 
 
 # --------------------------------------------------------------------------------------------
@@ -370,26 +500,42 @@ def _per_motor_rows(scenario: str, design: str, per_motor: Mapping[str, Mapping[
 
 def _write_claims(out: Path, table: MetricsTable, claims: Sequence[Claim], rows: list[dict],
                   study: Study, quick: bool, extra_meta: Mapping[str, Any],
-                  per_motor: list[dict[str, Any]], units: Mapping[str, str]) -> list[Path]:
-    verdicts = [(claim.text, claim.evaluate(table)) for claim in claims]
+                  per_motor: list[dict[str, Any]], units: Mapping[str, str],
+                  readings: Mapping[str, str]) -> list[Path]:
+    """Judge ``claims`` on ``table``; write ``metrics.csv``/``.md`` (the readings flown in its
+    header), ``estimation_per_motor.csv`` and the study's ``run.json`` (with the readings)."""
+    readings = dict(readings)
+    verdicts = [(claim.text, claim.resolved(readings).evaluate(table)) for claim in claims]
     lines = ["", "## Thesis claims", ""] + [
         f"- {'HOLDS' if v.holds else 'DOES NOT HOLD'}: {text} — {v.located()}"
         for text, v in verdicts]
     prefix = ("> Quick run (`--quick`): every flight shortened for checks; these are not the "
-              "study's results.\n\n" if quick else "")
+              "study's results.\n\n" if quick else "") + readings_line(readings)
     written = write_table(rows, out, "metrics", markdown_suffix="\n".join(lines),
                           markdown_prefix=prefix, units={**UNITS, **units})
     written += write_table(per_motor, out, "estimation_per_motor")
     meta = {"study": study.name, "description": study.description, "quick": quick,
             "control_rate": study.control_rate,
-            "scenarios": [s.name for s in study.scenarios],
+            "scenarios": [s.name for s in study.scenarios], "readings": readings,
             "claims": [{"text": t, "holds": v.holds, "detail": v.located()}
                        for t, v in verdicts],
             "setup": [s.describe() for s in study.scenarios],
             "criteria": CRITERIA.to_dict(), "noise_std": list(NOISE_STD),
+            "actuator_noise_std": actuator_noise_std(readings),
+            "actuator_noise_seeds": {s.name: _ACTUATOR_SEEDS.get(s.name, 6000)
+                                     for s in study.scenarios},
             **extra_meta, "versions": package_versions()}
     written.append(atomic_write_text(out / "run.json", json.dumps(meta, indent=2) + "\n"))
     return written
+
+
+def _kalman_info() -> dict[str, Any]:
+    return {"kalman_fair": {"model_error": FAIR_MODEL_ERROR,
+                            "command_noise_std": FAIR_COMMAND_NOISE,
+                            "measurement_std": list(NOISE_STD)},
+            "kalman_oracle": {"model": "the plant's mass and inertia",
+                              "command_noise_std": "the plant's (actuator_noise reading)",
+                              "measurement_std": list(NOISE_STD)}}
 
 
 def _model_info(rnn: tuple[Any, Mapping[str, Any]]) -> dict[str, Any]:
@@ -405,31 +551,52 @@ def _model_info(rnn: tuple[Any, Mapping[str, Any]]) -> dict[str, Any]:
 # ch5-estimation
 # --------------------------------------------------------------------------------------------
 
-_ESTIMATOR_NAMES: Mapping[str, str] = MappingProxyType({"rnn": "RNN", "kalman": "KF"})
+#: What each scenario of the claims is, in the thesis' words.
+_WHAT: Mapping[str, str] = MappingProxyType({
+    "abrupt25": "Table 5.2 scenario 1 (abrupt 25 % on #1)",
+    "incipient25": "Table 5.2 scenario 2 (incipient 25 % on #1)",
+    "multiple": "Table 5.2 scenario 3 (abrupt 30 % on #1, incipient 40 % on #2)",
+    "abrupt20-35": "Table 5.3 scenario 1 (multiple abrupt faults on #1: 20 % at 5 s, 35 % at "
+                   "15 s)",
+    "incipient20-abrupt35": "Table 5.3 scenario 2 (incipient and abrupt faults on #1: "
+                            "incipient 20 % from 5 s, abrupt 35 % at 15 s)",
+})
+_WHO: Mapping[str, str] = MappingProxyType({
+    "RNN": "the RNN bank",
+    "KF-oracle": "the oracle Kalman filter (the plant's own model and noise; beyond the "
+                 "thesis)",
+    "KF-fair": "the fair Kalman filter (a model 10 % off, a guessed actuator noise; beyond the "
+               "thesis)",
+})
 
 
 def _estimation_claims() -> tuple[Claim, ...]:
     claims = []
-    for scenario in _TABLE_5_2:
-        what = {"abrupt25": "scenario 1 (abrupt 25 % on #1)",
-                "incipient25": "scenario 2 (incipient 25 % on #1)",
-                "multiple": "scenario 3 (abrupt 30 % on #1, incipient 40 % on #2)"}[scenario]
-        for name in _ESTIMATOR_NAMES.values():
-            who = "the RNN bank" if name == "RNN" else "the Kalman filter (beyond the thesis)"
+    for scenario in (*TABLE_5_2, *TABLE_5_3):
+        recovery = (" and recovers at 20 s without false alarms" if scenario in TABLE_5_2
+                    else ", also after the change of level at 15 s, without false alarms")
+        where = "Section 5.4.4" if scenario in TABLE_5_2 else "Section 5.5.2, Figs. 5.9, 5.11"
+        for name in ESTIMATOR_NAMES.values():
             claims.append(Claim(
-                f"{what}: {who} estimates the fault severity precisely (within "
-                f"{CRITERIA.band:g} of the truth within {CRITERIA.settle:g} s, RMSE after "
-                f"settling below 0.05) and recovers at 20 s without false alarms; healthy "
-                f"motors stay above {CRITERIA.alarm:g}",
+                f"{_WHAT[scenario]}: {_WHO[name]} estimates the fault severity precisely "
+                f"({where}: within {CRITERIA.band:g} of the truth within {CRITERIA.settle:g} s, "
+                f"RMSE after settling below 0.05){recovery}; healthy motors stay above "
+                f"{CRITERIA.alarm:g}",
                 Below(_SETTLING, CRITERIA.settle, scenario, name),
                 Below(_RMSE_FAULTY, 0.05, scenario, name),
                 Below(_FALSE_ALARMS, 0.5, scenario, name),
                 Above(_MIN_HEALTHY, CRITERIA.alarm, scenario, name)))
     claims.append(Claim(
         "model uncertainty (mass and inertia +10 %, beyond Table 5.2): the RNN bank estimates "
-        "better than the model-based filter (Section 5.1: model-based estimation may fail "
-        "with model uncertainty, the RNNs are free from it)",
-        Lower(_RMSE_ALL, "RNN", "KF", scenario="abrupt25-uncertain")))
+        "better than the model-based filter designed on the nominal model (the fair Kalman "
+        "filter; Section 5.1: model-based estimation may fail with model uncertainty, the RNNs "
+        "are free from it)",
+        Lower(_RMSE_ALL, "RNN", "KF-fair", scenario="abrupt25-uncertain")))
+    claims.append(Claim(
+        "Section 5.1's argument on every fault of Tables 5.2 and 5.3 (beyond the thesis): the "
+        "RNN bank estimates better (all-motor RMSE after settling) than the Kalman filter whose "
+        "model's mass and inertia are 10 % off",
+        *(Lower(_RMSE_ALL, "RNN", "KF-fair", scenario=s) for s in (*TABLE_5_2, *TABLE_5_3))))
     claims.append(Claim(
         "model uncertainty (mass and inertia +10 %): the RNN bank keeps its precision "
         f"(settles within {CRITERIA.settle:g} s, no false alarm, healthy motors above "
@@ -446,19 +613,28 @@ ESTIMATION_CLAIMS = _estimation_claims()
 def run_estimation(study: Study, out_dir: Path, quick: bool = False, *,
                    model_dir: str | Path | None = None,
                    readings: Mapping[str, str] | None = None) -> list[Path]:
-    """``ch5-estimation``: one ASMC5 flight per scenario, both estimators replayed on it."""
+    """``ch5-estimation``: one ASMC5 flight per scenario, every estimator replayed on it.
+
+    ``readings`` (those the study takes, :meth:`studies.study.Study.resolve_readings`; the
+    defaults if None) fly the law and are recorded in every ``run.json`` and in the header of
+    ``metrics.md``.
+    """
     out = Path(out_dir) / study.name
+    readings = study.resolve_readings(readings)
     rnn = load_rnn(model_dir)
     rows: list[Row] = []
     per_motor: list[dict[str, Any]] = []
     written: list[Path] = []
     for scenario in tqdm(study.scenarios, desc=study.name, unit="scenario"):
-        result = fly(scenario, _WATCHED, quick=quick, control_rate=study.control_rate)
+        result = fly(scenario, _WATCHED, quick=quick, control_rate=study.control_rate,
+                     readings=readings)
         written += list(result.save(out / scenario.name / "flight"))
         vehicle = scenario.vehicle.build()
         estimates: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-        for kind, name in _ESTIMATOR_NAMES.items():
-            estimator = make_estimator(kind, vehicle, study.control_rate, rnn)
+        for kind, name in ESTIMATOR_NAMES.items():
+            estimator = make_estimator(kind, vehicle, study.control_rate, rnn,
+                                       scenario=scenario,
+                                       actuator_noise=actuator_noise_std(readings))
             estimate, _ = replay_estimator(estimator, result, scenario_noise(scenario))
             estimates[name] = (result.t, estimate)
             values, motors = estimation_row_values(result.t, result.health, estimate)
@@ -477,8 +653,8 @@ def run_estimation(study: Study, out_dir: Path, quick: bool = False, *,
     claims = tuple(c for c in ESTIMATION_CLAIMS
                    if all(s in {sc.name for sc in study.scenarios} for s in c.names()[0]))
     written += _write_claims(out, table, claims, [r.as_dict() for r in rows], study, quick,
-                             {"estimators": dict(ESTIMATORS), **_model_info(rnn)}, per_motor,
-                             _ESTIMATION_UNITS)
+                             {"estimators": dict(ESTIMATORS), **_kalman_info(),
+                              **_model_info(rnn)}, per_motor, _ESTIMATION_UNITS, readings)
     return written
 
 
@@ -491,19 +667,33 @@ _MAX_U = Quantity("max_u", "largest motor command", fmt=".3f")
 
 def _active_claims() -> tuple[Claim, ...]:
     claims = []
-    for scenario in _TABLE_5_2:
+    rnn = (f"the active FTC with the RNN bank (its estimate through the {RNN_SMOOTHING:g} s "
+           "smoothing filter, as the FTC needs it)")
+    for scenario in (*TABLE_5_2, *TABLE_5_3):
+        what = _WHAT[scenario]
+        if scenario in TABLE_5_3:
+            source = ("Section 5.5.2, Fig. 5.10" if scenario == "abrupt20-35"
+                      else "Section 5.5.2, Fig. 5.12")
+        else:
+            source = "Section 5.5.2's claim on Table 5.2's fault"
         claims += [
-            Claim(f"{scenario}: every design flies the whole scenario", Completed(scenario)),
-            Claim(f"{scenario}: the adaptive SMC tracks pitch better after the fault than the "
-                  "conventional SMC (Section 5.5.2)",
+            Claim(f"{what}: every design flies the whole scenario", Completed(scenario)),
+            Claim(f"{what}: the adaptive SMC tracks pitch better after the fault than the "
+                  f"conventional SMC ({source})",
                   Lower(PITCH_RMSE_AFTER_FAULT, "ASMC", "SMC", scenario=scenario)),
-            Claim(f"{scenario}: the active FTC with the RNN bank tracks pitch better after the "
-                  "fault than the conventional and the adaptive SMC (Section 5.5.2, Figs. 5.10, "
-                  "5.12)",
+            Claim(f"{what}: {rnn} tracks pitch better after the fault than the conventional "
+                  f"and the adaptive SMC without fault estimation ({source})",
                   Lower(PITCH_RMSE_AFTER_FAULT, "AFTC-RNN", ("SMC", "ASMC"), scenario=scenario)),
-            Claim(f"{scenario}: the active FTC with the Kalman filter tracks pitch better after "
-                  "the fault than the conventional and the adaptive SMC (beyond the thesis)",
-                  Lower(PITCH_RMSE_AFTER_FAULT, "AFTC-KF", ("SMC", "ASMC"), scenario=scenario)),
+            Claim(f"{what}: the active FTC with the oracle Kalman filter tracks pitch better "
+                  "after the fault than the conventional and the adaptive SMC (beyond the "
+                  "thesis)",
+                  Lower(PITCH_RMSE_AFTER_FAULT, "AFTC-KF-oracle", ("SMC", "ASMC"),
+                        scenario=scenario)),
+            Claim(f"{what}: the active FTC with the fair Kalman filter (a model 10 % off) "
+                  "tracks pitch better after the fault than the conventional and the adaptive "
+                  "SMC (beyond the thesis)",
+                  Lower(PITCH_RMSE_AFTER_FAULT, "AFTC-KF-fair", ("SMC", "ASMC"),
+                        scenario=scenario)),
         ]
     return tuple(claims)
 
@@ -514,8 +704,12 @@ ACTIVE_CLAIMS = _active_claims()
 def run_active(study: Study, out_dir: Path, quick: bool = False, *,
                model_dir: str | Path | None = None,
                readings: Mapping[str, str] | None = None) -> list[Path]:
-    """``ch5-active-ftc``: every design of :data:`ACTIVE_DESIGNS` on every scenario."""
+    """``ch5-active-ftc``: every design of :data:`ACTIVE_DESIGNS` on every scenario.
+
+    ``readings`` as for :func:`run_estimation`: every law is built with them.
+    """
     out = Path(out_dir) / study.name
+    readings = study.resolve_readings(readings)
     rnn = load_rnn(model_dir)
     rows: list[Row] = []
     per_motor: list[dict[str, Any]] = []
@@ -523,7 +717,8 @@ def run_active(study: Study, out_dir: Path, quick: bool = False, *,
     jobs = [(s, d) for s in study.scenarios for d in ACTIVE_DESIGNS]
     results: dict[str, dict[str, SimulationResult]] = {s.name: {} for s in study.scenarios}
     for scenario, design in tqdm(jobs, desc=study.name, unit="run"):
-        result = fly(scenario, design, quick=quick, control_rate=study.control_rate, rnn=rnn)
+        result = fly(scenario, design, quick=quick, control_rate=study.control_rate, rnn=rnn,
+                     readings=readings)
         results[scenario.name][design.name] = result
         written += list(result.save(out / scenario.name / design.name))
         values: dict[str, Any] = dict(run_metrics(
@@ -562,7 +757,8 @@ def run_active(study: Study, out_dir: Path, quick: bool = False, *,
                    if all(s in {sc.name for sc in study.scenarios} for s in c.names()[0]))
     written += _write_claims(out, table, claims, [r.as_dict() for r in rows], study, quick,
                              {"designs": [d.__dict__ for d in ACTIVE_DESIGNS],
-                              **_model_info(rnn)}, per_motor, _ESTIMATION_UNITS)
+                              "estimators": dict(ESTIMATORS), **_kalman_info(),
+                              **_model_info(rnn)}, per_motor, _ESTIMATION_UNITS, readings)
     return written
 
 
@@ -572,25 +768,30 @@ def run_active(study: Study, out_dir: Path, quick: bool = False, *,
 
 CH5_ESTIMATION = Study(
     "ch5-estimation",
-    "Qball-X4 with 8 N motors at 15 rad/s, sensor noise, Table 5.2's faults (abrupt 25 % and "
-    "incipient 25 % on actuator #1, abrupt 30 % on #1 with incipient 40 % on #2, all 5-20 s) "
-    "and the abrupt fault with mass and inertia +10 %: the shipped RNN bank and a model-based "
-    "augmented-state Kalman filter watch the same adaptive-SMC flight; estimation error, "
-    "settling time, detection delay, false alarms on healthy motors.",
+    "Qball-X4 with 8 N motors at 15 rad/s, sensor and actuator noise, Table 5.2's faults "
+    "(abrupt 25 % and incipient 25 % on actuator #1, abrupt 30 % on #1 with incipient 40 % on "
+    "#2, all 5-20 s), the abrupt fault with mass and inertia +10 %, and Table 5.3's faults (20 % "
+    "on #1 from 5 s, 35 % from 15 s, abrupt or after an incipient start): the shipped RNN bank "
+    "and two model-based augmented-state Kalman filters (the oracle, and a fair one whose model "
+    "is 10 % off) watch the same adaptive-SMC flight; estimation error, settling time, "
+    "detection delay, false alarms on healthy motors.",
     scenarios=tuple(SCENARIOS.values()),
     designs=("ASMC5",),
     runner=run_estimation,
+    runner_readings=("actuator_noise",),
 )
 
 CH5_ACTIVE_FTC = Study(
     "ch5-active-ftc",
-    "Qball-X4 with 8 N motors at 15 rad/s, sensor noise, Table 5.2's faults and the "
-    "model-uncertainty variant: the conventional SMC (5-10) and the adaptive SMC (5-11) "
-    "without fault estimation against the active FTC (5-20) told the RNN bank's estimate, the "
-    "Kalman filter's, or the true health; pitch RMSE after the fault, largest motor command.",
+    "Qball-X4 with 8 N motors at 15 rad/s, sensor and actuator noise, Table 5.2's faults, the "
+    "model-uncertainty variant and Table 5.3's faults: the conventional SMC (5-10) and the "
+    "adaptive SMC (5-11) without fault estimation against the active FTC (5-20) told the RNN "
+    "bank's estimate, either Kalman filter's, or the true health; pitch RMSE after the fault, "
+    "largest motor command.",
     scenarios=tuple(SCENARIOS.values()),
     designs=("CSMC5", "ASMC5"),
     runner=run_active,
+    runner_readings=("actuator_noise",),
 )
 
 CH5_STUDIES = (CH5_ESTIMATION, CH5_ACTIVE_FTC)

@@ -9,6 +9,7 @@ import json
 import shutil
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -34,7 +35,7 @@ def _one_line_error(capsys, *fragments: str) -> str:
     return err
 
 
-@pytest.mark.parametrize("estimator", ["kalman", "rnn"])
+@pytest.mark.parametrize("estimator", ["kalman-oracle", "kalman-fair", "rnn"])
 def test_evaluate_writes_estimates_metrics_and_a_figure(estimator, tmp_path, capsys):
     out = tmp_path / "ev"
     assert main(["fdd", "evaluate", "--fault", FAULT, "--fault",
@@ -49,8 +50,9 @@ def test_evaluate_writes_estimates_metrics_and_a_figure(estimator, tmp_path, cap
     for motor in "1234":
         assert {"rmse_after_settle", "detection_delay_s", "false_alarm"} <= set(metrics[motor])
     assert metrics["run"]["estimator"] == estimator and metrics["run"]["loop"] == "active"
+    assert metrics["run"]["readings"] == {"actuator_noise": "thesis"}
     assert (out / "estimates.png").stat().st_size > 10_000
-    if estimator == "kalman":
+    if estimator == "kalman-oracle":
         assert metrics["2"]["rmse_after_settle"] < 0.05
     assert "rmse_after_settle" in capsys.readouterr().out
 
@@ -58,8 +60,10 @@ def test_evaluate_writes_estimates_metrics_and_a_figure(estimator, tmp_path, cap
 def test_evaluate_passive_loop(tmp_path):
     out = tmp_path / "passive"
     assert main(["fdd", "evaluate", "--fault", FAULT, "--duration", "2", "--estimator",
-                 "kalman", "--loop", "passive", "--out", str(out)]) == 0
-    assert json.loads((out / "metrics.json").read_text())["run"]["loop"] == "passive"
+                 "kalman-fair", "--loop", "passive", "--actuator-noise", "none", "--out",
+                 str(out)]) == 0
+    run = json.loads((out / "metrics.json").read_text())["run"]
+    assert run["loop"] == "passive" and run["readings"] == {"actuator_noise": "none"}
 
 
 def _model_copy(tmp_path: Path) -> Path:
@@ -99,8 +103,11 @@ def test_a_bad_model_is_one_line_before_any_work(problem, tmp_path, capsys, monk
     (["--fault", FAULT, "--duration", "abc"], "--duration"),
     (["--fault", FAULT, "--duration", "1e6"], "--duration"),
     (["--fault", FAULT, "--estimator", "lstm"], "--estimator"),
+    (["--fault", FAULT, "--estimator", "kalman"], "rnn, kalman-oracle, kalman-fair"),
     (["--fault", FAULT, "--loop", "open"], "--loop"),
-    (["--fault", FAULT, "--estimator", "kalman", "--model", str(SHIPPED)], "--model"),
+    (["--fault", FAULT, "--estimator", "kalman-fair", "--model", str(SHIPPED)], "--model"),
+    (["--fault", FAULT, "--actuator-noise", "loud"], "--actuator-noise must be one of thesis, "
+                                                     "none"),
 ])
 def test_bad_evaluate_arguments_are_one_line_before_any_work(args, fragment, tmp_path, capsys,
                                                              monkeypatch):
@@ -125,6 +132,79 @@ def test_an_unwritable_out_is_one_line_before_any_work(command, tmp_path, capsys
 def test_a_bad_seed_is_one_line(tmp_path, capsys):
     assert main(["fdd", "train", "--seed", "-3", "--out", str(tmp_path / "m")]) == 2
     _one_line_error(capsys, "--seed")
+
+
+@pytest.mark.parametrize(("args", "fragment"), [
+    (["--flights", "0"], "--flights must be a positive integer, got '0'"),
+    (["--flights", "many"], "--flights must be a positive integer"),
+    (["--flight-duration", "-1"], "--flight-duration must be a positive number"),
+    (["--flight-duration", "3"], "bad training settings: onset_range"),
+    (["--dead-zone", "nan"], "--dead-zone must be a non-negative number"),
+    (["--schedule", "cosine"], "--schedule must be one of geometric, linear, got 'cosine'"),
+    (["--epochs", "1.5"], "--epochs must be a positive integer"),
+    (["--points", "0"], "--points must be a positive integer"),
+    (["--actuator-noise", "loud"], "--actuator-noise must be one of thesis, none"),
+])
+@pytest.mark.parametrize("action", ["train", "seeds"])
+def test_bad_training_options_are_one_line_before_any_work(action, args, fragment, tmp_path,
+                                                            capsys, monkeypatch):
+    import studies.fdd_data as fdd_data
+
+    monkeypatch.setattr(fdd_data, "generate_training_data", _no_work)
+    assert main(["fdd", action, *args, "--out", str(tmp_path / "m")]) == 2
+    _one_line_error(capsys, fragment)
+
+
+@pytest.mark.parametrize("text", ["4..2", "a..b", "1,1", "-1", "", "1;2"])
+def test_bad_seed_lists_are_one_line(text, tmp_path, capsys):
+    assert main(["fdd", "seeds", "--seeds", text, "--out", str(tmp_path / "s")]) == 2
+    _one_line_error(capsys, "--seeds must be A..B or a comma list")
+
+
+def test_the_training_options_reach_the_settings_and_model_json(tmp_path, capsys):
+    out = tmp_path / "model"
+    assert main(["fdd", "train", "--quick", "--seed", "1", "--flights", "2",
+                 "--flight-duration", "8", "--dead-zone", "0.1", "--schedule", "linear",
+                 "--epochs", "3", "--points", "500", "--actuator-noise", "none", "--out",
+                 str(out), "--data-cache", str(tmp_path / "cache")]) == 0
+    _, meta = load_model(out)
+    training, data = meta["training"], meta["data"]["settings"]
+    assert (training["alpha_threshold"], training["schedule"], training["epochs"],
+            training["points"]) == (0.1, "linear", 3, 500)
+    assert (data["episodes"], data["duration"], data["actuator_noise_std"]) == (2, 8.0, 0.0)
+    assert len(meta["data"]["episodes"]) == 2 and "2 flights" in capsys.readouterr().out
+
+
+def test_seeds_train_evaluate_and_ship_the_median(tmp_path, capsys, monkeypatch):
+    import studies.fdd_commands as commands
+
+    scenario = replace(ch5.SCENARIOS["abrupt25"], quick_duration=6.0)
+    small = replace(ch5.CH5_ESTIMATION, scenarios=(scenario,))
+    monkeypatch.setattr(ch5, "CH5_ESTIMATION", small)
+    out, ship = tmp_path / "seeds", tmp_path / "shipped"
+    argv = ["fdd", "seeds", "--seeds", "0..2", "--quick", "--epochs", "2", "--points", "400",
+            "--out", str(out), "--ship", str(ship), "--data-cache", str(tmp_path / "cache")]
+    assert main(argv) == 0
+    rows = list(csv.DictReader((out / "seeds.csv").open()))
+    assert [(r["seed"], r["scenario"]) for r in rows] == [(str(s), "abrupt25") for s in range(3)]
+    assert set(commands.SEED_METRICS) <= set(rows[0])
+    summary = list(csv.DictReader((out / "seeds_summary.csv").open()))
+    rmse = next(r for r in summary if r["metric"] == "mean_motor_rmse")
+    values = [float(r["mean_motor_rmse"]) for r in rows]
+    assert float(rmse["mean"]) == pytest.approx(sum(values) / 3, rel=1e-5)
+    assert float(rmse["min"]) == pytest.approx(min(values), rel=1e-5)
+    assert float(rmse["max"]) == pytest.approx(max(values), rel=1e-5)
+    selection = json.loads((out / "seeds.json").read_text())
+    median = sorted(range(3), key=lambda s: values[s])[1]
+    assert selection["chosen"] == median and selection["seeds"] == [0, 1, 2]
+    _, meta = load_model(ship)
+    assert meta["seed_selection"]["chosen"] == median and meta["data"]["seed"] == median
+    assert (ship / "weights.npz").read_bytes() == \
+        (out / f"seed_{median}" / "weights.npz").read_bytes()
+    assert "| seed | criterion |" in (out / "seeds.md").read_text()
+    # A second run reuses the models it finds with the same settings.
+    assert main(argv) == 0
+    assert capsys.readouterr().out.count("reusing the model") == 3
 
 
 def test_quick_training_writes_a_loadable_model_and_reuses_its_data(tmp_path, capsys):
