@@ -395,8 +395,9 @@ def fly(scenario: Scenario, design: Ch5Design, *, quick: bool = False,
         control_rate: float = 1000.0, rnn: tuple[Any, Mapping[str, Any]] | None = None,
         duration: float | None = None,
         readings: Mapping[str, str] | None = None) -> SimulationResult:
-    """Fly ``design`` on ``scenario`` with the Chapter 5 sensor noise (stepwise: a law that is
-    told the health, or a system with an estimator, cannot be fused).
+    """Fly ``design`` on ``scenario`` with the Chapter 5 sensor noise and the actuator noise of
+    the ``actuator_noise`` reading (stepwise: a law that is told the health, or a system with an
+    estimator, cannot be fused).
 
     Parameters
     ----------

@@ -196,6 +196,19 @@ SHIPPED = DEFAULT_MODEL
 def test_the_shipped_model_loads_and_names_its_seed_and_sample_period():
     bank, meta = load_model(SHIPPED)
     assert bank.architecture.n_networks == 4
-    assert meta["data"]["seed"] == 0 and meta["data"]["sample_period"] == 0.02
+    assert meta["data"]["seed"] == 4 and meta["data"]["sample_period"] == 0.02
     assert meta["training"]["epochs"] == 200 and meta["training"]["points"] == 8000
+    assert meta["training"]["schedule"] == "geometric"
+    assert meta["training"]["alpha_threshold"] == 0.05
+    assert meta["data"]["settings"]["actuator_noise_std"] == 0.05
     assert sum(p.stat().st_size for p in SHIPPED.iterdir()) < 100_000  # small
+
+
+def test_the_shipped_model_is_the_median_of_the_seeds_it_records():
+    _, meta = load_model(SHIPPED)
+    selection = meta["seed_selection"]
+    assert selection["seeds"] == [0, 1, 2, 3, 4] and selection["chosen"] == meta["data"]["seed"]
+    values = {int(k): v for k, v in selection["values"].items()}
+    ranked = sorted(values, key=lambda s: (values[s], s))
+    assert ranked[len(ranked) // 2] == selection["chosen"]
+    assert "median" in selection["why"] and "rmse_after_settle" in selection["criterion"]
