@@ -101,7 +101,7 @@ def high_frequency_chattering(result: SimulationResult, t0: float | None = None,
         return math.nan
     dt = float(np.median(np.diff(result.t)))
     sos = signal.butter(4, cutoff, btype="highpass", fs=1.0 / dt, output="sos")
-    pad = min(len(u) - 1, int(math.ceil(3.0 / (cutoff * dt))))
+    pad = min(len(u) - 1, math.ceil(3.0 / (cutoff * dt)))
     high = signal.sosfiltfilt(sos, signal.detrend(u, axis=0), axis=0, padlen=pad)
     return float(np.sqrt(np.mean(high ** 2)))
 
