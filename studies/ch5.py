@@ -50,7 +50,7 @@ from codegen.files import atomic_write_text
 from codegen.provenance import package_versions
 from controllers.base import CasadiController
 from controllers.ch5_smc import Ch5Controller
-from controllers.registry import get_law
+from controllers.registry import LAWS, get_law
 from estimation.fdd_model import DEFAULT_MODEL
 from estimation.kalman_estimator import KalmanEstimator, KalmanSettings
 from estimation.metrics import EstimationCriteria, estimation_metrics
@@ -77,7 +77,15 @@ from .claims import (
     Quantity,
     Row,
 )
-from .fdd_data import NOISE_STD, PLANT, replay_estimator
+from .fdd_data import (
+    NOISE_STD,
+    PLANT,
+    TRAINING_LAW,
+    DataSettings,
+    cached_model,
+    replay_estimator,
+    settings_for,
+)
 from .figures import plot_health_estimates, plot_motor_commands, plot_tracking
 from .metrics import UNITS, loss_columns, rmse, run_metrics
 from .output import write_table
@@ -114,8 +122,10 @@ __all__ = [
     "make_estimator",
     "plant_uncertain",
     "rnn_estimator",
+    "rnn_for_readings",
     "scenario_actuator_noise",
     "scenario_noise",
+    "training_conditions",
 ]
 
 #: Table 5.2: the faults act from 5 s to 20 s (recovered at 20 s).
@@ -537,13 +547,67 @@ def _kalman_info() -> dict[str, Any]:
                               "measurement_std": list(NOISE_STD)}}
 
 
+def training_conditions(readings: Mapping[str, str]) -> dict[str, Any]:
+    """The fields of :class:`studies.fdd_data.DataSettings` that a study's ``readings`` fix:
+    the training law's readings and the actuator noise (the networks are to watch the loop
+    the study flies)."""
+    given = {key: readings[key] for key in LAWS[TRAINING_LAW].readings if key in readings}
+    return {"law_readings": dict(DataSettings(law_readings=given).law_readings),
+            "actuator_noise_std": actuator_noise_std(readings)}
+
+
+#: The readings of the training law of every model saved before they were recorded.
+LEGACY_LAW_READINGS: Mapping[str, str] = MappingProxyType(
+    {"boundary_layer": "ratio", "psi_adaptation": "tuned"})
+
+
+def _trained_under(meta: Mapping[str, Any]) -> dict[str, Any]:
+    settings = dict(meta.get("data", {}).get("settings", {}))
+    return {"law_readings": dict(settings.get("law_readings", LEGACY_LAW_READINGS)),
+            "actuator_noise_std": float(settings.get("actuator_noise_std", 0.0))}
+
+
+def rnn_for_readings(readings: Mapping[str, str], model_dir: str | Path | None = None, *,
+                     quick: bool = False, progress: bool = True
+                     ) -> tuple[Any, dict[str, Any]]:
+    """The RNN bank a Chapter 5 study flies under ``readings``, and its ``model.json``.
+
+    ``model_dir`` if given (as it is, whatever it was trained on). Otherwise the shipped model
+    if it was trained on flights under the same conditions (:func:`training_conditions`), else
+    a bank trained with the shipped model's seed and settings under those conditions (the
+    quick settings in a quick run: seconds), cached (:func:`studies.fdd_data.cached_model`):
+    the networks learn the loop they watch, so a reading of the law changes the bank too. The
+    returned metadata records ``trained_for`` (the conditions) and ``why``.
+    """
+    if model_dir is not None:
+        return load_rnn(model_dir)
+    shipped = load_rnn(None)
+    wanted = training_conditions(readings)
+    if _trained_under(shipped[1]) == wanted:
+        return shipped[0], {**shipped[1], "trained_for": wanted,
+                            "why": "the shipped model (trained under these readings)"}
+    selection = shipped[1].get("seed_selection", {})
+    seed = int(shipped[1].get("data", {}).get("seed", 0))
+    data, training = settings_for(seed, quick,
+                                  {**selection.get("data_changes", {}), **wanted},
+                                  selection.get("training_changes", {}))
+    where, reused = cached_model(data, training, progress=progress)
+    bank, meta = load_rnn(where)
+    why = (f"the shipped model was trained under other readings: trained with its seed {seed}"
+           f"{' (quick settings)' if quick else ''} under these, "
+           + ("reused from the cache" if reused else "now (cached)"))
+    return bank, {**meta, "trained_for": wanted, "why": why}
+
+
 def _model_info(rnn: tuple[Any, Mapping[str, Any]]) -> dict[str, Any]:
     meta = rnn[1]
     return {"rnn_model": {"dir": meta.get("model_dir"),
                           "weights_sha256": meta.get("weights_sha256"),
                           "data_seed": meta.get("data", {}).get("seed"),
                           "sample_period": meta.get("data", {}).get("sample_period"),
-                          "training_rmse": meta.get("training_error", {}).get("rmse")}}
+                          "training_rmse": meta.get("training_error", {}).get("rmse"),
+                          "trained_for": meta.get("trained_for", _trained_under(meta)),
+                          "why": meta.get("why", "the model given (--model)")}}
 
 
 # --------------------------------------------------------------------------------------------
@@ -620,7 +684,7 @@ def run_estimation(study: Study, out_dir: Path, quick: bool = False, *,
     """
     out = Path(out_dir) / study.name
     readings = study.resolve_readings(readings)
-    rnn = load_rnn(model_dir)
+    rnn = rnn_for_readings(readings, model_dir, quick=quick)
     rows: list[Row] = []
     per_motor: list[dict[str, Any]] = []
     written: list[Path] = []
@@ -709,7 +773,7 @@ def run_active(study: Study, out_dir: Path, quick: bool = False, *,
     """
     out = Path(out_dir) / study.name
     readings = study.resolve_readings(readings)
-    rnn = load_rnn(model_dir)
+    rnn = rnn_for_readings(readings, model_dir, quick=quick)
     rows: list[Row] = []
     per_motor: list[dict[str, Any]] = []
     written: list[Path] = []

@@ -55,7 +55,6 @@ import math
 import statistics
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -139,6 +138,10 @@ TRAIN_OPTIONS: Mapping[str, str] = {
 def _add_training_options(parser: Any) -> None:
     for option, text in TRAIN_OPTIONS.items():
         parser.add_argument(option, default=None, help=text)
+    parser.add_argument("--reading", action="append", default=[], metavar="KEY=VALUE",
+                        help="a reading of the law that flies the training flights (ASMC5's "
+                             "boundary_layer, psi_adaptation; repeatable; default: the "
+                             "defaults, 'rotorftc study readings' lists them)")
 
 
 def run_fdd(args: argparse.Namespace) -> int:
@@ -215,32 +218,44 @@ def _training_changes(args: argparse.Namespace) -> tuple[dict[str, Any], dict[st
         training["epochs"] = _positive_int("--epochs", args.epochs)
     if args.points is not None:
         training["points"] = _positive_int("--points", args.points)
+    if args.reading:
+        data["law_readings"] = _law_readings(args.reading)
     return data, training
+
+
+def _law_readings(texts: Sequence[str]) -> dict[str, str]:
+    from controllers.registry import LAWS
+
+    from .fdd_data import TRAINING_LAW
+    from .readings import parse_readings
+
+    try:
+        given = parse_readings(texts)
+    except ValueError as exc:
+        raise FddError(str(exc)) from None
+    takes = LAWS[TRAINING_LAW].readings
+    foreign = [key for key in given if key not in takes]
+    if foreign:
+        raise FddError(f"--reading {foreign[0]} is not a reading of the training law "
+                       f"{TRAINING_LAW} (its readings: {', '.join(takes)})")
+    return given
 
 
 def training_settings(seed: int, quick: bool = False, data_changes: Mapping[str, Any] | None =
                       None, training_changes: Mapping[str, Any] | None = None) -> tuple[Any, Any]:
-    """The ``(DataSettings, TrainingSettings)`` of ``seed`` (the thesis', or the quick ones),
-    with the changes asked for.
+    """:func:`studies.fdd_data.settings_for`, its error as one line.
 
     Raises
     ------
     FddError
-        One line, if the changed settings are inconsistent (e.g. flights too short for a fault
-        onset).
+        If the changed settings are inconsistent (e.g. flights too short for a fault onset).
     """
-    from estimation.ekf_training import TrainingSettings
-
-    from .fdd_data import DataSettings
+    from .fdd_data import settings_for
 
     try:
-        data = (DataSettings.quick(seed=seed) if quick else DataSettings(seed=seed))
-        data = replace(data, **dict(data_changes or {}))
-        training = (TrainingSettings.quick(seed=seed) if quick else TrainingSettings(seed=seed))
-        training = replace(training, **dict(training_changes or {}))
+        return settings_for(seed, quick, data_changes, training_changes)
     except ValueError as exc:
         raise FddError(f"bad training settings: {exc}") from None
-    return data, training
 
 
 def _train_request(args: argparse.Namespace) -> dict[str, Any]:
@@ -270,25 +285,18 @@ def train(out: Path, quick: bool = False, seed: int = 0, data_cache: Path | None
 def _train_one(out: Path, seed: int, quick: bool, data_cache: Path | None, progress: bool,
                data_changes: Mapping[str, Any] | None,
                training_changes: Mapping[str, Any] | None) -> list[Path]:
-    from estimation.ekf_training import train_bank
-    from estimation.fdd_model import save_model
-
-    from .fdd_data import load_or_generate
+    from .fdd_data import trained_model
 
     data_settings, training = training_settings(seed, quick, data_changes, training_changes)
-    start = time.perf_counter()
-    data, info, reused = load_or_generate(data_settings, cache_dir=data_cache,
-                                          progress=progress)
-    flown = time.perf_counter() - start
-    how = "reused from the cache" if reused else f"flown in {flown:.1f} s"
-    print(f"training data: {data.n_samples} samples from {len(info['episodes'])} flights "
-          f"({info['lost']} lost), {how}")
-    bank, report = train_bank(data, training, progress=progress)
-    written = save_model(bank, report, training, out, data_info=info)
-    print(f"trained {training.architecture.n_networks} networks on {report.points} points, "
-          f"{report.epochs} epochs, in {report.seconds:.1f} s")
+    written, done = trained_model(data_settings, training, out, data_cache=data_cache,
+                                  progress=progress)
+    how = "reused from the cache" if done["reused"] else f"flown in {done['flight_seconds']:.1f} s"
+    print(f"training data: {done['samples']} samples from {done['flights']} flights "
+          f"({done['lost']} lost), {how}")
+    print(f"trained {done['networks']} networks on {done['points']} points, "
+          f"{done['epochs']} epochs, in {done['training_seconds']:.1f} s")
     print("final training RMSE per network: "
-          + ", ".join(f"{j + 1}: {v:.4f}" for j, v in enumerate(report.rmse)))
+          + ", ".join(f"{j + 1}: {v:.4f}" for j, v in enumerate(done["rmse"])))
     for path in written:
         print(path)
     return written

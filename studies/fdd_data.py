@@ -7,7 +7,9 @@ magnitudes" of faults, losses from 0 to 0.8, and says nothing more. Here (every 
 - **Plant and controller.** The Qball-X4 of the Chapter 5 studies (8 N motors, the
   ``table-4.4`` calibration, 15 rad/s) flown by the adaptive SMC of Chapter 5 (``ASMC5``,
   :mod:`controllers.ch5_smc`) without fault information: the loop the networks watch before
-  the active scheme exists.
+  the active scheme exists. The law is flown under :attr:`DataSettings.law_readings` (the
+  readings of the studies the networks are to watch: a bank trained on flights of the law
+  under another reading has learnt another loop).
 - **Episodes.** :attr:`DataSettings.episodes` flights of :attr:`DataSettings.duration` s. Each
   draws from one ``numpy.random.Generator`` (seeded by :attr:`DataSettings.seed`): pitch and
   roll commands as pre-filtered steps (3-41) of up to 5 degrees every 2 to 5 s, and 0, 1 or 2
@@ -43,7 +45,8 @@ import hashlib
 import io
 import json
 import math
-from dataclasses import asdict, dataclass, replace
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -52,7 +55,9 @@ from tqdm.auto import tqdm
 
 from codegen import atomic_write_bytes, atomic_write_text, default_cache_dir
 from controllers.base import CasadiController
-from controllers.ch5_smc import Ch5Controller, asmc5_law
+from controllers.ch5_smc import Ch5Controller
+from controllers.readings import LAW_READINGS, check_readings
+from controllers.registry import LAWS
 from estimation.rnn_estimator import RNNArchitecture, bank_inputs
 from estimation.sampled import period_means
 from models.fault_information import NoInformation, PerfectInformation
@@ -69,7 +74,7 @@ from .readings import ACTUATOR_NOISE_STD
 from .scenario import Plant
 
 if TYPE_CHECKING:
-    from estimation.ekf_training import TrainingData
+    from estimation.ekf_training import TrainingData, TrainingSettings
 
 __all__ = [
     "CALIBRATION",
@@ -77,17 +82,25 @@ __all__ = [
     "LOSS_MARGIN",
     "NOISE_STD",
     "PLANT",
+    "TRAINING_LAW",
     "DataSettings",
     "Episode",
     "ImperfectInformation",
+    "cached_model",
     "episode_samples",
     "generate_training_data",
     "load_or_generate",
     "measured_states",
+    "model_cache_dir",
     "plan_episodes",
     "previous_commands",
     "replay_estimator",
+    "settings_for",
+    "trained_model",
 ]
+
+#: The law that flies the training episodes (:data:`controllers.registry.LAWS`).
+TRAINING_LAW = "ASMC5"
 
 #: Per-motor thrust calibration of the Chapter 5 plant (8 N, as the Chapter 3 and 4 studies).
 CALIBRATION = "table-4.4"
@@ -162,6 +175,9 @@ class DataSettings:
         4 s) on a motor without a fault (0.5).
     seed
         Seed of the ``numpy.random.Generator`` that draws everything.
+    law_readings
+        Readings of the law flying the episodes (``ASMC5``'s, :data:`TRAINING_LAW`; the
+        defaults where not given), resolved to every one it takes.
     """
 
     episodes: int = 18
@@ -183,6 +199,7 @@ class DataSettings:
     told_scale: tuple[float, float] = (0.5, 1.5)
     spurious_share: float = 0.5
     seed: int = 0
+    law_readings: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) \
@@ -227,6 +244,12 @@ class DataSettings:
             raise ValueError(f"actuator_noise_std must be non-negative and finite, got "
                              f"{self.actuator_noise_std!r}")
         object.__setattr__(self, "actuator_noise_std", float(self.actuator_noise_std))
+        try:
+            resolved = check_readings(dict(self.law_readings), LAW_READINGS,
+                                      LAWS[TRAINING_LAW].readings)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"law_readings of the training law {TRAINING_LAW}: {exc}") from None
+        object.__setattr__(self, "law_readings", resolved)
         _ = self.every  # the sample period must be a multiple of the control period
 
     @classmethod
@@ -479,7 +502,7 @@ def generate_training_data(settings: DataSettings | None = None, *, progress: bo
 
     settings = settings if settings is not None else DataSettings()
     vehicle = PLANT.build()
-    law = asmc5_law(vehicle)
+    law = LAWS[TRAINING_LAW].build(vehicle, readings=settings.law_readings)
     controllers = (CasadiController(law, 1.0 / settings.control_rate),
                    Ch5Controller(law, 1.0 / settings.control_rate))
     every = settings.every
@@ -511,8 +534,9 @@ def generate_training_data(settings: DataSettings | None = None, *, progress: bo
             "sample_period": settings.sample_period, "plant": {
                 "kind": PLANT.kind, "calibration": PLANT.calibration,
                 "bandwidth": vehicle.actuators.bandwidth},
-            "controller": "ASMC5: without fault information, or the active FTC (5-20) told an "
-                          "imperfect health", "episodes": described,
+            "controller": f"{TRAINING_LAW}: without fault information, or the active FTC "
+                          "(5-20) told an imperfect health", "law_readings":
+                dict(settings.law_readings), "episodes": described,
             "lost": int(sum(e["lost_control_at"] is not None for e in described))}
     return data, info
 
@@ -560,6 +584,91 @@ def load_or_generate(settings: DataSettings | None = None, *, cache_dir: Path | 
          "arrays_sha256": hashlib.sha256(payload).hexdigest()}, indent=2) + "\n")
     return data, info, False
 
+
+
+def settings_for(seed: int, quick: bool = False,
+                 data_changes: Mapping[str, Any] | None = None,
+                 training_changes: Mapping[str, Any] | None = None
+                 ) -> tuple[DataSettings, TrainingSettings]:
+    """The ``(DataSettings, TrainingSettings)`` of ``seed`` (the thesis', or the quick ones),
+    with the fields of ``data_changes`` and ``training_changes`` replaced.
+
+    Raises
+    ------
+    ValueError
+        If the changed settings are inconsistent.
+    """
+    from estimation.ekf_training import TrainingSettings
+
+    data = DataSettings.quick(seed=seed) if quick else DataSettings(seed=seed)
+    training = TrainingSettings.quick(seed=seed) if quick else TrainingSettings(seed=seed)
+    try:
+        return (replace(data, **dict(data_changes or {})),
+                replace(training, **dict(training_changes or {})))
+    except TypeError as exc:  # an unknown field
+        raise ValueError(str(exc)) from None
+
+
+def trained_model(data_settings: DataSettings, training: TrainingSettings, out: Path, *,
+                  data_cache: Path | None = None, progress: bool = True
+                  ) -> tuple[list[Path], dict[str, Any]]:
+    """Fly (or reuse) the data of ``data_settings``, train a bank with ``training`` and save
+    it to ``out`` (``weights.npz``, ``model.json``, atomically).
+
+    Returns
+    -------
+    written, summary
+        The files, and what was done (samples, flights, lost, whether the data were reused,
+        seconds flying and training, the final training RMSE per network).
+    """
+    import time
+
+    from estimation.ekf_training import train_bank
+    from estimation.fdd_model import save_model
+
+    start = time.perf_counter()
+    data, info, reused = load_or_generate(data_settings, cache_dir=data_cache,
+                                          progress=progress)
+    flown = time.perf_counter() - start
+    bank, report = train_bank(data, training, progress=progress)
+    written = save_model(bank, report, training, out, data_info=info)
+    return written, {"samples": data.n_samples, "flights": len(info["episodes"]),
+                     "lost": info["lost"], "reused": reused, "flight_seconds": flown,
+                     "training_seconds": report.seconds, "networks":
+                     training.architecture.n_networks, "points": report.points,
+                     "epochs": report.epochs, "rmse": list(report.rmse)}
+
+
+def model_cache_dir(data_settings: DataSettings, training: TrainingSettings,
+                    cache_dir: Path | None = None) -> Path:
+    """Where :func:`cached_model` keeps the bank of these settings: under
+    ``<cache>/fdd-models/`` by the hash of both settings."""
+    base = Path(cache_dir) if cache_dir is not None else default_cache_dir() / "fdd-models"
+    text = json.dumps({"data": data_settings.digest(), "training": training.to_dict()},
+                      sort_keys=True)
+    return base / f"fdd_model_{hashlib.sha256(text.encode()).hexdigest()[:24]}"
+
+
+def cached_model(data_settings: DataSettings, training: TrainingSettings, *,
+                 cache_dir: Path | None = None, progress: bool = True) -> tuple[Path, bool]:
+    """The directory of a bank trained with these settings: from the cache if a complete
+    model is there, else trained now (:func:`trained_model`) and cached.
+
+    Returns
+    -------
+    model_dir, reused
+    """
+    from estimation.fdd_model import load_model
+
+    where = model_cache_dir(data_settings, training, cache_dir)
+    if (where / "model.json").is_file():
+        try:
+            load_model(where)
+            return where, True
+        except ValueError:
+            pass  # a damaged entry is trained again below
+    trained_model(data_settings, training, where, progress=progress)
+    return where, False
 
 
 def replay_estimator(estimator: Any, result: SimulationResult,
