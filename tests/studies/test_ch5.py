@@ -163,3 +163,32 @@ def test_the_rnn_claims_say_the_ftc_uses_the_smoothing_filter():
                for t in rnn_ftc)
     assert [d.name for d in ACTIVE_DESIGNS if d.source in ("kalman-oracle", "kalman-fair")] == [
         "AFTC-KF-oracle", "AFTC-KF-fair"]
+
+
+def test_the_rnn_bank_is_the_one_trained_under_the_studys_readings(monkeypatch):
+    import studies.ch5 as ch5
+    from estimation.fdd_model import DEFAULT_MODEL
+
+    shipped = ch5.load_rnn(None)[1]
+    under = shipped["data"]["settings"].get("law_readings", dict(ch5.LEGACY_LAW_READINGS))
+    noise = "none" if shipped["data"]["settings"]["actuator_noise_std"] == 0 else "thesis"
+    same = {**under, "actuator_noise": noise}
+    _, meta = ch5.rnn_for_readings(same)
+    assert meta["why"].startswith("the shipped model")
+    asked = []
+
+    def fake_cache(data, training, **kwargs):
+        asked.append((data, training))
+        return DEFAULT_MODEL, True
+
+    monkeypatch.setattr(ch5, "cached_model", fake_cache)
+    other = next(v for v in ("ratio", "clip") if v != under["boundary_layer"])
+    _, meta = ch5.rnn_for_readings({**same, "boundary_layer": other}, quick=True)
+    (data, training), = asked
+    assert data.law_readings["boundary_layer"] == other
+    assert data.seed == training.seed == shipped["data"]["seed"]
+    assert meta["trained_for"]["law_readings"]["boundary_layer"] == other
+    assert "trained under other readings" in meta["why"] and "quick" in meta["why"]
+    # A model given explicitly is used as it is.
+    assert "why" not in ch5.rnn_for_readings({**same, "boundary_layer": other},
+                                             DEFAULT_MODEL)[1]

@@ -144,6 +144,10 @@ def test_a_bad_seed_is_one_line(tmp_path, capsys):
     (["--epochs", "1.5"], "--epochs must be a positive integer"),
     (["--points", "0"], "--points must be a positive integer"),
     (["--actuator-noise", "loud"], "--actuator-noise must be one of thesis, none"),
+    (["--reading", "boundary_layer"], "--reading must be KEY=VALUE"),
+    (["--reading", "boundary_layer=thick"], "boundary_layer: unknown value 'thick'"),
+    (["--reading", "gain_pairing=printed"],
+     "--reading gain_pairing is not a reading of the training law ASMC5"),
 ])
 @pytest.mark.parametrize("action", ["train", "seeds"])
 def test_bad_training_options_are_one_line_before_any_work(action, args, fragment, tmp_path,
@@ -165,13 +169,16 @@ def test_the_training_options_reach_the_settings_and_model_json(tmp_path, capsys
     out = tmp_path / "model"
     assert main(["fdd", "train", "--quick", "--seed", "1", "--flights", "2",
                  "--flight-duration", "8", "--dead-zone", "0.1", "--schedule", "linear",
-                 "--epochs", "3", "--points", "500", "--actuator-noise", "none", "--out",
-                 str(out), "--data-cache", str(tmp_path / "cache")]) == 0
+                 "--epochs", "3", "--points", "500", "--actuator-noise", "none",
+                 "--reading", "boundary_layer=clip", "--reading", "psi_adaptation=printed",
+                 "--out", str(out), "--data-cache", str(tmp_path / "cache")]) == 0
     _, meta = load_model(out)
     training, data = meta["training"], meta["data"]["settings"]
     assert (training["alpha_threshold"], training["schedule"], training["epochs"],
             training["points"]) == (0.1, "linear", 3, 500)
     assert (data["episodes"], data["duration"], data["actuator_noise_std"]) == (2, 8.0, 0.0)
+    assert data["law_readings"] == {"boundary_layer": "clip", "psi_adaptation": "printed"}
+    assert meta["data"]["law_readings"] == data["law_readings"]
     assert len(meta["data"]["episodes"]) == 2 and "2 flights" in capsys.readouterr().out
 
 

@@ -115,3 +115,49 @@ def test_the_training_flights_have_actuator_noise_of_their_own_seed():
     np.testing.assert_array_equal(still.applied, still.command)
     with pytest.raises(ValueError, match="actuator_noise_std must be non-negative"):
         DataSettings(actuator_noise_std=-0.01)
+
+
+def test_the_training_law_flies_the_readings_it_is_given():
+    from controllers.readings import PSI_ADAPTATION
+
+    default = DataSettings()
+    assert set(default.law_readings) == {"boundary_layer", "psi_adaptation"}
+    other = next(v for v in ("ratio", "clip") if v != default.law_readings["boundary_layer"])
+    changed = DataSettings(law_readings={"boundary_layer": other})
+    assert changed.law_readings == {"boundary_layer": other,
+                                    "psi_adaptation": PSI_ADAPTATION.default}
+    assert changed.digest() != default.digest()      # another cache entry
+    assert changed.to_dict()["law_readings"] == changed.law_readings
+    with pytest.raises(ValueError, match="law_readings of the training law ASMC5: unknown "
+                                         "reading 'gain_pairing'"):
+        DataSettings(law_readings={"gain_pairing": "printed"})
+    with pytest.raises(ValueError, match="boundary_layer: unknown value 'thick'"):
+        DataSettings(law_readings={"boundary_layer": "thick"})
+
+
+def test_settings_for_changes_fields_and_names_an_unknown_one():
+    from studies.fdd_data import settings_for
+
+    data, training = settings_for(3, quick=True, data_changes={"episodes": 4},
+                                  training_changes={"epochs": 5})
+    assert (data.seed, data.episodes, training.seed, training.epochs) == (3, 4, 3, 5)
+    with pytest.raises(ValueError, match="flights_per_day"):
+        settings_for(0, data_changes={"flights_per_day": 2})
+
+
+def test_a_cached_model_is_trained_once_then_reused(tmp_path):
+    from estimation.fdd_model import load_model
+    from studies.fdd_data import cached_model, model_cache_dir, settings_for
+
+    data, training = settings_for(0, quick=True, training_changes={"epochs": 2})
+    where, reused = cached_model(data, training, cache_dir=tmp_path, progress=False)
+    assert not reused and where == model_cache_dir(data, training, tmp_path)
+    _, meta = load_model(where)
+    assert meta["data"]["settings"]["law_readings"] == dict(data.law_readings)
+    again, reused = cached_model(data, training, cache_dir=tmp_path, progress=False)
+    assert reused and again == where
+    # A damaged entry is trained again, not trusted.
+    (where / "weights.npz").write_bytes(b"truncated")
+    _, reused = cached_model(data, training, cache_dir=tmp_path, progress=False)
+    assert not reused
+    load_model(where)
