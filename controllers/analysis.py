@@ -122,7 +122,7 @@ def _registered(spec: LawSpec) -> BoundaryLayerLaw:
     info = spec.boundary_layer
     assert info is not None
 
-    def with_layer(vehicle: Vehicle, scale: float, boundary_layer: str = "ratio",
+    def with_layer(vehicle: Vehicle, scale: float, boundary_layer: str = BOUNDARY_LAYER.default,
                    halved: bool = False) -> ControllerLaw:
         gains = info.scaled_gains(scale, boundary_layer=boundary_layer, halved=halved)
         return make_law(spec.name, vehicle, gains=gains,
@@ -311,7 +311,7 @@ class BoundaryLayerReport:
     time_domain: TimeDomain
     control_period: float
     channels: tuple[ChannelStability, ...]
-    boundary_layer: str = "ratio"
+    boundary_layer: str = BOUNDARY_LAYER.default
 
     def channel(self, name: str) -> ChannelStability:
         """The channel called ``name``.
@@ -622,7 +622,7 @@ class _Analysis:
 
     def __init__(self, spec: BoundaryLayerLaw, vehicle: Vehicle, dt: float,
                  time_domain: TimeDomain, layer_scale: float,
-                 boundary_layer: str = "ratio") -> None:
+                 boundary_layer: str = BOUNDARY_LAYER.default) -> None:
         self.spec, self.vehicle, self.dt, self.time_domain = spec, vehicle, dt, time_domain
         self.trim = hover_trim(vehicle)
         y0 = self.trim.state[:12]
@@ -781,7 +781,7 @@ def boundary_layer_stability(
     time_domain: TimeDomain = "continuous",
     control_period: float = 1e-3,
     layer_scale: float = 1.0,
-    boundary_layer: str = "ratio",
+    boundary_layer: str = BOUNDARY_LAYER.default,
 ) -> BoundaryLayerReport:
     """Per-channel stability of a sliding-mode law inside its boundary layer, with motor lag.
 

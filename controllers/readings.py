@@ -42,12 +42,17 @@ class Reading:
         The value flown unless another is asked for.
     thesis
         Where the thesis leaves the choice open, in its words.
+    why_default
+        Why :attr:`default` is the default: the evidence of the readings study
+        (``rotorftc study run readings``) or the thesis' words (``docs/theory.md``,
+        "Readings").
     """
 
     key: str
     values: Mapping[str, str]
     default: str
     thesis: str
+    why_default: str = ""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "values", MappingProxyType(dict(self.values)))
@@ -75,7 +80,7 @@ BOUNDARY_LAYER = Reading(
     {"ratio": "kc3 sat(sigma / Phi): the printed ratio, in-layer gain kc3 / Phi",
      "clip": "kc3 clip(sigma, -Phi, Phi): a saturation block with limits +-Phi, in-layer gain "
              "kc3, switching level kc3 Phi"},
-    "ratio",
+    "clip",
     "(3-28) defines sat(sigma/Phi) = sigma/Phi inside the layer, but the laws were flown in "
     "Simulink, where a saturation block takes limits +-Phi; the thesis flew Kc3 = 12, Phi = 0.1 "
     "on Table 3.1's 15 rad/s motors, stable only with the clip reading")
@@ -87,7 +92,7 @@ CASMC_ADAPTATION = Reading(
               "(Remark 4.1)",
      "sigma_delta": "K_hat' = gamma_K |sigma_Delta|: only outside the boundary layer, as the "
                     "proposed laws"},
-    "sigma_delta",
+    "sigma",
     "Remark 4.1: in [16, 39, 47] 'the adaptation is not easy to be stopped due to the use of "
     "sliding variable for constructing the adaptive scheme'; the thesis does not print [39]'s law")
 
@@ -117,7 +122,7 @@ GAIN_PAIRING = Reading(
             "sigma' = e'' + 20 e' + 100 e, critically damped at 10 rad/s",
      "printed": "kc2 on e', kc1 on e, as (4-19) prints it (and (5-5) reads): with Section 4.6's "
                 "values sigma' = e'' + 100 e' + 20 e, poles at -0.2 and -99.8"},
-    "ch3",
+    "printed",
     "(4-19) prints sigma = e' + kc2 e + kc1 int e, but gives kc1 = diag(20, 20, 10) and kc2 = "
     "diag(100, 100, 25), Chapter 3's rate and error gains")
 

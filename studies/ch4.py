@@ -239,6 +239,9 @@ D_HAT_ERROR = Quantity("d_hat_error", "observer error |d_hat - d|", unit="rad/s^
 OFFSET_RATIO = Quantity("offset_to_expected", "steady pitch offset / (sigma_ss / lambda)",
                         fmt=".3g")
 _EXPECTED_DEG = math.degrees(expected_offset())
+#: sigma_ss / lambda under the default reading of the boundary layer, as a formula.
+_EXPECTED_FORMULA = ("d Phi / (k_c3 lambda)" if BOUNDARY_LAYER.default == "ratio"
+                     else "d / (k_c3 lambda)")
 _OBSERVED = ("ASMC-DOB", "AFSMC-DOB")
 
 DISTURBANCE_STUDY = Study(
@@ -246,7 +249,9 @@ DISTURBANCE_STUDY = Study(
     "Qball-X4 with 8 N motors (Table 4.4 calibration), pitch steps (3-41), a step disturbance "
     "d = 0.5 rad/s^2 on the pitch channel of (4-12) at 10 s: the proposed ASMC and AFSMC "
     "without and with the nonlinear disturbance observer (4-39)-(4-44), motors at 15 and "
-    "100 rad/s; steady pitch offset against d Phi / (k_c3 lambda), observer estimate against d.",
+    "100 rad/s; steady pitch offset against sigma_ss / lambda (d / (k_c3 lambda) under the "
+    "clip reading of the boundary layer, d Phi / (k_c3 lambda) under ratio), observer "
+    "estimate against d.",
     scenarios=on_plants(DISTURBANCE),
     designs=(_design("ASMC"), _design("ASMC-DOB"), _design("AFSMC"), _design("AFSMC-DOB")),
     figures=CH4_FIGURES,
@@ -262,7 +267,7 @@ DISTURBANCE_STUDY = Study(
                  Completed(designs=_OBSERVED),
                  Below(OFFSET_RATIO, NEAR_ZERO, designs=_OBSERVED))
         + for_each(_PAYLOAD_PLANTS, "{scenario}: without the observer a steady offset of the "
-                   "order of sigma_ss / lambda remains (d Phi / (k_c3 lambda) = "
+                   f"order of sigma_ss / lambda remains ({_EXPECTED_FORMULA} = "
                    f"{_EXPECTED_DEG:.3g} deg with the default readings; within a factor "
                    f"{ORDER_FACTOR:g}; proposed ASMC, fixed Phi)",
                    Completed(designs="ASMC"),

@@ -277,9 +277,11 @@ COMPARISON_MARGIN = 0.02
 class Lower:
     """``best`` has a lower ``quantity`` than each design of ``than`` in ``scenario``.
 
-    Holds when ``best < (1 - margin) * other`` for every other design: ``margin`` is the
-    relative lead required, :data:`COMPARISON_MARGIN` (2 %) by default, so that a tie (two
-    designs that fly the same, or nearly) is not a win. A NaN never holds.
+    Holds when ``best`` completed its flight and ``best < (1 - margin) * other`` for every
+    other design: ``margin`` is the relative lead required, :data:`COMPARISON_MARGIN` (2 %) by
+    default, so that a tie (two designs that fly the same, or nearly) is not a win. A NaN never
+    holds, and neither does a ``best`` that was lost (its value covers the flight until the
+    loss only; a lost vehicle wins nothing).
     """
 
     quantity: Quantity
@@ -309,6 +311,11 @@ class Lower:
             margin += f"; a tie with {', '.join(tied)}"
         beaten_or_tied = all(best < (1.0 - self.margin) * other or name in tied
                              for name, other in others)
+        lost = [row for row in table.select(scenario, (self.best,))
+                if not bool(row.values.get("completed", True))]
+        if lost:
+            margin += f"; {self.best} {_lost(lost[0])}"
+            holds = beaten_or_tied = False
         return Verdict(holds, f"{self.quantity.label} {shown}{self.quantity.suffix}{margin}",
                        scenario, tie=not holds and beaten_or_tied)
 

@@ -256,6 +256,8 @@ def _dispatch(args: argparse.Namespace) -> int:
             for value, meaning in reading.values.items():
                 print(f"    {value}: {meaning}")
             print(f"    thesis: {reading.thesis}")
+            if reading.why_default:
+                print(f"    default because: {reading.why_default}")
         return 0
     # An unknown study, reading or value fails before the output is touched.
     readings = get_study(args.name).resolve_readings(parse_readings(args.reading))

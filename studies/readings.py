@@ -26,7 +26,7 @@ CHATTERING = Reading(
     {"motion": "mean |du/dt| of the motor commands (any motion of the commands counts)",
      "high_frequency": "RMS of the motor commands above 2 Hz (the high-frequency switching the "
                        "thesis' figures show)"},
-    "motion",
+    "high_frequency",
     "Figs. 3.9, 4.15: 'the control chattering appears'; the thesis gives no measure, and an "
     "adapting law that moves its commands smoothly moves them more")
 

@@ -1,7 +1,8 @@
 """The boundary-layer stability analysis against closed forms and against the simulator.
 
 Inside the boundary layer the roll/pitch loop with a first-order motor lag of bandwidth w is
-``s^4 + w s^3 + w (K1 + k) s^2 + w (K2 + k K1) s + w k K2`` with ``k = Kc3 / Phi``. It is
+``s^4 + w s^3 + w (K1 + k) s^2 + w (K2 + k K1) s + w k K2`` with ``k = Kc3 / Phi`` under the
+``ratio`` reading of the boundary layer, which these tests fly. It is
 stable iff ``w > (K2 + k K1)^2 / (K1 (K2 + k K1 + k^2))``, and at a fixed ``w < K1`` iff ``k``
 is below the positive root of ``(w K1 - K1^2) k^2 + (w K1^2 - 2 K1 K2) k + w K1 K2 - K2^2``.
 The formulas are typed here as an independent reference. ``controllers.analysis`` derives
@@ -94,6 +95,16 @@ def ideal_octorotor():
     return analysis_vehicle("octorotor", drag=False)
 
 
+#: These closed forms are those of the ``ratio`` reading of the boundary layer, ``k = Kc3 / Phi``
+#: (the ``clip`` reading's ``k = Kc3`` is checked in tests/controllers/test_readings.py).
+RATIO = "ratio"
+
+
+def ratio_stability(*args, **kwargs):
+    """:func:`boundary_layer_stability` under the ``ratio`` reading."""
+    return boundary_layer_stability(*args, boundary_layer=RATIO, **kwargs)
+
+
 @pytest.fixture(scope="module")
 def quad():
     return qball_x4()
@@ -102,7 +113,7 @@ def quad():
 @pytest.fixture(scope="module")
 def nsmc_discrete(quad):
     """NSMC on the study plant (with drag), sampled at 1 kHz: the simulator's loop."""
-    return boundary_layer_stability("nsmc", quad, 15.0, time_domain="discrete")
+    return ratio_stability("nsmc", quad, 15.0, time_domain="discrete")
 
 
 # --------------------------------------------------------------------------------------------
@@ -121,7 +132,7 @@ def test_the_closed_forms_give_the_corrected_figures():
 
 @pytest.mark.parametrize("law", ["nsmc", "asmc", "nsmcv", "asmcv"])
 def test_ch3_roll_pitch_need_18_49_rad_s_and_k_below_27_32_at_15_rad_s(ideal_quad, law):
-    report = boundary_layer_stability(law, ideal_quad, 15.0)
+    report = ratio_stability(law, ideal_quad, 15.0)
     assert [c.channel for c in report.channels] == ["z", "phi", "theta", "psi"]  # x, y: no path
     for name in ("phi", "theta"):
         c = report.channel(name)
@@ -137,8 +148,8 @@ def test_ch3_roll_pitch_need_18_49_rad_s_and_k_below_27_32_at_15_rad_s(ideal_qua
 
 @pytest.mark.parametrize("law", ["nsmca", "asmca"])
 def test_ch6_roll_pitch_need_18_22_rad_s_and_phi_0_366_at_15_rad_s(ideal_octorotor, law):
-    at_15 = boundary_layer_stability(law, ideal_octorotor, 15.0)
-    at_100 = boundary_layer_stability(law, ideal_octorotor, 100.0)
+    at_15 = ratio_stability(law, ideal_octorotor, 15.0)
+    at_100 = ratio_stability(law, ideal_octorotor, 100.0)
     for name in ("phi", "theta"):
         c = at_15.channel(name)
         assert c.switching_gain == pytest.approx(K_CH6, rel=1e-12)
@@ -160,7 +171,7 @@ def test_ch6_roll_pitch_need_18_22_rad_s_and_phi_0_366_at_15_rad_s(ideal_octorot
 ])
 def test_height_and_yaw_follow_the_same_closed_form_and_are_stable_at_15_rad_s(law, vehicle,
                                                                               k1, k2, k):
-    report = boundary_layer_stability(law, analysis_vehicle(vehicle, drag=False), 15.0)
+    report = ratio_stability(law, analysis_vehicle(vehicle, drag=False), 15.0)
     for name in ("z", "psi"):
         c = report.channel(name)
         assert c.switching_gain == pytest.approx(k, rel=1e-12)
@@ -169,8 +180,9 @@ def test_height_and_yaw_follow_the_same_closed_form_and_are_stable_at_15_rad_s(l
 
 
 def test_each_channel_has_the_four_poles_of_its_closed_form_polynomial(ideal_quad):
-    report = boundary_layer_stability("asmc", ideal_quad, 15.0)
-    hand_typed = boundary_layer_poles(Ch3Gains(), 15.0)  # controllers.smc, rows x..psi
+    report = ratio_stability("asmc", ideal_quad, 15.0)
+    # controllers.smc, rows x..psi
+    hand_typed = boundary_layer_poles(Ch3Gains(), 15.0, boundary_layer=RATIO)
     w = 15.0
     for row, (name, (k1, k2, k)) in enumerate({"phi": (K1, K2, K_CH3), "theta": (K1, K2, K_CH3),
                                                "psi": (10.0, 25.0, 100.0)}.items(), start=3):
@@ -180,20 +192,20 @@ def test_each_channel_has_the_four_poles_of_its_closed_form_polynomial(ideal_qua
         np.testing.assert_allclose(poles, expected, rtol=1e-9)
         np.testing.assert_allclose(poles, np.sort_complex(hand_typed[row]), rtol=1e-9)
     # 1.5 +- 42 j of the docstring of controllers.smc_allocation for Ch6 pitch
-    ch6 = boundary_layer_stability("nsmca", analysis_vehicle("octorotor", drag=False), 15.0)
+    ch6 = ratio_stability("nsmca", analysis_vehicle("octorotor", drag=False), 15.0)
     unstable = max(ch6.channel("theta").poles, key=lambda p: (p.real, p.imag))
     assert unstable.real == pytest.approx(1.5, abs=0.05)
     assert unstable.imag == pytest.approx(42.0, abs=0.5)
 
 
 def test_the_crossing_at_the_largest_stable_gain_is_the_routh_crossing(ideal_quad):
-    c = boundary_layer_stability("nsmc", ideal_quad, 15.0).channel("theta")
+    c = ratio_stability("nsmc", ideal_quad, 15.0).channel("theta")
     k_c = 10.0 + math.sqrt(300.0)
     # Nyquist (|L| at the phase crossover) agrees with the eigenvalue scan ...
     assert c.switching_gain / c.crossover_gain == pytest.approx(k_c, rel=1e-8)
     # ... and w_c is the imaginary-axis crossing of the Routh limit, sqrt(K2 + k_c K1).
     assert c.crossover_frequency == pytest.approx(math.sqrt(K2 + k_c * K1), rel=1e-8)
-    at_limit = boundary_layer_stability("nsmc", ideal_quad, 15.0,
+    at_limit = ratio_stability("nsmc", ideal_quad, 15.0,
                                         layer_scale=c.switching_gain / k_c).channel("theta")
     assert max(p.real for p in at_limit.poles) == pytest.approx(0.0, abs=1e-6)
 
@@ -211,7 +223,7 @@ def test_describing_function_of_the_saturation():
 
 
 def test_predicted_limit_cycle_solves_the_harmonic_balance(ideal_quad):
-    c = boundary_layer_stability("nsmc", ideal_quad, 15.0).channel("theta")
+    c = ratio_stability("nsmc", ideal_quad, 15.0).channel("theta")
     cycle = c.limit_cycle
     assert cycle is not None
     assert cycle.frequency == c.crossover_frequency
@@ -234,7 +246,7 @@ def test_predicted_limit_cycle_solves_the_harmonic_balance(ideal_quad):
 def test_the_plants_rotational_drag_lowers_the_limit_as_its_closed_form_says(quad):
     body = quad.body
     d = body.rotational_drag[1] * body.arm_length / body.inertia[1]  # (2-9): 0.08 1/s
-    c = boundary_layer_stability("nsmc", quad, 15.0).channel("theta")
+    c = ratio_stability("nsmc", quad, 15.0).channel("theta")
     w_star = brentq(lambda w: routh_with_drag(w, K1, K2, K_CH3, d), 5.0, 50.0, xtol=1e-12)
     k_star = brentq(lambda k: routh_with_drag(15.0, K1, K2, k, d), 1.0, 100.0, xtol=1e-12)
     assert c.min_bandwidth == pytest.approx(w_star, rel=CONTINUOUS)
@@ -244,7 +256,7 @@ def test_the_plants_rotational_drag_lowers_the_limit_as_its_closed_form_says(qua
 
 def test_sampling_at_1_khz_raises_the_limit_by_about_one_period_of_delay(ideal_quad):
     closed_form = critical_bandwidth(K1, K2, K_CH3)
-    limits = {dt: boundary_layer_stability("nsmc", ideal_quad, 15.0, time_domain="discrete",
+    limits = {dt: ratio_stability("nsmc", ideal_quad, 15.0, time_domain="discrete",
                                            control_period=dt).channel("theta")
               for dt in (1e-4, 1e-3)}
     assert round(limits[1e-3].min_bandwidth, 2) == 20.08  # +8.6 % on 18.49
@@ -256,8 +268,8 @@ def test_sampling_at_1_khz_raises_the_limit_by_about_one_period_of_delay(ideal_q
 
 
 def test_virtual_output_laws_close_through_the_allocation_like_their_motor_forms(ideal_quad):
-    motor = boundary_layer_stability("asmc", ideal_quad, 15.0)
-    virtual = boundary_layer_stability("asmcv", ideal_quad, 15.0)
+    motor = ratio_stability("asmc", ideal_quad, 15.0)
+    virtual = ratio_stability("asmcv", ideal_quad, 15.0)
     for a, b in zip(motor.channels, virtual.channels, strict=True):
         assert a.min_bandwidth == pytest.approx(b.min_bandwidth, rel=1e-9)
         np.testing.assert_allclose(a.poles, b.poles, rtol=1e-9)
@@ -271,7 +283,8 @@ def test_virtual_output_laws_close_through_the_allocation_like_their_motor_forms
 def test_nsmc_limit_cycle_in_the_pitch_case_is_the_describing_function_prediction(
         quad, nsmc_discrete):
     # The thesis' pitch case on 15 rad/s motors, flown as in tests/controllers/test_smc.py.
-    result = simulate(quad, CasadiController(nsmc_law(quad), 1e-3), SimulationConfig(14.0),
+    law = nsmc_law(quad, boundary_layer=RATIO)
+    result = simulate(quad, CasadiController(law, 1e-3), SimulationConfig(14.0),
                       reference=ch3_pitch_reference(), loss=LossCriteria(ground=-1.0))
     assert result.metadata["completed"]
     settled = result.t >= 11.0  # the 10 s step has settled; the cycle has grown to its size
@@ -282,18 +295,18 @@ def test_nsmc_limit_cycle_in_the_pitch_case_is_the_describing_function_predictio
     assert sigma == pytest.approx(predicted.sigma_amplitude, rel=0.05)  # 0.62 against 0.61
     assert theta == pytest.approx(predicted.value_amplitude, rel=0.08)  # 1.26 against 1.24 deg
     # The continuous-time prediction (25.7 rad/s, 0.54) is further off: the sampling matters.
-    continuous = boundary_layer_stability("nsmc", quad, 15.0).channel("theta").limit_cycle
+    continuous = ratio_stability("nsmc", quad, 15.0).channel("theta").limit_cycle
     assert abs(continuous.frequency - frequency) > 2 * abs(predicted.frequency - frequency)
     assert abs(continuous.sigma_amplitude - sigma) > 2 * abs(predicted.sigma_amplitude - sigma)
 
 
 def test_nsmca_limit_cycle_on_15_rad_s_motors_is_the_describing_function_prediction():
     octorotor = analysis_vehicle("octorotor")
-    predicted = boundary_layer_stability("nsmca", octorotor, 15.0,
+    predicted = ratio_stability("nsmca", octorotor, 15.0,
                                          time_domain="discrete").channel("theta").limit_cycle
     allocator = make_allocator("wls", AllocationProblem(octorotor.effectiveness, 0.0, 1.0))
-    result = simulate(octorotor, FlightControlSystem(CasadiController(nsmca_law(octorotor), 1e-3),
-                                                     allocator),
+    law = nsmca_law(octorotor, boundary_layer=RATIO)
+    result = simulate(octorotor, FlightControlSystem(CasadiController(law, 1e-3), allocator),
                       SimulationConfig(14.0), reference=ch6_reference())
     assert result.metadata["completed"]
     settled = result.t >= 11.0
@@ -308,13 +321,13 @@ def test_nsmca_limit_cycle_on_15_rad_s_motors_is_the_describing_function_predict
 def test_growth_rate_near_the_limit_is_the_predicted_pole(quad, nsmc_discrete, factor):
     base = nsmc_discrete.channel("theta")
     scale = base.switching_gain / (factor * base.max_switching_gain)  # k = factor k_max
-    pole = max(boundary_layer_stability("nsmc", quad, 15.0, time_domain="discrete",
+    pole = max(ratio_stability("nsmc", quad, 15.0, time_domain="discrete",
                                         layer_scale=scale).channel("theta").poles,
                key=lambda p: p.real)
     assert (pole.real > 0) == (factor > 1)
     start = hover_trim(quad).state.copy()
     start[7] = math.radians(0.5)
-    law = nsmc_law(quad, Ch3Gains(boundary_layer=0.1 * scale))
+    law = nsmc_law(quad, Ch3Gains(boundary_layer=0.1 * scale), boundary_layer=RATIO)
     result = simulate(quad, CasadiController(law, 1e-3), SimulationConfig(5.0),
                       initial_state=start, loss=LossCriteria(ground=-1.0))
     sigma = np.abs(result.signals["sigma"][:, 4])
@@ -354,4 +367,4 @@ def test_every_registry_law_with_a_boundary_layer_is_analysable():
 ])
 def test_bad_law_or_bandwidth_is_a_value_error(name, bandwidth, message):
     with pytest.raises(ValueError, match=message):
-        boundary_layer_stability(name, None, bandwidth)
+        ratio_stability(name, None, bandwidth)

@@ -263,12 +263,14 @@ def call(law, y, r, s, dt):
 # --------------------------------------------------------------------------------------------
 
 
-def test_gain_pairing_gives_critically_damped_sliding_motion_not_the_printed_0_2_rad_s_pole():
-    poles = Ch4Gains().sliding_poles()
+def test_gain_pairings_give_the_printed_0_2_rad_s_pole_or_critically_damped_sliding_motion():
+    # The default, as (4-19), (4-21) print the names (k_c2 on e', k_c1 on e): s^2 + 100 s + 20.
+    printed = np.sort(Ch4Gains().sliding_poles()[:2].real, axis=1)
+    np.testing.assert_allclose(printed, [[-99.8, -0.2], [-99.8, -0.2]], atol=1e-3)
+    np.testing.assert_allclose(np.sort(np.roots([1.0, 100.0, 20.0])), [-99.8, -0.2], atol=1e-3)
+    # Chapter 3's pairing (k_c1 on e'): s^2 + 20 s + 100, critically damped at 10 rad/s.
+    poles = Ch4Gains().sliding_poles("ch3")
     np.testing.assert_allclose(poles, [[-10, -10], [-10, -10], [-5, -5], [-5, -5]], atol=1e-6)
-    # As (4-19), (4-21) print the names (k_c2 on e', k_c1 on e): s^2 + 100 s + 20.
-    printed = np.sort(np.roots([1.0, 100.0, 20.0]))
-    np.testing.assert_allclose(printed, [-99.8, -0.2], atol=1e-3)
     np.testing.assert_allclose(Ch4Gains().switching_gain, [60.0, 60.0, 200.0 / 3.0, 10.0])
 
 

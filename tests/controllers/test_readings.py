@@ -59,7 +59,7 @@ def test_the_clip_reading_is_stable_on_the_15_rad_s_motors_of_table_3_1():
     # The drag-free closed form (3-16) with the lag, k = Kc3 instead of Kc3 / Phi.
     poles = boundary_layer_poles(Ch3Gains(), 15.0, boundary_layer="clip")
     assert np.all(poles[3].real < 0) and np.all(poles[4].real < 0)
-    assert np.any(boundary_layer_poles(Ch3Gains(), 15.0)[4].real > 0)
+    assert np.any(boundary_layer_poles(Ch3Gains(), 15.0, boundary_layer="ratio")[4].real > 0)
 
 
 def test_the_switching_level_outside_the_layer_is_kc3_or_kc3_phi():

@@ -157,17 +157,17 @@ def test_thesis_gain_pairing_gives_critically_damped_sliding_motion():
     np.testing.assert_allclose(poles.imag, 0.0, atol=1e-6)
 
 
-def test_thesis_boundary_layer_is_unstable_with_the_15_rad_s_motor_lag_for_roll_and_pitch():
-    thesis = boundary_layer_poles(Ch3Gains(), 15.0).real.max(axis=1)
+def test_thesis_boundary_layer_read_as_a_ratio_is_unstable_with_the_15_rad_s_motor_lag():
+    thesis = boundary_layer_poles(Ch3Gains(), 15.0, boundary_layer="ratio").real.max(axis=1)
     assert np.all(thesis[[3, 4]] > 1.0)  # phi, theta: k = 120 1/s > 27.32 1/s
     assert np.all(thesis[[2, 5]] < -2.0)  # z, psi stay stable
     # Routh limit k = 10 + sqrt(300): the imaginary-axis crossing at 25.4 rad/s.
     critical = Ch3Gains(boundary_layer=12.0 / (10.0 + math.sqrt(300.0)))
-    crossing = boundary_layer_poles(critical, 15.0)[4]
+    crossing = boundary_layer_poles(critical, 15.0, boundary_layer="ratio")[4]
     on_axis = crossing[np.argmax(crossing.real)]
     assert abs(on_axis.real) < 1e-3
     assert abs(on_axis.imag) == pytest.approx(25.4, abs=0.1)
-    assert np.all(boundary_layer_poles(WIDE_LAYER, 15.0).real < 0)
+    assert np.all(boundary_layer_poles(WIDE_LAYER, 15.0, boundary_layer="ratio").real < 0)
 
 
 def test_gains_reject_wrong_lengths_and_non_positive_values():

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from codegen.provenance import package_versions
+from controllers.readings import LAW_READINGS
 from estimation.ekf_training import TrainingSettings, train_bank
 from estimation.fdd_model import DEFAULT_MODEL, MODEL_FORMAT, load_model, save_model
 from estimation.rnn_estimator import RNNArchitecture, RNNBank
@@ -196,11 +197,14 @@ SHIPPED = DEFAULT_MODEL
 def test_the_shipped_model_loads_and_names_its_seed_and_sample_period():
     bank, meta = load_model(SHIPPED)
     assert bank.architecture.n_networks == 4
-    assert meta["data"]["seed"] == 4 and meta["data"]["sample_period"] == 0.02
+    assert meta["data"]["seed"] == 2 and meta["data"]["sample_period"] == 0.02
     assert meta["training"]["epochs"] == 200 and meta["training"]["points"] == 8000
     assert meta["training"]["schedule"] == "geometric"
     assert meta["training"]["alpha_threshold"] == 0.05
     assert meta["data"]["settings"]["actuator_noise_std"] == 0.05
+    # trained on flights of the training law under the default readings of its law
+    assert meta["data"]["settings"]["law_readings"] == {
+        key: LAW_READINGS[key].default for key in ("boundary_layer", "psi_adaptation")}
     assert sum(p.stat().st_size for p in SHIPPED.iterdir()) < 100_000  # small
 
 

@@ -92,11 +92,13 @@ def test_payload_and_disturbance_scenarios_carry_the_section_4_5_conditions():
     assert DISTURBANCE.disturbances == (StepDisturbance("pitch", 0.5, 10.0),)
     assert DISTURBANCE.disturbance_set().sample(np.array([9.9, 10.0]), np.array(
         [0.03, 0.03, 0.04]))[:, 4].tolist() == [0.0, 0.015]
-    # sigma_ss / lambda: d Phi / k_c3 over the error gain of sigma (k_c1 = 20, Chapter 3's
-    # pairing); d / k_c3 for the clip reading; k_c2 = 100 for the printed pairing.
-    assert expected_offset() == pytest.approx(0.5 * 0.2 / 12.0 / 20.0)
-    assert expected_offset({"boundary_layer": "clip"}) == pytest.approx(0.5 / 12.0 / 20.0)
-    assert expected_offset({"gain_pairing": "printed"}) == pytest.approx(0.5 * 0.2 / 12 / 100)
+    # sigma_ss / lambda: d / k_c3 (the default clip reading; d Phi / k_c3 for ratio) over the
+    # error gain of sigma (k_c2 = 100, the printed pairing; k_c1 = 20 for Chapter 3's).
+    assert expected_offset() == pytest.approx(0.5 / 12.0 / 100.0)
+    assert expected_offset({"boundary_layer": "ratio"}) == pytest.approx(0.5 * 0.2 / 12 / 100)
+    assert expected_offset({"gain_pairing": "ch3"}) == pytest.approx(0.5 / 12.0 / 20.0)
+    assert expected_offset({"boundary_layer": "ratio", "gain_pairing": "ch3"}) == \
+        pytest.approx(0.5 * 0.2 / 12.0 / 20.0)
 
 
 def test_the_study_constants_are_those_of_the_laws():

@@ -52,8 +52,8 @@ def test_a_tie_is_not_a_win():
 
 
 def test_a_claim_is_a_tie_only_when_nothing_but_ties_fail_it():
-    table = _table({("s", "A/wpi"): 1.00, ("s", "B/wpi"): 1.01, ("s", "C/wpi"): 0.5},
-                   completed={("s", "A/wpi"): False})
+    table = _table({("s", "A/wpi"): 1.00, ("s", "B/wpi"): 1.01, ("s", "C/wpi"): 0.5,
+                    ("s", "D/wpi"): 1.00}, completed={("s", "D/wpi"): False})
     tie = Lower(RMSE, "A", "B", scenario="s").evaluate(table)
     assert tie.tie and tie.word == "tie"
     assert tie.line("A wins").startswith("- DOES NOT HOLD (a tie): A wins — s: RMSE A 1.00")
@@ -62,12 +62,27 @@ def test_a_claim_is_a_tie_only_when_nothing_but_ties_fail_it():
     # Beaten by C, tied with B: a loss, not a tie.
     assert not Lower(RMSE, "A", ("B", "C"), scenario="s").evaluate(table).tie
     # A tie beside a lost run: the claim fails on the loss.
-    lost = Claim("A completes and wins", Completed("s", "A"), Lower(RMSE, "A", "B", scenario="s"))
+    lost = Claim("D completes and wins", Completed("s", "D"), Lower(RMSE, "D", "B", scenario="s"))
     assert not lost.evaluate(table).holds and not lost.evaluate(table).tie
     only_ties = Claim("A wins", Lower(RMSE, "A", "B", scenario="s"))
     assert only_ties.evaluate(table).tie
     held = Lower(RMSE, "C", "B", scenario="s").evaluate(table)
     assert held.holds and not held.tie and held.word == "HOLDS"
+
+
+def test_a_lost_design_never_wins_a_comparison():
+    """Its value covers the flight until the loss only: a lower RMSE of a vehicle that fell is
+    not a win (ch6-case2, mechanism b, under the clip reading: ASMCA lost at 16.7 s with a
+    lower pitch RMSE until then than NSMCA's over the whole flight)."""
+    table = _table({("s", "A/wpi"): 0.5, ("s", "B/wpi"): 2.0}, completed={("s", "A/wpi"): False})
+    verdict = Lower(RMSE, "A", "B", scenario="s").evaluate(table)
+    assert not verdict.holds and not verdict.tie
+    assert verdict.located() == ("s: RMSE A 0.50, B 2.00 (required lead 2 %); A lost control "
+                                 "at 3.00 s")
+    # A lost competitor does not stop a completed design from winning.
+    assert Lower(RMSE, "B", "A", scenario="s", margin=0.0).evaluate(
+        _table({("s", "A/wpi"): 3.0, ("s", "B/wpi"): 2.0},
+               completed={("s", "A/wpi"): False})).holds
 
 
 def test_a_nan_never_satisfies_a_claim():

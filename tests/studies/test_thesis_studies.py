@@ -8,9 +8,13 @@ import pytest
 from study_baseline import DATA, assert_matches_baseline
 
 import studies
+from studies.readings_study import READINGS_STUDY
 
 #: Studies compared with the baseline in the fast suite: one per chapter plus the open loop.
 FAST_BASELINE = ("open-loop-faults", "ch3-case1", "ch6-case2")
+#: The studies with a stored baseline: all but the readings study, which re-flies the others'
+#: claims under each reading (its tables are checked in tests/studies/test_readings_study.py).
+BASELINED = [name for name in studies.STUDIES if name != READINGS_STUDY.name]
 
 
 def claims_of(out, study):
@@ -49,54 +53,68 @@ def test_ch6_case2_asmca_beats_nsmca_and_lqrca_when_the_allocator_lacks_fault_in
     assert motor5["holds"], motor5["detail"]
 
 
-def test_ch3_case1_fast_motors_track_and_thesis_gains_fail_with_table_3_1_motors(quick_run):
-    """The honest findings: with 15 rad/s motors the thesis' boundary layer is too thin; with
-    100 rad/s motors both track, but ASMC's adaptation never acts, so it ties with NSMC and
-    "NSMC has the smaller error" does not hold (a tie is not a win)."""
+def test_ch3_case1_under_the_clip_layer_both_fly_but_nsmc_keeps_the_larger_error(quick_run):
+    """The default reading of the boundary layer (``clip``): both designs fly case 1 on both
+    plants, but NSMC's switching level kc3 Phi does not reject the 20 % loss (a pitch error of
+    about 2.5 degrees stays) while ASMC adapts: "NSMC has the smaller error" does not hold."""
     out, written = quick_run("ch3-case1")
     claims = claims_of(out, "ch3-case1")
     by_plant = {("lag15" if "lag15" in t else "lag100"): c for t, c in claims.items()}
-    assert not by_plant["lag100"]["holds"]
-    assert "a tie with ASMC" in by_plant["lag100"]["detail"]
-    assert "NSMC completed, ASMC completed" in by_plant["lag100"]["detail"]
-    assert not by_plant["lag15"]["holds"]
-    text = (out / "ch3-case1" / "metrics.md").read_text()
-    assert "- lag100: ASMC flew the same trajectory as NSMC" in text
-    assert "ASMC's adaptation inactive" in text
+    for plant in ("lag15", "lag100"):
+        claim = by_plant[plant]
+        assert not claim["holds"] and not claim["tie"]
+        assert "NSMC completed, ASMC completed" in claim["detail"]
+        rmse = claim["detail"].split("pitch RMSE after the fault ")[1].split(" deg")[0]
+        nsmc, asmc = (float(part.split()[1]) for part in rmse.split(", "))
+        assert nsmc > 1.0 and asmc < 0.5 * nsmc
     assert "motor_1.png" in {p.name for p in written}
 
 
-def test_ch3_case2_with_8_n_motors_both_fly_but_asmc_moves_its_commands_more(quick_run):
-    """With the Table 4.4 calibration (8 N per motor) hover survives the 50 % loss. On
-    100 rad/s motors both designs complete and ASMC tracks far better, but its commands move
-    more after the fault than NSMC's (neither chatters), so the claim does not hold; on
-    15 rad/s motors ASMC is lost."""
+def test_ch3_case1_under_the_ratio_layer_the_designs_tie_and_asmc_is_lost_on_slow_motors(
+        tmp_path):
+    """The ``ratio`` reading: with 15 rad/s motors the layer is unstable and ASMC is lost;
+    with 100 rad/s motors ASMC's adaptation never acts, so it ties with NSMC and "NSMC has the
+    smaller error" does not hold (a tie is not a win)."""
+    studies.run("ch3-case1", tmp_path, quick=True, readings={"boundary_layer": "ratio"})
+    claims = claims_of(tmp_path, "ch3-case1")
+    by_plant = {("lag15" if "lag15" in t else "lag100"): c for t, c in claims.items()}
+    assert not by_plant["lag100"]["holds"] and by_plant["lag100"]["tie"]
+    assert "a tie with ASMC" in by_plant["lag100"]["detail"]
+    assert not by_plant["lag15"]["holds"]
+    text = (tmp_path / "ch3-case1" / "metrics.md").read_text()
+    assert "- lag100: ASMC flew the same trajectory as NSMC" in text
+    assert "ASMC's adaptation inactive" in text
+    assert "boundary_layer=ratio" in text
+
+
+def test_ch3_case2_both_fly_and_asmc_tracks_far_better_but_its_commands_move_more(quick_run):
+    """With the Table 4.4 calibration (8 N per motor) hover survives the 50 % loss. Under the
+    default ``clip`` reading both designs complete on both plants and ASMC tracks far better,
+    but its commands carry more high-frequency content after the fault than NSMC's, so the
+    claim ("lower pitch RMSE and less chattering") does not hold."""
     out, _ = quick_run("ch3-case2")
     claims = claims_of(out, "ch3-case2")
-    by_plant = {("lag15" if "lag15" in t else "lag100"): c for t, c in claims.items()}
-    assert not by_plant["lag100"]["holds"]
-    detail = by_plant["lag100"]["detail"]
-    assert "NSMC completed, ASMC completed" in detail
-    rmse = detail.split("pitch RMSE after the fault ")[1].split(" deg")[0]
-    asmc, nsmc = (float(part.split()[1]) for part in rmse.split(", "))
-    assert asmc < 0.1 * nsmc
-    chattering = detail.split("chattering after the fault ")[1].split(" 1/s")[0]
-    asmc, nsmc = (float(part.split()[1]) for part in chattering.split(", "))
-    assert asmc > nsmc
-    assert not by_plant["lag15"]["holds"]
-    assert "NSMC completed, ASMC lost control" in by_plant["lag15"]["detail"]
+    for claim in claims.values():
+        assert not claim["holds"]
+        detail = claim["detail"]
+        assert "NSMC completed, ASMC completed" in detail
+        rmse = detail.split("pitch RMSE after the fault ")[1].split(" deg")[0]
+        asmc, nsmc = (float(part.split()[1]) for part in rmse.split(", "))
+        assert asmc < 0.2 * nsmc
+        chattering = detail.split("chattering after the fault (RMS above 2 Hz) ")[1]
+        asmc, nsmc = (float(part.split()[1]) for part in chattering.split(" (")[0].split(", "))
+        assert asmc > nsmc
 
 
-def test_ch3_case3_with_8_n_motors_asmc_keeps_the_circle_on_fast_motors_only(quick_run):
-    """8 N per motor: on 100 rad/s motors ASMC keeps the circle through the faults; on
-    15 rad/s motors it is lost (by the ground) before the first fault at 50 s."""
+def test_ch3_case3_with_8_n_motors_asmc_keeps_the_circle_on_both_plants(quick_run):
+    """8 N per motor, the default ``clip`` reading: ASMC keeps the circle through the faults on
+    100 rad/s and on Table 3.1's 15 rad/s motors (under ``ratio`` it is lost on 15 rad/s motors
+    before the first fault: the readings study shows both)."""
     out, _ = quick_run("ch3-case3")
     claims = claims_of(out, "ch3-case3")
-    by_plant = {("lag15" if "lag15" in t else "lag100"): c for t, c in claims.items()}
-    assert by_plant["lag100"]["holds"], by_plant["lag100"]["detail"]
-    assert not by_plant["lag15"]["holds"]
-    lost_at = float(by_plant["lag15"]["detail"].split("lost control at ")[1].split(" s")[0])
-    assert lost_at < 50.0
+    for claim in claims.values():
+        assert claim["holds"], claim["detail"]
+        assert "ASMC completed" in claim["detail"]
 
 
 def test_claims_are_listed_in_metrics_md_with_their_verdicts(quick_run):
@@ -115,14 +133,14 @@ def test_quick_run_reproduces_the_pre_change_metrics(quick_run, name):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [n for n in studies.STUDIES if n not in FAST_BASELINE])
+@pytest.mark.parametrize("name", [n for n in BASELINED if n not in FAST_BASELINE])
 def test_every_study_reproduces_the_pre_change_metrics(quick_run, name):
     out, _ = quick_run(name)
     assert_matches_baseline(out, name)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", list(studies.STUDIES))
+@pytest.mark.parametrize("name", BASELINED)
 def test_full_length_run_reproduces_the_pre_change_metrics(tmp_path, name):
     if not (DATA / "baseline_full" / name).exists():
         pytest.skip(f"no full-length baseline stored for {name}")
@@ -131,4 +149,4 @@ def test_full_length_run_reproduces_the_pre_change_metrics(tmp_path, name):
 
 
 def test_every_registered_study_has_a_stored_baseline():
-    assert sorted(p.name for p in (DATA / "baseline_quick").iterdir()) == sorted(studies.STUDIES)
+    assert sorted(p.name for p in (DATA / "baseline_quick").iterdir()) == sorted(BASELINED)
