@@ -83,7 +83,9 @@ BOUNDARY_LAYER = Reading(
     "clip",
     "(3-28) defines sat(sigma/Phi) = sigma/Phi inside the layer, but the laws were flown in "
     "Simulink, where a saturation block takes limits +-Phi; the thesis flew Kc3 = 12, Phi = 0.1 "
-    "on Table 3.1's 15 rad/s motors, stable only with the clip reading")
+    "on Table 3.1's 15 rad/s motors, stable only with the clip reading",
+    "57 of the thesis' 82 claims hold against 52 under ratio, and Table 4.4 loses 7 rows "
+    "against 12 (study readings)")
 
 #: Remark 4.1: what the compared ASMC of [39] (cASMC) adapts its switching gain on.
 CASMC_ADAPTATION = Reading(
@@ -94,7 +96,8 @@ CASMC_ADAPTATION = Reading(
                     "proposed laws"},
     "sigma",
     "Remark 4.1: in [16, 39, 47] 'the adaptation is not easy to be stopped due to the use of "
-    "sliding variable for constructing the adaptive scheme'; the thesis does not print [39]'s law")
+    "sliding variable for constructing the adaptive scheme'; the thesis does not print [39]'s law",
+    "Remark 4.1's words, and 57 claims hold against 55 under sigma_delta (study readings)")
 
 #: (4-32), (5-12): the gain of the Psi_hat adaptation.
 PSI_ADAPTATION = Reading(
@@ -104,7 +107,8 @@ PSI_ADAPTATION = Reading(
      "printed": "unit gain, as (4-32), (5-12) print it (no gain)"},
     "tuned",
     "(4-32) and (5-12) print no adaptation gain; with a unit one the Psi_hat loop closes at about "
-    "70 rad/s, above Table 3.1's 15 rad/s motors")
+    "70 rad/s, above Table 3.1's 15 rad/s motors",
+    "57 claims hold against 43 under printed (study readings)")
 
 #: (4-34), Table 4.2: which rate of Psi_hat the fuzzy boundary layer reads.
 FUZZY_RATE = Reading(
@@ -113,7 +117,8 @@ FUZZY_RATE = Reading(
      "projected": "the change of Psi_hat actually made, after the projection"},
     "unprojected",
     "(4-34) feeds the fuzzy system 'the rate of adaptation parameter'; with the projection the "
-    "toolkit adds, the rate asked for and the change made differ at a bound")
+    "toolkit adds, the rate asked for and the change made differ at a bound",
+    "the thesis' words; the verdicts are the same under both (study readings)")
 
 #: (4-18), (4-19), (4-21), (4-30): which of kc1, kc2 multiplies the error and which its rate.
 GAIN_PAIRING = Reading(
@@ -124,7 +129,8 @@ GAIN_PAIRING = Reading(
                 "values sigma' = e'' + 100 e' + 20 e, poles at -0.2 and -99.8"},
     "printed",
     "(4-19) prints sigma = e' + kc2 e + kc1 int e, but gives kc1 = diag(20, 20, 10) and kc2 = "
-    "diag(100, 100, 25), Chapter 3's rate and error gains")
+    "diag(100, 100, 25), Chapter 3's rate and error gains",
+    "as printed, and as (5-5) reads; 57 claims hold against 52 under ch3 (study readings)")
 
 #: The readings of the control laws, by key.
 LAW_READINGS: Mapping[str, Reading] = MappingProxyType({

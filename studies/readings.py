@@ -28,7 +28,9 @@ CHATTERING = Reading(
                        "thesis' figures show)"},
     "high_frequency",
     "Figs. 3.9, 4.15: 'the control chattering appears'; the thesis gives no measure, and an "
-    "adapting law that moves its commands smoothly moves them more")
+    "adapting law that moves its commands smoothly moves them more",
+    "the thesis' meaning (high-frequency switching); the verdicts are the same under both "
+    "(study readings)")
 
 #: Std of the actuator noise of the ``"thesis"`` reading, per 1 kHz control period, in units
 #: of the normalised motor command: through the 15 rad/s motor lag a thrust ripple of 1 % of a
@@ -45,7 +47,8 @@ ACTUATOR_NOISE = Reading(
      "none": "the motors are applied exactly the command sent"},
     "thesis",
     "Section 5.4.1: 'beyond these faults, noises are added to actuators to make the diagnosis "
-    "process more challenging and closer to practical cases'; their level is not given")
+    "process more challenging and closer to practical cases'; their level is not given",
+    "the thesis adds it; 57 claims hold against 54 under none (study readings)")
 
 #: The studies' own readings, by key.
 STUDY_READINGS: Mapping[str, Reading] = MappingProxyType({

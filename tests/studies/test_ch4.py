@@ -194,9 +194,13 @@ def test_table44_quick_writes_the_table_4_4_columns_and_figures(quick):
                                                      rel=1e-3)
         assert 0.0 < float(row["max_u"]) <= 1.0
     claims = _claims(folder)
-    assert [c["text"].split(":")[0] for c in claims] == ["8N-lag100", "8N-lag100"]
+    assert [c["text"].split(":")[0] for c in claims] == ["8N-lag100"] * 3
+    tables, chattering = [c for c in claims if "chatters" not in c["text"]], \
+        [c for c in claims if "chatters" in c["text"]]
     assert all("e_RMSE (4-48) in degrees ASMC" in c["detail"] or
-               "e_RMSE (4-48) in degrees AFSMC" in c["detail"] for c in claims)
+               "e_RMSE (4-48) in degrees AFSMC" in c["detail"] for c in tables)
+    # The chattering claim names its measure: the default high-frequency reading.
+    assert len(chattering) == 1 and "(RMS above 2 Hz)" in chattering[0]["detail"]
     names = {p.name for p in written}
     assert {"tracking.png", "motor_1.png", "adaptive.png", "boundary_layer.png", "k_hat.png",
             "fuzzy_surface.png", "metrics.md"} <= names
@@ -214,7 +218,8 @@ def test_disturbance_quick_reports_the_offset_and_the_observer_estimate(quick):
         assert math.isnan(float(row["d_hat_theta"])) != observer or row["completed"] == "False"
     assert float(rows["lag100", "ASMC-DOB"]["d_hat_theta"]) == pytest.approx(0.5, abs=0.05)
     texts = [c["text"] for c in _claims(folder)]
-    assert len(texts) == 6 and any("d Phi / k_c3 = 0.477 deg" in t for t in texts)
+    # sigma_ss / lambda under the default readings (clip, printed pairing): d / (k_c3 k_c2)
+    assert len(texts) == 6 and any("d / (k_c3 lambda) = 0.0239 deg" in t for t in texts)
     assert "d_hat.png" in {p.name for p in written}
 
 

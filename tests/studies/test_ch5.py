@@ -25,7 +25,7 @@ from studies.ch5 import (
     fly,
 )
 
-DEFAULT_READINGS = {"boundary_layer": "ratio", "psi_adaptation": "tuned",
+DEFAULT_READINGS = {"boundary_layer": "clip", "psi_adaptation": "tuned",
                     "actuator_noise": "thesis"}
 
 
@@ -115,7 +115,7 @@ def test_every_run_json_and_metrics_md_records_the_readings(one_scenario_runs):
         assert flown["actuator_noise"]["std"] == 0.05
         header = (folder / "metrics.md").read_text().split("\n\n")[1]
         assert header == ("Readings of the thesis (`docs/theory.md`, \"Readings\"): "
-                          "`boundary_layer=ratio`, `psi_adaptation=tuned`, "
+                          "`boundary_layer=clip`, `psi_adaptation=tuned`, "
                           "`actuator_noise=thesis`.")
 
 
@@ -124,12 +124,12 @@ def test_the_readings_build_the_laws_and_the_actuator_noise():
     design = Ch5Design("ASMC", "ASMC5")
     quiet = fly(scenario, design, readings={"actuator_noise": "none"})
     noisy = fly(scenario, design, readings={"actuator_noise": "thesis"})
-    clip = fly(scenario, design, readings={"actuator_noise": "none", "boundary_layer": "clip"})
+    ratio = fly(scenario, design, readings={"actuator_noise": "none", "boundary_layer": "ratio"})
     np.testing.assert_array_equal(quiet.applied, quiet.command)
     assert quiet.metadata["actuator_noise"] is None
     assert np.std(noisy.applied - noisy.command) == pytest.approx(0.05, rel=0.1)
-    assert not np.array_equal(clip.command, quiet.command)   # the law took the reading
-    assert clip.metadata["readings"]["boundary_layer"] == "clip"
+    assert not np.array_equal(ratio.command, quiet.command)   # the law took the reading
+    assert ratio.metadata["readings"]["boundary_layer"] == "ratio"
     # The seeds are the scenario's: the same readings fly the same run.
     again = fly(scenario, design, readings={"actuator_noise": "thesis"})
     np.testing.assert_array_equal(again.state, noisy.state)

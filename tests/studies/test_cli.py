@@ -119,8 +119,22 @@ def test_cli_rejects_a_single_precision_qp(tmp_path, capsys):
 # --------------------------------------------------------------------------------------------
 
 
-def test_cli_prints_the_table_for_asmc_at_15_rad_s(capsys):
+def test_cli_prints_the_stable_table_for_asmc_at_15_rad_s_under_the_default_clip_layer(capsys):
     assert main(["analyse", "boundary-layer", "--controller", "asmc", "--bandwidth", "15"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("ASMC on qball_x4 with 15 rad/s motors, inside the boundary layer "
+                          "(continuous time; boundary layer read as clip")
+    table, cycles = out.split("\n\n")[1:]
+    rows = {line.split()[0]: line for line in table.splitlines()[1:]}
+    for name in ("phi", "theta"):  # k = kc3 = 12 1/s
+        assert rows[name].split()[:4] == [name, "12.0", "0.100", "11.84"]
+        assert "stable" in rows[name] and "UNSTABLE" not in rows[name]
+    assert cycles.splitlines()[1:] == ["none"]
+
+
+def test_cli_prints_the_table_for_asmc_at_15_rad_s_under_the_ratio_layer(capsys):
+    assert main(["analyse", "boundary-layer", "--controller", "asmc", "--bandwidth", "15",
+                 "--boundary-layer", "ratio"]) == 0
     out = capsys.readouterr().out
     assert out.startswith("ASMC on qball_x4 with 15 rad/s motors")
     table, cycles = out.split("\n\n")[1:]
@@ -138,7 +152,7 @@ def test_cli_prints_the_table_for_asmc_at_15_rad_s(capsys):
 def test_cli_without_drag_reproduces_the_closed_form_and_defaults_to_the_octorotor_for_ch6(
         capsys):
     assert main(["analyse", "boundary-layer", "--controller", "nsmca", "--bandwidth", "15",
-                 "--without-drag"]) == 0
+                 "--without-drag", "--boundary-layer", "ratio"]) == 0
     out = capsys.readouterr().out
     assert out.startswith("NSMCA on octorotor")
     theta = next(line for line in out.splitlines() if line.startswith("theta"))

@@ -120,18 +120,18 @@ def test_which_claims_hold_at_which_limit_in_the_full_length_runs():
         assert row["case2_lag100_asmc_better"].startswith("DOES NOT HOLD")
         if fly:
             assert row["case2_lag100_asmc_better"] == "DOES NOT HOLD (chattering)"
-        # 15 rad/s motors: ASMC is lost at every limit (the thesis' boundary layer), NSMC is
-        # kept from 8 N.
-        assert row["case2_lag15_both_complete"] == "DOES NOT HOLD"
-        assert row["case2_lag15_ASMC"].startswith("lost at")
-        assert (row["case2_lag15_NSMC"] == "completed") is (limit >= 8.0)
+        # 15 rad/s motors, the default clip reading of the boundary layer (stable on them): both
+        # are kept from 7.7 N, ASMC already from 7 N.
+        assert (row["case2_lag15_both_complete"] == "HOLDS") is fly
+        assert (row["case2_lag15_ASMC"] == "completed") is (limit >= 7.0)
+        assert (row["case2_lag15_NSMC"] == "completed") is fly
         # Hover after the fault is attainable from 6.86 N: 2 x limit of zero-moment thrust.
         assert row["zero_moment_thrust_N"] == pytest.approx(2 * limit)
         assert math.isnan(row["pitch_up_margin_Nm"]) is (limit < WEIGHT / 2)
     assert table[7.0]["pitch_up_margin_Nm"] == pytest.approx(0.028)
-    assert table[6.0]["case2_lag100_ASMC"] == "lost at 15.69 s (ground)"
-    assert table[7.0]["case2_lag100_ASMC"] == "completed"
-    assert table[7.0]["circle_lag100_ASMC"].startswith("lost at 78.23 s")
+    assert table[6.0]["case2_lag100_ASMC"] == "lost at 15.57 s (ground)"
+    assert table[7.0]["case2_lag100_ASMC"] == "lost at 23.69 s (ground)"
+    assert table[7.0]["circle_lag100_ASMC"].startswith("lost at 59.95 s")
 
 
 @pytest.mark.slow

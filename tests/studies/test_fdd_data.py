@@ -16,6 +16,7 @@ from models.faults import FaultSchedule, parse_fault
 from models.sensors import MeasurementNoise
 from simulation.flight import SimulationConfig
 from simulation.flight_control import FlightControlSystem
+from simulation.loss import LossCriteria
 from simulation.simulator import simulate
 from studies.fdd_data import (
     NOISE_STD,
@@ -78,7 +79,10 @@ def test_the_data_are_what_the_sampled_estimator_sees_in_the_loop():
                                                    estimator=in_loop),
                       SimulationConfig(duration=1.0), reference=ch5_reference(),
                       information=NoInformation(), noise=noise,
-                      faults=FaultSchedule.from_text(("loe:motor=1,loss=0.3,start=0.4",), 4))
+                      faults=FaultSchedule.from_text(("loe:motor=1,loss=0.3,start=0.4",), 4),
+                      # it takes off from the ground and sinks a centimetre after the fault: the
+                      # whole second is flown (this is about the data, not the flight)
+                      loss=LossCriteria(ground=-1.0))
     inputs, targets, times = episode_samples(result, noise, 20)
     assert inputs.shape == (50, 4, 2) and np.allclose(times, np.arange(50) * 0.02 + 0.019)
     assert np.allclose(np.array(in_loop.inner.rows), inputs, rtol=0, atol=1e-12)

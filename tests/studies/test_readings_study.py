@@ -221,3 +221,9 @@ def test_study_readings_lists_every_reading_with_its_default(capsys):
         assert f"{key} (default {reading.default})" in out
         for value in reading.values:
             assert f"    {value}: " in out
+
+
+def test_every_reading_says_why_its_default_is_the_default():
+    for reading in READINGS.values():
+        assert reading.why_default, reading.key
+        assert reading.default in reading.values

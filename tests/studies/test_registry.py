@@ -18,7 +18,7 @@ def test_registry_is_derived_from_the_declarations():
                              "ch3-case2-yaw-last", "ch3-thrust-margin", "ch3-case1-lag-aware",
                              "ch6-case2-lag-aware", "ch4-payload", "ch4-disturbance",
                              "ch4-table44", "ch5-estimation", "ch5-active-ftc",
-                             "atlas-octorotor", "atlas-qball"]
+                             "atlas-octorotor", "atlas-qball", "readings"]
     assert all(study.name == name and study.description for name, study in STUDIES.items())
     assert [d.label for d in get_study("ch6-allocators").designs][-2:] == \
         ["ASMCA/compiled-rpi", "ASMCA/compiled-wls"]

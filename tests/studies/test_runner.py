@@ -45,7 +45,7 @@ def test_identical_designs_are_flagged_and_a_tie_is_not_a_win(tiny_study):
     text = (tiny_study / "metrics.md").read_text()
     assert "## Identical designs" in text
     assert "ASMCA/compiled-wpi flew the same trajectory as ASMCA/wpi" in text
-    assert "DOES NOT HOLD: ASMCA/wpi beats its own generated C" in text
+    assert "DOES NOT HOLD (a tie): ASMCA/wpi beats its own generated C" in text
     assert "a tie with ASMCA/compiled-wpi" in text
 
 

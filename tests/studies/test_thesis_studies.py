@@ -43,14 +43,21 @@ def test_ch6_case2_writes_tables_figures_and_runs(quick_run):
     assert (out / "ch6-case2" / "info" / "ASMCA_wpi" / "timeseries.npz").exists()
 
 
-def test_ch6_case2_asmca_beats_nsmca_and_lqrca_when_the_allocator_lacks_fault_information(
+def test_ch6_case2_asmca_wins_with_incomplete_information_and_is_lost_against_the_cap(
         quick_run):
+    """Under the default clip reading ASMCA has the lowest pitch RMSE when the allocator lacks
+    fault information (mechanism a); with the commands capped at 0.55 (b) its adaptation winds
+    up against the saturated motors and it is lost, so neither "ASMCA has the lower RMSE" (a
+    lost design wins nothing) nor "motor 5 rises" holds there (both hold under ratio)."""
     out, _ = quick_run("ch6-case2")
     claims = claims_of(out, "ch6-case2")
     info = next(c for t, c in claims.items() if "information" in t)
     assert info["holds"], info["detail"]
+    limits = next(c for t, c in claims.items() if "limits" in t)
+    assert not limits["holds"] and not limits["tie"]
+    assert "ASMCA lost control at" in limits["detail"]
     motor5 = next(c for t, c in claims.items() if "motor 5" in t)
-    assert motor5["holds"], motor5["detail"]
+    assert not motor5["holds"] and "(ASMCA/wpi, limits)" in motor5["detail"]
 
 
 def test_ch3_case1_under_the_clip_layer_both_fly_but_nsmc_keeps_the_larger_error(quick_run):
@@ -64,7 +71,7 @@ def test_ch3_case1_under_the_clip_layer_both_fly_but_nsmc_keeps_the_larger_error
         claim = by_plant[plant]
         assert not claim["holds"] and not claim["tie"]
         assert "NSMC completed, ASMC completed" in claim["detail"]
-        rmse = claim["detail"].split("pitch RMSE after the fault ")[1].split(" deg")[0]
+        rmse = claim["detail"].split("pitch RMSE after the fault ")[-1].split(" deg")[0]
         nsmc, asmc = (float(part.split()[1]) for part in rmse.split(", "))
         assert nsmc > 1.0 and asmc < 0.5 * nsmc
     assert "motor_1.png" in {p.name for p in written}
@@ -121,7 +128,9 @@ def test_claims_are_listed_in_metrics_md_with_their_verdicts(quick_run):
     out, _ = quick_run("ch6-case2")
     text = (out / "ch6-case2" / "metrics.md").read_text()
     assert "## Thesis claims" in text
-    assert "- HOLDS: motor 5's command rises after motor 1 fails — " in text
+    assert "- HOLDS: ASMCA has a lower pitch RMSE than NSMCA and LQRCA (mechanism a: " \
+           "information) — info: pitch RMSE after the fault ASMCA" in text
+    assert "- DOES NOT HOLD: motor 5's command rises after motor 1 fails — " in text
     assert "- DOES NOT HOLD: ASMCA has a lower pitch RMSE than NSMCA and LQRCA (mechanism b: " \
            "limits) — limits: pitch RMSE after the fault ASMCA" in text
 
