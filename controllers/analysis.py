@@ -301,8 +301,8 @@ class BoundaryLayerReport:
     channels
         The channels whose saturation reaches the motors (Chapter 3's x and y do not).
     boundary_layer
-        The reading of the boundary layer analysed (:data:`controllers.readings.
-        BOUNDARY_LAYER`).
+        The reading of the boundary layer analysed
+        (:data:`controllers.readings.BOUNDARY_LAYER`).
     """
 
     law: str

@@ -267,8 +267,9 @@ def asmc4_law(vehicle: Vehicle, gains: Ch4Gains | None = None, *, observer: bool
         The reading of (4-19) (:data:`controllers.readings.GAIN_PAIRING`): ``"ch3"`` (``kc1``
         on ``e'``, ``kc2`` on ``e``) or ``"printed"`` (``kc2`` on ``e'``, ``kc1`` on ``e``).
     psi_adaptation
-        The reading of the ``Psi_hat`` gain of (4-32) (:data:`controllers.readings.
-        PSI_ADAPTATION`): ``"tuned"`` (``gains.psi_gain``) or ``"printed"`` (unit gain).
+        The reading of the ``Psi_hat`` gain of (4-32)
+        (:data:`controllers.readings.PSI_ADAPTATION`): ``"tuned"`` (``gains.psi_gain``) or
+        ``"printed"`` (unit gain).
 
     Returns
     -------

@@ -65,7 +65,7 @@ from models.faults import FaultSchedule
 
 from .command_line import output_directory
 
-__all__ = ["MAX_DURATION", "SEED_CRITERION", "TRAIN_OPTIONS", "add_fdd_parser", "evaluate",
+__all__ = ["MAX_DURATION", "SEED_CRITERION", "SEED_METRICS", "TRAIN_OPTIONS", "add_fdd_parser", "evaluate",
            "median_seed", "parse_seeds", "run_fdd", "seed_summary", "seed_table", "seeds",
            "train", "training_settings"]
 
