@@ -99,13 +99,20 @@ def test_casmc_adapts_inside_the_layer_on_sigma_and_not_on_sigma_delta(quad):
     assert rates["sigma"][1] == pytest.approx(gains.switching_gain_rate[1] * 0.05, rel=1e-9)
 
 
-def test_the_printed_psi_gain_scales_the_psi_rate_by_one_over_psi_gain(quad):
-    gains = Ch4Gains()
+def _hover_at_one_metre(pitch_rate):
+    """Hover state and reference at 1 m, and the state with a ``pitch_rate`` (rad/s) that puts
+    the pitch sliding variable far outside the layer."""
     y0, r0 = np.zeros(12), np.zeros((6, 3))
     y0[2] = 1.0
     r0[2, 0] = 1.0
     y = y0.copy()
-    y[10] = 1.0  # far outside the layer
+    y[10] = pitch_rate
+    return y0, r0, y
+
+
+def test_the_printed_psi_gain_scales_the_psi_rate_by_one_over_psi_gain(quad):
+    gains = Ch4Gains()
+    y0, r0, y = _hover_at_one_metre(1.0)
     rates = {}
     for reading in ("tuned", "printed"):
         law = asmc4_law(quad, gains, psi_adaptation=reading)
@@ -118,11 +125,7 @@ def test_the_printed_psi_gain_scales_the_psi_rate_by_one_over_psi_gain(quad):
 
 def test_the_fuzzy_layer_reads_the_projected_or_the_unprojected_psi_rate(quad):
     gains = Ch4Gains()
-    y0, r0 = np.zeros(12), np.zeros((6, 3))
-    y0[2] = 1.0
-    r0[2, 0] = 1.0
-    y = y0.copy()
-    y[10] = 2.0
+    y0, r0, y = _hover_at_one_metre(2.0)
     rates = {}
     for reading in ("unprojected", "projected"):
         law = afsmc_law(quad, gains, fuzzy_rate=reading)
