@@ -183,7 +183,8 @@ class Ch4Gains:
 
     @property
     def switching_gain(self) -> np.ndarray:
-        """``k = kc3 / Phi`` (1/s), the gain of the law inside the boundary layer."""
+        """``k = kc3 / Phi`` (1/s), the gain of the law inside the boundary layer under the
+        ``ratio`` reading of (4-28); under the default ``clip`` it is ``kc3``."""
         return np.asarray(self.kc3) / np.asarray(self.boundary_layer)
 
     def to_dict(self) -> dict[str, Any]:

@@ -98,8 +98,8 @@ class Ch5Gains:
         Proportional gain of (5-5) (the rate gain of sigma'): 10. Sliding motion
         ``s^2 + 10 s + 25``, critically damped at 5 rad/s. A rate gain below the motor
         bandwidth (15 rad/s) keeps the loop inside the boundary layer stable for every
-        switching gain ``k = kc3 / Phi`` (:func:`inside_layer_min_bandwidth` tends to ``kc2``
-        as ``k`` grows); Chapter 3's 20 on roll and pitch does not.
+        in-layer gain ``k`` (:meth:`in_layer_gain`; :func:`inside_layer_min_bandwidth` tends
+        to ``kc2`` as ``k`` grows); Chapter 3's 20 on roll and pitch does not.
     kc3
         Discontinuous gain of (5-8): 10 rad/s^2 on roll and pitch (Chapter 3's yaw value),
         3 rad/s^2 on yaw, 2 m/s^2 on the height. Theorem 5.1 asks ``kc3 >= eta + D_d``. For the
@@ -112,9 +112,12 @@ class Ch5Gains:
     eta
         ``eta`` of Theorem 5.1 (0.1); enters only the condition on ``kc3``.
     boundary_layer
-        ``Phi`` of (5-9): 0.2 rad/s on roll and pitch, 0.3 rad/s on yaw, 0.2 m/s on the height,
-        so that ``k = kc3 / Phi`` is 50 1/s on roll and pitch and 10 1/s on yaw and height.
-        Inside the layer a step disturbance ``d`` leaves ``sigma = d Phi / kc3``. Yaw and
+        ``Phi`` of (5-9): 0.2 rad/s on roll and pitch, 0.3 rad/s on yaw, 0.2 m/s on the height.
+        Under the ``ratio`` reading of the boundary layer the in-layer gain ``k = kc3 / Phi``
+        is 50 1/s on roll and pitch and 10 1/s on yaw and height, and a step disturbance ``d``
+        leaves ``sigma = d Phi / kc3`` inside the layer; under the default ``clip`` it is
+        ``k = kc3`` (10, 3, 2 1/s), the switching level outside the layer is ``kc3 Phi`` and a
+        disturbance below it leaves ``sigma = d / kc3``. Yaw and
         height are slower because their effectiveness per motor is small (0.27 N m of yaw
         torque at full command): with ``k = 50`` on every channel the sensor noise of the
         Chapter 5 studies (``studies.fdd_data.NOISE_STD``, through ``kc2 e`` in sigma) moves
@@ -171,8 +174,16 @@ class Ch5Gains:
 
     @property
     def switching_gain(self) -> np.ndarray:
-        """``k = kc3 / Phi`` (1/s), the gain of the law inside the boundary layer."""
+        """``k = kc3 / Phi`` (1/s), the gain of the law inside the boundary layer under the
+        ``ratio`` reading (:meth:`in_layer_gain` for either)."""
         return np.asarray(self.kc3) / np.asarray(self.boundary_layer)
+
+    def in_layer_gain(self, boundary_layer: str = BOUNDARY_LAYER.default) -> np.ndarray:
+        """(4,) the gain of the law inside the boundary layer, 1/s, under the reading
+        ``boundary_layer``: ``kc3 / Phi`` (``"ratio"``) or ``kc3`` (``"clip"``), (5-8), (5-9).
+        """
+        reading = BOUNDARY_LAYER.check(boundary_layer)
+        return self.switching_gain if reading == "ratio" else np.asarray(self.kc3, dtype=float)
 
     def sliding_poles(self) -> np.ndarray:
         """(4, 2) roots of ``s^2 + kc2 s + kc1``, the sliding motion of (5-5), per channel."""
@@ -184,19 +195,21 @@ class Ch5Gains:
                 for key, value in asdict(self).items()}
 
 
-def inside_layer_min_bandwidth(gains: Ch5Gains) -> np.ndarray:
+def inside_layer_min_bandwidth(gains: Ch5Gains, boundary_layer: str = BOUNDARY_LAYER.default
+                               ) -> np.ndarray:
     """(4,) the motor bandwidth (rad/s) above which each channel is stable inside the layer.
 
     Inside the layer the law is linear, ``x'' = w`` with the motor lag ``1 / (1 + s / omega)``
     gives ``s^4 + omega s^3 + omega (kc2 + k) s^2 + omega (kc1 + k kc2) s + omega k kc1`` with
-    ``k = kc3 / Phi`` (the Chapter 3 polynomial of ``controllers.smc.boundary_layer_poles``
-    with Chapter 5's gain names). Routh: stable iff
+    ``k`` the in-layer gain of the reading ``boundary_layer`` (:meth:`Ch5Gains.in_layer_gain`;
+    the Chapter 3 polynomial of ``controllers.smc.boundary_layer_poles`` with Chapter 5's gain
+    names). Routh: stable iff
     ``omega > (kc1 + k kc2)^2 / (kc2 (kc1 + k kc2 + k^2))``, which rises towards ``kc2`` as
     ``k`` grows. A closed form of the continuous, drag-free design model; the CasADi analysis
     of the sampled loop is in ``docs/theory.md``.
     """
     a, b = np.asarray(gains.kc2), np.asarray(gains.kc1)
-    k = gains.switching_gain
+    k = gains.in_layer_gain(boundary_layer)
     return (b + k * a) ** 2 / (a * (b + k * a + k ** 2))
 
 

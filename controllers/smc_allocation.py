@@ -20,6 +20,12 @@ Per channel, with ``e1 = x_{2i-1} - x_{2i-1}^d`` and ``e2 = x_{2i} - x_{2i}^d``:
 * boundary-layer distance (6-34) ``sigma_Delta = sigma - Phi sat(sigma / Phi)``;
 * adaptation (6-35) ``Upsilon_hat' = -gamma (a - kc sat(sigma / Phi)) sigma_Delta``.
 
+``kc sat(sigma / Phi)`` is written as printed; the law computes it under the reading of the
+boundary layer (:data:`controllers.readings.BOUNDARY_LAYER`): ``kc clip(sigma, -Phi, Phi)``
+under the default ``clip`` (in-layer gain ``kc``, switching level ``kc Phi``), the printed
+ratio under ``ratio`` (in-layer gain ``kc / Phi``). ``sigma_Delta`` is the same distance to the
+layer under both.
+
 Here ``g(x) = h_i(x) / h_i(0)`` is the state-dependent part of ``h_i``: ``cos phi cos theta`` for
 height and 1 for the attitude channels, so ``Upsilon_hat`` estimates ``m`` and ``I_xx``,
 ``I_yy``, ``I_zz``.

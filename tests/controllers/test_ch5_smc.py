@@ -3,9 +3,10 @@ closed loop.
 
 One step of each law is checked against an independent numpy transcription of the consistent
 forms of (5-5), (5-9), (5-11) to (5-13) and (5-20) (``docs/theory.md``, "Chapter 5"), for
-random states. The closed-loop tests fly the Qball-X4 of the Chapter 5 studies (8 N motors,
-15 rad/s) at 1 kHz: the chosen gains hover it inside the layer on the Table 3.1 motors, and
-the active FTC told the true health tracks better after a fault than the same law untold.
+random states, under every reading of the boundary layer (``controllers.readings``). The
+closed-loop tests fly the Qball-X4 of the Chapter 5 studies (8 N motors, 15 rad/s) at 1 kHz:
+the chosen gains hover it inside the layer on the Table 3.1 motors, and the active FTC told
+the true health tracks better after a fault than the same law untold.
 """
 
 import dataclasses
@@ -25,6 +26,7 @@ from controllers.ch5_smc import (
     nominal_parameters,
 )
 from controllers.quadrotor_channels import CHANNELS
+from controllers.readings import BOUNDARY_LAYER
 from controllers.registry import LAWS
 from models.fault_information import NoInformation, PerfectInformation
 from models.faults import FaultSchedule
@@ -37,6 +39,8 @@ from simulation.simulator import simulate
 from studies.fdd_data import PLANT
 
 SLICES = STATE_LAYOUT.slices
+#: Every reading of the boundary layer, the default among them, each flown by name.
+BOUNDARY_LAYERS = tuple(BOUNDARY_LAYER.values)
 
 
 @pytest.fixture(scope="module")
@@ -59,6 +63,8 @@ def test_gains_are_checked_and_the_sliding_motion_is_critically_damped():
     gains = Ch5Gains()
     assert np.allclose(gains.sliding_poles(), -5.0)
     assert np.allclose(gains.switching_gain, [50.0, 50.0, 10.0, 10.0])
+    assert np.allclose(gains.in_layer_gain("ratio"), gains.switching_gain)
+    assert np.allclose(gains.in_layer_gain(), [10.0, 10.0, 3.0, 2.0])  # clip: kc3
     with pytest.raises(ValueError, match="kc3"):
         Ch5Gains(kc3=(1.0, 1.0, 1.0))
     with pytest.raises(ValueError, match="min_health"):
@@ -67,16 +73,19 @@ def test_gains_are_checked_and_the_sliding_motion_is_critically_damped():
         Ch5Gains(psi_bounds=(2.0, 3.0))
 
 
-def test_inside_the_layer_the_rate_gain_below_the_motor_bandwidth_keeps_every_k_stable():
-    limit = inside_layer_min_bandwidth(Ch5Gains())
+@pytest.mark.parametrize("reading", ["ratio", "clip"])
+def test_inside_the_layer_the_rate_gain_below_the_motor_bandwidth_keeps_every_k_stable(reading):
+    limit = inside_layer_min_bandwidth(Ch5Gains(), reading)
     assert np.all(limit < 15.0)  # Table 3.1's motors
-    huge = inside_layer_min_bandwidth(dataclasses.replace(Ch5Gains(),
-                                                          boundary_layer=(1e-4,) * 4))
+    # A huge k: a thin layer under ratio, a huge kc3 under clip.
+    huge = inside_layer_min_bandwidth(
+        dataclasses.replace(Ch5Gains(), boundary_layer=(1e-4,) * 4) if reading == "ratio"
+        else dataclasses.replace(Ch5Gains(), kc3=(1e4,) * 4), reading)
     assert np.all(huge < 10.0) and np.allclose(huge, 10.0, rtol=1e-2)  # tends to kc2
     # Chapter 3's roll/pitch surface (20 on the rate, 100 on the error) at the same k:
     # unstable with 15 rad/s motors.
     ch3 = inside_layer_min_bandwidth(dataclasses.replace(Ch5Gains(), kc2=(20.0,) * 4,
-                                                         kc1=(100.0,) * 4))
+                                                         kc1=(100.0,) * 4), "ratio")
     assert np.all(ch3[:2] > 15.0)
 
 
@@ -84,8 +93,19 @@ def test_the_laws_are_registered_as_motor_output():
     assert LAWS["ASMC5"].output == "motor" and LAWS["CSMC5"].output == "motor"
 
 
-def _numpy_step(vehicle, gains, y, r, s, dt, adaptive):
-    """Independent transcription of the law (module docstring of controllers.ch5_smc)."""
+def _switching_saturation(sigma, phi_l, boundary_layer):
+    """What kc3 multiplies in (5-9) under each reading of the boundary layer: the unit
+    saturation ``sat(sigma / Phi)`` ("ratio") or ``clip(sigma, -Phi, Phi)`` ("clip")."""
+    if boundary_layer == "ratio":
+        return np.clip(sigma / phi_l, -1, 1)
+    if boundary_layer == "clip":
+        return np.clip(sigma, -phi_l, phi_l)
+    raise ValueError(f"no transcription of the boundary layer reading {boundary_layer!r}")
+
+
+def _numpy_step(vehicle, gains, y, r, s, dt, adaptive, boundary_layer):
+    """Independent transcription of the law (module docstring of controllers.ch5_smc), under
+    the reading ``boundary_layer`` of (5-9)."""
     nominal = nominal_parameters(vehicle)
     ref = r.reshape(6, 3)
     rows = [3, 4, 5, 2]  # phi, theta, psi, z in models.references.CHANNELS
@@ -105,7 +125,7 @@ def _numpy_step(vehicle, gains, y, r, s, dt, adaptive):
     g1h, g2h, psi = s[SLICES["Gamma1_hat"]], s[SLICES["Gamma2_hat"]], s[SLICES["Psi_hat"]]
     health = s[SLICES["health"]]
     sigma = e_dot + kc2 * e + kc1 * integral - offset
-    sat = np.clip(sigma / phi_l, -1, 1)
+    sat = _switching_saturation(sigma, phi_l, boundary_layer)
     w = accel - kc2 * e_dot - kc1 * e - kc3 * sat
     rho = w + np.array([0, 0, 0, vehicle.body.gravity])
     g1 = np.array([ed[1] * ed[2], ed[0] * ed[2], ed[0] * ed[1], 1.0])
@@ -114,7 +134,7 @@ def _numpy_step(vehicle, gains, y, r, s, dt, adaptive):
     nu = np.array([per[3] / tilt, per[0], per[1], per[2]])
     e_mat = vehicle.effectiveness
     u = np.linalg.solve(e_mat, nu) / np.clip(health, gains.min_health, 1.0)
-    delta = sigma - phi_l * sat
+    delta = sigma - np.clip(sigma, -phi_l, phi_l)  # (5-13), the same under both readings
     nxt = s.copy()
     nxt[SLICES["integral"]] = integral + dt * e
     if adaptive:
@@ -128,10 +148,11 @@ def _numpy_step(vehicle, gains, y, r, s, dt, adaptive):
     return u, nxt, sigma
 
 
+@pytest.mark.parametrize("boundary_layer", BOUNDARY_LAYERS)
 @pytest.mark.parametrize("adaptive", [True, False])
-def test_one_step_equals_the_equations_for_random_states(vehicle, adaptive):
+def test_one_step_equals_the_equations_for_random_states(vehicle, adaptive, boundary_layer):
     gains = Ch5Gains()
-    law = (asmc5_law if adaptive else csmc5_law)(vehicle, gains)
+    law = (asmc5_law if adaptive else csmc5_law)(vehicle, gains, boundary_layer=boundary_layer)
     rng = np.random.default_rng(3)
     nominal = nominal_parameters(vehicle)
     for _ in range(5):
@@ -142,7 +163,8 @@ def test_one_step_equals_the_equations_for_random_states(vehicle, adaptive):
                             nominal.psi * rng.uniform(0.8, 1.5, 4), rng.uniform(0.1, 1.0, 4)])
         u, s_next, diag = (np.asarray(v, dtype=float).reshape(-1)
                            for v in law.step(0.0, y, r, s, 1e-3))
-        u_ref, s_ref, sigma_ref = _numpy_step(vehicle, gains, y, r, s, 1e-3, adaptive)
+        u_ref, s_ref, sigma_ref = _numpy_step(vehicle, gains, y, r, s, 1e-3, adaptive,
+                                              boundary_layer)
         assert np.allclose(u, u_ref, rtol=1e-10, atol=1e-12)
         assert np.allclose(s_next, s_ref, rtol=1e-10, atol=1e-12)
         assert np.allclose(diag[law.diagnostics["sigma"]], sigma_ref)
@@ -214,7 +236,9 @@ def test_the_active_ftc_told_the_truth_tracks_better_than_untold(vehicle):
 
 def test_the_conventional_law_adapts_nothing_and_the_adaptive_one_only_outside_the_layer(
         vehicle):
-    fault = ("loe:motor=1,loss=0.5,start=2",)  # 11 rad/s^2 on pitch: beyond kc3 = 10
+    # 11 rad/s^2 on pitch: beyond the switching level, kc3 Phi = 2 (the default clip reading)
+    # or kc3 = 10 (ratio)
+    fault = ("loe:motor=1,loss=0.5,start=2",)
     conventional = _fly(vehicle, CasadiController(csmc5_law(vehicle), 1e-3), NoInformation(),
                         fault, duration=4.0)
     adaptive = _fly(vehicle, CasadiController(asmc5_law(vehicle), 1e-3), NoInformation(),

@@ -1,17 +1,22 @@
 """Chapter 3 sliding mode controllers (:mod:`controllers.smc`): the laws as written, their
 virtual-output form, and what they do in closed loop.
 
-The closed-loop tests run the Qball-X4 at 1 kHz on the pitch reference of (3-41). Findings that
-contradict the thesis are tested as findings (see the module docstring of ``controllers.smc``):
+The one-step checks run under every reading of the boundary layer
+(``controllers.readings.BOUNDARY_LAYER``). The closed-loop tests run the Qball-X4 at 1 kHz on
+the pitch reference of (3-41). Findings that contradict the thesis are tested as findings (see
+the module docstring of ``controllers.smc``); those of the ``ratio`` reading of the boundary
+layer, ``Kc3 sat(sigma / Phi)`` with the in-layer gain ``Kc3 / Phi``, fly it by name:
 
-- with the 15 rad/s motor lag of Table 3.1 the thesis' boundary layer (Kc3 / Phi = 120 1/s)
-  makes the roll/pitch loop unstable inside the layer: a limit cycle at about 24 rad/s;
+- with the 15 rad/s motor lag of Table 3.1 the thesis' boundary layer read as a ratio
+  (Kc3 / Phi = 120 1/s) makes the roll/pitch loop unstable inside the layer: a limit cycle at
+  about 24 rad/s;
 - in that limit cycle the ASMC estimate drifts without bound (sigma never re-enters the layer);
 - a 50 % loss on motor 1 (case 2) makes hover unattainable with 6 N motors: both designs
-  lose attitude within 2 s of the fault. Until NSMC flips, ASMC has the lower pitch error the
-  thesis reports but chatters more, the opposite of its claim.
+  lose attitude within 2 s of the fault (under either reading). Under the ratio reading, until
+  NSMC flips, ASMC has the lower pitch error the thesis reports but chatters more, the
+  opposite of its claim.
 
-Without the motor lag (1000 rad/s motors) the laws behave as the theory says.
+Without the motor lag (1000 rad/s motors) the laws read as a ratio behave as the theory says.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ import pytest
 
 from allocation import AllocationProblem, make_allocator
 from controllers.base import CasadiController
+from controllers.readings import BOUNDARY_LAYER
 from controllers.smc import (
     Ch3Gains,
     PositionLoop,
@@ -42,7 +48,13 @@ from simulation.simulator import simulate
 from studies.timelines import ch3_circle_reference, ch3_pitch_reference
 
 FAULT_TIME = 14.0
-WIDE_LAYER = Ch3Gains(boundary_layer=0.5)  # option beyond the Routh limit Phi > 0.439 (k < 27.32)
+#: Under the ratio reading (k = Kc3 / Phi): the option beyond the Routh limit Phi > 0.439
+#: (k < 27.32). Under the clip reading Phi does not set the in-layer gain (k = Kc3).
+WIDE_LAYER = Ch3Gains(boundary_layer=0.5)
+#: The reading the limit-cycle findings, and the wide layer that removes them, are about.
+RATIO = "ratio"
+#: Every reading of the boundary layer, the default among them, each flown by name.
+BOUNDARY_LAYERS = tuple(BOUNDARY_LAYER.values)
 
 
 @pytest.fixture(scope="module")
@@ -77,9 +89,21 @@ def hand_model(vehicle):
     return A, B0, c
 
 
-def numpy_step(vehicle, gains, y, r, s, dt, *, adaptive, gamma=0.0, loop=None,
+def switching_saturation(sigma, width, boundary_layer):
+    """The saturation the switching gain Kc3 multiplies in (3-27), under each reading of the
+    boundary layer: ``sat(sigma / Phi)`` (unit saturation, "ratio") or ``clip(sigma, -Phi,
+    Phi)`` ("clip")."""
+    if boundary_layer == "ratio":
+        return np.clip(sigma / width, -1.0, 1.0)
+    if boundary_layer == "clip":
+        return np.clip(sigma, -width, width)
+    raise ValueError(f"no transcription of the boundary layer reading {boundary_layer!r}")
+
+
+def numpy_step(vehicle, gains, y, r, s, dt, *, adaptive, boundary_layer, gamma=0.0, loop=None,
                adapt_unactuated=False):
-    """(3-11)-(3-13), (3-27) and, if adaptive, (3-29), (3-31) fixed, (3-39) fixed."""
+    """(3-11)-(3-13), (3-27) and, if adaptive, (3-29), (3-31) fixed, (3-39) fixed, under the
+    reading ``boundary_layer`` ("ratio" or "clip")."""
     A, B0, c = hand_model(vehicle)
     kc1, kc2, kc3 = (np.asarray(k) for k in (gains.kc1, gains.kc2, gains.kc3))
     width = gains.boundary_layer
@@ -99,13 +123,14 @@ def numpy_step(vehicle, gains, y, r, s, dt, *, adaptive, gamma=0.0, loop=None,
     e, e_dot = x - ref[:, 0], xd - ref[:, 1]
     z = s[:6]
     sigma = e + e_dot + z
-    sat = np.clip(sigma / width, -1.0, 1.0)
+    sat = switching_saturation(sigma, width, boundary_layer)
     v = ref[:, 2] - kc1 * e_dot - kc2 * e - A @ x - c
     pinv = np.linalg.inv(B0.T @ B0) @ B0.T
     bhat = s[6:].reshape(4, 6) if adaptive else pinv
     u0, u1 = bhat @ v, -bhat @ (kc3 * sat)
     z_next = z + dt * (-e_dot + kc1 * e_dot + kc2 * e)
-    sigma_delta = sigma - width * sat
+    # (3-28): the distance to the layer, the same under both readings.
+    sigma_delta = sigma - np.clip(sigma, -width, width)
     if adaptive:
         w = v - kc3 * sat
         if not adapt_unactuated:
@@ -184,15 +209,17 @@ def test_gains_reject_wrong_lengths_and_non_positive_values():
 # --------------------------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("boundary_layer", BOUNDARY_LAYERS)
 @pytest.mark.parametrize("loop", [None, PositionLoop()], ids=["attitude", "position_loop"])
-def test_nsmc_step_equals_numpy_transcription_for_random_states(quad, loop):
+def test_nsmc_step_equals_numpy_transcription_for_random_states(quad, loop, boundary_layer):
     gains = Ch3Gains()
-    law = nsmc_law(quad, gains, position_loop=loop)
+    law = nsmc_law(quad, gains, position_loop=loop, boundary_layer=boundary_layer)
     rng = np.random.default_rng(1)
     for _ in range(25):
         y, r, s = random_inputs(rng, 6)
         u, s_next, diag = call_step(law, y, r, s, 1e-3)
-        u_ref, s_ref, d_ref = numpy_step(quad, gains, y, r, s, 1e-3, adaptive=False, loop=loop)
+        u_ref, s_ref, d_ref = numpy_step(quad, gains, y, r, s, 1e-3, adaptive=False, loop=loop,
+                                         boundary_layer=boundary_layer)
         np.testing.assert_allclose(u, u_ref, rtol=1e-10, atol=1e-12)
         np.testing.assert_allclose(s_next, s_ref, rtol=1e-10, atol=1e-12)
         for key, value in d_ref.items():
@@ -202,17 +229,21 @@ def test_nsmc_step_equals_numpy_transcription_for_random_states(quad, loop):
         np.testing.assert_array_equal(diag["saturated"], (u < a.u_min) | (u > a.u_max))
 
 
+@pytest.mark.parametrize("boundary_layer", BOUNDARY_LAYERS)
 @pytest.mark.parametrize("adapt_unactuated", [False, True])
-def test_asmc_step_equals_numpy_transcription_for_random_states(quad, adapt_unactuated):
+def test_asmc_step_equals_numpy_transcription_for_random_states(quad, adapt_unactuated,
+                                                                boundary_layer):
     gains, gamma = Ch3Gains(), 0.37
-    law = asmc_law(quad, gains, adaptation_gain=gamma, adapt_unactuated=adapt_unactuated)
+    law = asmc_law(quad, gains, adaptation_gain=gamma, adapt_unactuated=adapt_unactuated,
+                   boundary_layer=boundary_layer)
     pinv = design_model(quad).B0_pinv
     rng = np.random.default_rng(2)
     for _ in range(25):
         y, r, s = random_inputs(rng, 30, bhat=pinv)
         u, s_next, diag = call_step(law, y, r, s, 2e-3)
         u_ref, s_ref, d_ref = numpy_step(quad, gains, y, r, s, 2e-3, adaptive=True, gamma=gamma,
-                                         adapt_unactuated=adapt_unactuated)
+                                         adapt_unactuated=adapt_unactuated,
+                                         boundary_layer=boundary_layer)
         np.testing.assert_allclose(u, u_ref, rtol=1e-10, atol=1e-12)
         np.testing.assert_allclose(s_next, s_ref, rtol=1e-10, atol=1e-12)
         for key, value in d_ref.items():
@@ -324,7 +355,12 @@ def chattering(result, t0, t1=math.inf):
 def test_without_motor_lag_both_designs_track_pitch_fault_free_and_after_20_percent_loss(
     fast_motor_quad, make, loss
 ):
-    result = run(fast_motor_quad, make(fast_motor_quad), loss=loss, duration=20.0)
+    """The ratio reading: its switching level Kc3 = 12 rad/s^2 outside the layer exceeds the
+    4.6 rad/s^2 pitch disturbance of the 20 % loss. Under the clip reading the level is
+    Kc3 Phi = 1.2 rad/s^2, below it: sigma leaves the layer for good and NSMC keeps a pitch
+    error (2.5 degrees RMS after the fault, ASMC 0.4 while it adapts)."""
+    result = run(fast_motor_quad, make(fast_motor_quad, boundary_layer=RATIO), loss=loss,
+                 duration=20.0)
     assert result.metadata["completed"]
     assert pitch_rmse_deg(result, 0.0, FAULT_TIME) < 1e-3
     assert pitch_rmse_deg(result, FAULT_TIME) < (1e-3 if loss == 0 else 0.05)
@@ -332,7 +368,8 @@ def test_without_motor_lag_both_designs_track_pitch_fault_free_and_after_20_perc
 
 
 def test_nsmc_with_thesis_gains_limit_cycles_at_the_predicted_frequency_and_amplitude(quad):
-    result = run(quad, nsmc_law(quad), duration=FAULT_TIME)
+    """The ratio reading (k = Kc3 / Phi = 120 1/s > 27.32 1/s): unstable inside the layer."""
+    result = run(quad, nsmc_law(quad, boundary_layer=RATIO), duration=FAULT_TIME)
     assert result.metadata["completed"]
     settled = window(result, 8.0)
     sigma_theta = result.signals["sigma"][settled, 4]
@@ -346,14 +383,17 @@ def test_nsmc_with_thesis_gains_limit_cycles_at_the_predicted_frequency_and_ampl
 
 
 def test_nsmc_with_thesis_gains_keeps_tracking_after_20_percent_loss(quad):
-    result = run(quad, nsmc_law(quad), loss=0.2)
+    """The ratio reading, in its limit cycle: the switching level Kc3 = 12 rad/s^2 absorbs the
+    fault (under the clip reading Kc3 Phi = 1.2 rad/s^2 does not)."""
+    result = run(quad, nsmc_law(quad, boundary_layer=RATIO), loss=0.2)
     assert result.metadata["completed"]
     assert pitch_rmse_deg(result, FAULT_TIME) < 1.0  # the limit cycle, not the fault
     assert np.max(result.command) < 1.1
 
 
 def test_asmc_estimate_drifts_without_bound_in_the_thesis_limit_cycle(quad):
-    result = run(quad, asmc_law(quad), duration=FAULT_TIME)
+    """The ratio reading, whose limit cycle keeps sigma outside the layer."""
+    result = run(quad, asmc_law(quad, boundary_layer=RATIO), duration=FAULT_TIME)
     p = result.signals["adaptive_parameter"][:, 0]
     assert p[0] == pytest.approx(0.0125)
     # No fault, yet sigma never re-enters the layer and the estimate grows 20-fold.
@@ -364,9 +404,10 @@ def test_asmc_estimate_drifts_without_bound_in_the_thesis_limit_cycle(quad):
 
 @pytest.mark.parametrize("make", [nsmc_law, asmc_law], ids=["nsmc", "asmc"])
 def test_wide_boundary_layer_option_removes_the_limit_cycle_and_both_keep_tracking(quad, make):
-    fault_free = run(quad, make(quad, WIDE_LAYER), duration=FAULT_TIME)
+    """The ratio reading's limit cycle, removed by its wide-layer option (k = 24 < 27.32 1/s)."""
+    fault_free = run(quad, make(quad, WIDE_LAYER, boundary_layer=RATIO), duration=FAULT_TIME)
     assert pitch_rmse_deg(fault_free, 0.0) < 0.05
-    case1 = run(quad, make(quad, WIDE_LAYER), loss=0.2)
+    case1 = run(quad, make(quad, WIDE_LAYER, boundary_layer=RATIO), loss=0.2)
     assert case1.metadata["completed"]
     assert pitch_rmse_deg(case1, FAULT_TIME) < 0.3
     assert np.max(case1.command) < 1.0
@@ -377,9 +418,19 @@ def test_wide_boundary_layer_option_removes_the_limit_cycle_and_both_keep_tracki
 @pytest.fixture(scope="module")
 def case2(quad):
     """Case 2 (50 % loss on motor 1 at 14 s) with the thesis gains, run to 18 s, ended by a
-    tilt only (the flip itself is what these tests look at)."""
-    return {name: run(quad, make(quad), loss=0.5, duration=FAULT_TIME + 4.0, criteria=TILT_ONLY)
-            for name, make in (("nsmc", nsmc_law), ("asmc", asmc_law))}
+    tilt only (the flip itself is what these tests look at): the runs of both designs under a
+    reading of the boundary layer, simulated once per module."""
+    cache = {}
+
+    def get(boundary_layer):
+        if boundary_layer not in cache:
+            cache[boundary_layer] = {
+                name: run(quad, make(quad, boundary_layer=boundary_layer), loss=0.5,
+                          duration=FAULT_TIME + 4.0, criteria=TILT_ONLY)
+                for name, make in (("nsmc", nsmc_law), ("asmc", asmc_law))}
+        return cache[boundary_layer]
+
+    return get
 
 
 @pytest.mark.parametrize("make", [nsmc_law, asmc_law], ids=["nsmc", "asmc"])
@@ -401,22 +452,24 @@ def assert_flipped_after_the_fault(result):
     assert pitch_rmse_deg(result, FAULT_TIME) > 5.0
 
 
+@pytest.mark.parametrize("boundary_layer", BOUNDARY_LAYERS)
 def test_case2_half_loss_on_motor_1_flips_both_designs_because_hover_is_unattainable(
-    quad, case2
+    quad, case2, boundary_layer
 ):
     # 6 N per motor: with motor 1 at 50 % the zero-moment thrust is 12 N < m g = 13.7 N, and
     # the linear inverse B0^+ (or its estimate) lets the height integral wind the healthy
     # motors past motor 1's saturation, so attitude is lost rather than height alone.
     with pytest.raises(ValueError, match="not attainable"):
         hover_trim(quad, health=np.array([0.5, 1.0, 1.0, 1.0]))
-    for result in case2.values():
+    for result in case2(boundary_layer).values():
         assert_flipped_after_the_fault(result)
 
 
 def test_case2_asmc_flips_later_with_less_pitch_error_but_chatters_more_than_nsmc(case2):
-    # The thesis claims lower pitch RMSE and less chattering for ASMC after the fault. Up to
-    # the moment NSMC flips, the first half holds and the second does not.
-    nsmc, asmc = case2["nsmc"], case2["asmc"]
+    """The ratio reading. The thesis claims lower pitch RMSE and less chattering for ASMC
+    after the fault. Up to the moment NSMC flips, the first half holds and the second does not
+    (under the clip reading both halves hold: ASMC chatters less than NSMC there)."""
+    nsmc, asmc = case2(RATIO)["nsmc"], case2(RATIO)["asmc"]
     lost = nsmc.metadata["lost_control_at"]
     assert asmc.metadata["lost_control_at"] > lost + 0.5
     t1 = lost - 2e-3
@@ -426,8 +479,11 @@ def test_case2_asmc_flips_later_with_less_pitch_error_but_chatters_more_than_nsm
 
 @pytest.mark.parametrize("make", [nsmc_law, asmc_law], ids=["nsmc", "asmc"])
 def test_case2_with_wide_layer_option_still_flips_both_designs(quad, make):
-    assert_flipped_after_the_fault(run(quad, make(quad, WIDE_LAYER), loss=0.5,
-                                       duration=FAULT_TIME + 4.0, criteria=TILT_ONLY))
+    """The ratio reading's wide-layer option (stable inside the layer) does not save case 2.
+    (Under the clip reading Phi = 0.5 is another law, k = Kc3 with a switching level of
+    6 rad/s^2; its ASMC rolls over with a nose-up excursion of only 19 degrees.)"""
+    assert_flipped_after_the_fault(run(quad, make(quad, WIDE_LAYER, boundary_layer=RATIO),
+                                       loss=0.5, duration=FAULT_TIME + 4.0, criteria=TILT_ONLY))
 
 
 def test_compiled_step_runs_in_tens_of_microseconds(quad):
@@ -459,7 +515,8 @@ def test_nsmc_with_position_loop_flies_the_circle_until_the_unattainable_50_perc
 @pytest.mark.slow
 @pytest.mark.parametrize("make", [nsmc_law, asmc_law], ids=["nsmc", "asmc"])
 def test_with_wide_layer_the_position_loop_flies_the_fault_free_circle(quad, make):
-    law = make(quad, WIDE_LAYER, position_loop=PositionLoop())
+    """The ratio reading's wide-layer option, stable inside the layer on 15 rad/s motors."""
+    law = make(quad, WIDE_LAYER, position_loop=PositionLoop(), boundary_layer=RATIO)
     result = simulate(quad, CasadiController(law, 1e-3), SimulationConfig(50.0),
                       reference=ch3_circle_reference())
     assert result.metadata["completed"]

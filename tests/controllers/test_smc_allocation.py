@@ -2,10 +2,18 @@
 (6-35)): one step against an independent transcription, the projected adaptation, the reset
 and the gains; and in the closed loop, against each other and LQRCA.
 
-The closed-loop tests fly the coaxial octorotor with motors of 100 rad/s bandwidth: the
-Chapter 6 design model (6-3), (6-4) has no actuator dynamics, and with the 15 rad/s lag of
-Table 3.1 the printed gains (kc/Phi = 100 1/s in roll and pitch) make the loop inside the
-boundary layer unstable (a slow test below records this).
+The one-step checks run under every reading of the boundary layer
+(``controllers.readings.BOUNDARY_LAYER``). The closed-loop tests fly the coaxial octorotor with
+motors of 100 rad/s bandwidth: the Chapter 6 design model (6-3), (6-4) has no actuator
+dynamics, and with the 15 rad/s lag of Table 3.1 the printed gains read as a ratio
+(kc/Phi = 100 1/s in roll and pitch) make the loop inside the boundary layer unstable (a slow
+test below records this).
+
+The comparisons of the designs, and where ASMCA adapts, are those of the ``ratio`` reading
+(``kc sat(sigma / Phi)``: a switching level of kc = 10 rad/s^2 on pitch, in-layer gain
+kc / Phi = 100 1/s) and fly it by name. Under the ``clip`` reading the same gains give a
+switching level of kc Phi = 1 rad/s^2 and an in-layer gain of 10 1/s: sigma leaves the layer
+after the motor 1 failure (ASMCA adapts), and in case 2 NSMCA tracks pitch worse than LQRCA.
 """
 
 from __future__ import annotations
@@ -19,6 +27,7 @@ import pytest
 from allocation import AllocationProblem, make_allocator
 from controllers.base import CasadiController
 from controllers.lqr import lqrca_law
+from controllers.readings import BOUNDARY_LAYER
 from controllers.smc_allocation import STATE_SLICES, Ch6Gains, asmca_law, nsmca_law
 from models.fault_information import PartialInformation
 from models.faults import Failure, FaultSchedule, LossOfEffectiveness
@@ -32,6 +41,8 @@ from studies.metrics import rmse, virtual_error_rms
 from studies.timelines import ch6_reference
 
 FAULT_TIME = 14.0
+#: Every reading of the boundary layer, the default among them, each flown by name.
+BOUNDARY_LAYERS = tuple(BOUNDARY_LAYER.values)
 SHORT_RUN = 20.0
 
 
@@ -57,8 +68,18 @@ def _euler_rates(phi: float, theta: float, body_rates: np.ndarray) -> np.ndarray
     return T @ body_rates
 
 
+def _switching_saturation(sigma: np.ndarray, Phi: np.ndarray, boundary_layer: str):
+    """What kc multiplies in (6-30), (6-33), (6-35) under each reading of the boundary layer:
+    the unit saturation ``sat(sigma / Phi)`` ("ratio") or ``clip(sigma, -Phi, Phi)`` ("clip")."""
+    if boundary_layer == "ratio":
+        return np.clip(sigma / Phi, -1.0, 1.0)
+    if boundary_layer == "clip":
+        return np.clip(sigma, -Phi, Phi)
+    raise ValueError(f"no transcription of the boundary layer reading {boundary_layer!r}")
+
+
 def _transcribed_step(vehicle: Vehicle, gains: Ch6Gains, y: np.ndarray, r: np.ndarray,
-                      s: np.ndarray, dt: float, adaptive: bool):
+                      s: np.ndarray, dt: float, adaptive: bool, boundary_layer: str):
     m, ixx, iyy, izz = vehicle.nominal_uncertain
     g = vehicle.body.gravity
     phi, theta, psi = y[6:9]
@@ -74,11 +95,11 @@ def _transcribed_step(vehicle: Vehicle, gains: Ch6Gains, y: np.ndarray, r: np.nd
     Phi, gamma = np.asarray(gains.boundary_layer), np.asarray(gains.adaptation_gain)
     integral, offset, upsilon = s[0:4], s[4:8], s[8:12]
     sigma = e2 + k2 * e1 + k1 * integral - offset                                   # (6-24)
-    sat = np.clip(sigma / Phi, -1.0, 1.0)                                           # (6-30)
+    sat = _switching_saturation(sigma, Phi, boundary_layer)                         # (6-30)
     shape = np.array([math.cos(phi) * math.cos(theta), 1.0, 1.0, 1.0])
     nu = upsilon * (x2d_dot - k2 * e2 - k1 * e1 - f) / shape \
         - upsilon * kc * sat / shape                                                # (6-33)
-    sigma_delta = sigma - Phi * sat                                                 # (6-34)
+    sigma_delta = sigma - np.clip(sigma, -Phi, Phi)                 # (6-34), either reading
     rate = gamma * (-x2d_dot + k2 * e2 + k1 * e1 + f + kc * sat) * sigma_delta      # (6-35)
     nominal = np.array([m, ixx, iyy, izz])
     lo, hi = gains.upsilon_bounds
@@ -105,17 +126,20 @@ def _random_case(vehicle: Vehicle, gains: Ch6Gains, rng: np.random.Generator, in
     return y, r, np.concatenate([integral, offset, upsilon])
 
 
+@pytest.mark.parametrize("boundary_layer", BOUNDARY_LAYERS)
 @pytest.mark.parametrize("adaptive", [True, False], ids=["asmca", "nsmca"])
 @pytest.mark.parametrize("inside", [False, True], ids=["outside_layer", "inside_layer"])
-def test_step_equals_numpy_transcription_of_6_24_6_33_6_35(octorotor, adaptive, inside):
+def test_step_equals_numpy_transcription_of_6_24_6_33_6_35(octorotor, adaptive, inside,
+                                                            boundary_layer):
     gains = Ch6Gains(adaptation_gain=(0.7, 1.3, 2.0, 0.4))
-    law = asmca_law(octorotor, gains, adaptive=adaptive)
+    law = asmca_law(octorotor, gains, adaptive=adaptive, boundary_layer=boundary_layer)
     rng = np.random.default_rng(6 + inside + 2 * adaptive)
     for _ in range(20):
         y, r, s = _random_case(octorotor, gains, rng, inside)
         dt = float(rng.uniform(1e-3, 5e-2))
         nu, s_next, diag = (np.asarray(v).ravel() for v in law.step(0.0, y, r.ravel(), s, dt))
-        nu_ref, s_ref, sigma_ref = _transcribed_step(octorotor, gains, y, r, s, dt, adaptive)
+        nu_ref, s_ref, sigma_ref = _transcribed_step(octorotor, gains, y, r, s, dt, adaptive,
+                                                     boundary_layer)
         np.testing.assert_allclose(nu, nu_ref, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(s_next, s_ref, rtol=1e-12, atol=1e-14)
         np.testing.assert_allclose(diag[law.diagnostics["sigma"]], sigma_ref, rtol=1e-12,
@@ -178,23 +202,29 @@ def test_invalid_gains_are_rejected(kwargs):
 # --------------------------------------------------------------------------------------------
 
 
-def _law(vehicle: Vehicle, design: str):
+#: The reading the comparisons of the designs were found under.
+RATIO = "ratio"
+
+
+def _law(vehicle: Vehicle, design: str, boundary_layer: str):
     if design == "lqrca":
-        return lqrca_law(vehicle)
-    return asmca_law(vehicle, adaptive=design == "asmca")
+        return lqrca_law(vehicle)  # no boundary layer
+    return asmca_law(vehicle, adaptive=design == "asmca", boundary_layer=boundary_layer)
 
 
-def _fly(vehicle: Vehicle, design: str, case: int, duration: float) -> SimulationResult:
-    """Section 6.4 with the WLS allocator; case 1: motor 1 fails at 14 s; case 2: also 40 %
-    loss on motor 5, of which the allocator is not told."""
+def _fly(vehicle: Vehicle, design: str, case: int, duration: float,
+         boundary_layer: str) -> SimulationResult:
+    """Section 6.4 with the WLS allocator, the sliding-mode designs under the reading
+    ``boundary_layer``; case 1: motor 1 fails at 14 s; case 2: also 40 % loss on motor 5, of
+    which the allocator is not told."""
     faults = [Failure(motor=1, start=FAULT_TIME)]
     information = None
     if case == 2:
         faults.append(LossOfEffectiveness(motor=5, loss=0.4, start=FAULT_TIME))
         information = PartialInformation(motors=(1,))
     allocator = make_allocator("wls", AllocationProblem(vehicle.effectiveness, 0.0, 1.0))
-    result = simulate(vehicle, FlightControlSystem(CasadiController(_law(vehicle, design), 1e-3),
-                                          allocator),
+    law = _law(vehicle, design, boundary_layer)
+    result = simulate(vehicle, FlightControlSystem(CasadiController(law, 1e-3), allocator),
                       SimulationConfig(duration=duration), reference=ch6_reference(),
                       faults=FaultSchedule(faults, vehicle.n_motors),
                       information=information)
@@ -203,14 +233,16 @@ def _fly(vehicle: Vehicle, design: str, case: int, duration: float) -> Simulatio
 
 
 @pytest.fixture(scope="module")
-def flight(fast_octorotor) -> Callable[[str, int], SimulationResult]:
-    """Runs of SHORT_RUN seconds, each simulated once per module."""
-    cache: dict[tuple[str, int], SimulationResult] = {}
+def flight(fast_octorotor) -> Callable[[str, int, str], SimulationResult]:
+    """Runs of SHORT_RUN seconds under a reading of the boundary layer, each simulated once per
+    module (LQRCA's once for all readings)."""
+    cache: dict[tuple[str, int, str | None], SimulationResult] = {}
 
-    def get(design: str, case: int) -> SimulationResult:
-        if (design, case) not in cache:
-            cache[design, case] = _fly(fast_octorotor, design, case, SHORT_RUN)
-        return cache[design, case]
+    def get(design: str, case: int, boundary_layer: str) -> SimulationResult:
+        key = (design, case, None if design == "lqrca" else boundary_layer)
+        if key not in cache:
+            cache[key] = _fly(fast_octorotor, design, case, SHORT_RUN, boundary_layer)
+        return cache[key]
 
     return get
 
@@ -218,18 +250,20 @@ def flight(fast_octorotor) -> Callable[[str, int], SimulationResult]:
 DESIGNS = ("asmca", "nsmca", "lqrca")
 
 
+@pytest.mark.parametrize("boundary_layer", BOUNDARY_LAYERS)
 @pytest.mark.parametrize("design", DESIGNS)
-def test_all_designs_track_height_and_pitch_before_the_fault(flight, design):
-    result = flight(design, 1)
+def test_all_designs_track_height_and_pitch_before_the_fault(flight, design, boundary_layer):
+    result = flight(design, 1, boundary_layer)
     assert math.degrees(rmse(result, "theta", 2.0, FAULT_TIME)) < 0.05
     assert rmse(result, "z", 2.0, FAULT_TIME) < 1e-3
     assert virtual_error_rms(result, 2.0, FAULT_TIME) < 0.1
     assert np.all(result.signals["alloc_status"][result.t < FAULT_TIME] == 0)
 
 
+@pytest.mark.parametrize("boundary_layer", BOUNDARY_LAYERS)
 @pytest.mark.parametrize("design", DESIGNS)
-def test_motor_1_failure_is_absorbed_by_reallocation(flight, design):
-    result = flight(design, 1)
+def test_motor_1_failure_is_absorbed_by_reallocation(flight, design, boundary_layer):
+    result = flight(design, 1, boundary_layer)
     assert math.degrees(rmse(result, "theta", FAULT_TIME)) < 0.1
     assert rmse(result, "z", FAULT_TIME) < 1e-3
     # The allocator meets the demand once the motors have caught up with the re-allocation.
@@ -241,14 +275,18 @@ def test_motor_1_failure_is_absorbed_by_reallocation(flight, design):
 
 
 def test_asmca_does_not_adapt_when_reallocation_absorbs_the_failure(flight):
-    result = flight("asmca", 1)
+    """The ratio reading: its in-layer gain kc / Phi = 100 1/s keeps sigma inside the layer
+    through the failure. (Under the clip reading, 10 1/s, pitch sigma peaks at 0.12 > Phi and
+    the pitch estimate rises 2.5 %.)"""
+    result = flight("asmca", 1, RATIO)
     np.testing.assert_array_equal(result.signals["upsilon"][-1], result.signals["upsilon"][0])
     assert np.abs(result.signals["sigma"]).max() < Ch6Gains().boundary_layer[0]
 
 
-def test_unreported_loss_on_motor_5_leaves_a_virtual_control_error(flight):
+@pytest.mark.parametrize("boundary_layer", BOUNDARY_LAYERS)
+def test_unreported_loss_on_motor_5_leaves_a_virtual_control_error(flight, boundary_layer):
     for design in DESIGNS:
-        result = flight(design, 2)
+        result = flight(design, 2, boundary_layer)
         late = result.t >= FAULT_TIME + 1.0
         error = result.signals["v_demand"][late] - result.signals["nu_achieved"][late]
         assert np.abs(error[:, 2]).mean() > 0.25  # pitch, N m
@@ -256,13 +294,17 @@ def test_unreported_loss_on_motor_5_leaves_a_virtual_control_error(flight):
 
 
 def test_asmca_raises_only_the_pitch_gain_under_simultaneous_faults(flight):
-    upsilon, nominal = flight("asmca", 2).signals["upsilon"][[-1, 0]]
+    """The ratio reading: only pitch sigma leaves the layer. (Under the clip reading, with a
+    switching level of kc Phi, the height and yaw estimates adapt too.)"""
+    upsilon, nominal = flight("asmca", 2, RATIO).signals["upsilon"][[-1, 0]]
     assert upsilon[2] > 1.5 * nominal[2]
     np.testing.assert_array_equal(upsilon[[0, 1, 3]], nominal[[0, 1, 3]])
 
 
 def test_asmca_tracks_pitch_better_than_nsmca_and_lqrca_under_simultaneous_faults(flight):
-    post = {design: rmse(flight(design, 2), "theta", FAULT_TIME) for design in DESIGNS}
+    """The ratio reading. (Under the clip reading NSMCA's switching level kc Phi = 1 rad/s^2
+    does not absorb the 9.6 rad/s^2 unreported pitch loss: NSMCA tracks worse than LQRCA.)"""
+    post = {design: rmse(flight(design, 2, RATIO), "theta", FAULT_TIME) for design in DESIGNS}
     assert post["asmca"] < post["nsmca"] < post["lqrca"]
     assert math.degrees(post["asmca"]) < 0.05
 
@@ -275,31 +317,36 @@ def test_asmca_tracks_pitch_better_than_nsmca_and_lqrca_under_simultaneous_fault
 @pytest.mark.slow
 def test_asmca_tracks_pitch_better_than_nsmca_and_lqrca_over_the_thesis_horizon(
         fast_octorotor):
-    post = {design: rmse(_fly(fast_octorotor, design, 2, 30.0), "theta", FAULT_TIME)
+    """The ratio reading, as the short-run comparison above."""
+    post = {design: rmse(_fly(fast_octorotor, design, 2, 30.0, RATIO), "theta", FAULT_TIME)
             for design in DESIGNS}
     assert post["asmca"] < post["nsmca"] < post["lqrca"]
 
 
 @pytest.mark.slow
 def test_printed_smc_gains_limit_cycle_in_pitch_with_the_15_rad_s_motor_lag(octorotor):
-    # Inside the boundary layer the loop of (6-31) with the lag (2-12) has the characteristic
-    # polynomial s^4 + w s^3 + w (k2 + b) s^2 + w (k1 + b k2) s + w b k1, b = kc / Phi = 100,
-    # w = 15: roots 1.5 +- 42j. The fault-free pitch steps excite a bounded limit cycle.
+    """The ratio reading. Inside the boundary layer the loop of (6-31) with the lag (2-12) has
+    the characteristic polynomial s^4 + w s^3 + w (k2 + b) s^2 + w (k1 + b k2) s + w b k1 with
+    the in-layer gain b = kc / Phi = 100 of the ratio reading, w = 15: roots 1.5 +- 42j. The
+    fault-free pitch steps excite a bounded limit cycle. (Under the clip reading b = kc = 10
+    and the loop is stable.)"""
     k1, k2, b, w = 100.0, 20.0, 10.0 / 0.1, 15.0
     assert np.roots([1, w, w * (k2 + b), w * (k1 + b * k2), w * b * k1]).real.max() > 0
-    nsmca = _fly(octorotor, "nsmca", 1, 12.0)
-    lqrca = _fly(octorotor, "lqrca", 1, 12.0)
+    nsmca = _fly(octorotor, "nsmca", 1, 12.0, RATIO)
+    lqrca = _fly(octorotor, "lqrca", 1, 12.0, RATIO)
     assert math.degrees(rmse(nsmca, "theta", 7.0, 12.0)) > 0.3
     assert math.degrees(rmse(lqrca, "theta", 7.0, 12.0)) < 0.05
 
 
 @pytest.mark.slow
 def test_with_near_ideal_motors_sigma_stays_in_the_layer_and_asmca_equals_nsmca():
-    # At 1000 rad/s the pitch virtual-control error of case 2 (0.33 N m, 9.6 rad/s^2) is
-    # absorbed by kc_3 sat(sigma / Phi) with kc_3 = 10 rad/s^2, sigma never leaves the boundary
-    # layer, and (6-35) never adapts: the ASMCA advantage needs the layer to be left.
+    """The ratio reading. At 1000 rad/s the pitch virtual-control error of case 2 (0.33 N m,
+    9.6 rad/s^2) is absorbed by kc_3 sat(sigma / Phi) with kc_3 = 10 rad/s^2, sigma never
+    leaves the boundary layer, and (6-35) never adapts: the ASMCA advantage needs the layer to
+    be left. (Under the clip reading the switching level kc_3 Phi = 1 rad/s^2 does not absorb
+    it: sigma leaves the layer and ASMCA adapts.)"""
     vehicle = coaxial_octorotor_vehicle(actuators=ActuatorParams(bandwidth=1000.0))
-    asmca = _fly(vehicle, "asmca", 2, SHORT_RUN)
-    nsmca = _fly(vehicle, "nsmca", 2, SHORT_RUN)
+    asmca = _fly(vehicle, "asmca", 2, SHORT_RUN, RATIO)
+    nsmca = _fly(vehicle, "nsmca", 2, SHORT_RUN, RATIO)
     np.testing.assert_array_equal(asmca.signals["upsilon"][-1], asmca.signals["upsilon"][0])
     np.testing.assert_array_equal(asmca.state, nsmca.state)
