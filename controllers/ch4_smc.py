@@ -11,12 +11,14 @@ Channels, in the order of every per-channel diagnostic and gain:
 
 Per channel, with ``e = q - q_d`` (4-14):
 
-* sliding variable (4-19), gain names as in Chapters 3 and 6 (see "Gain pairing" in
-  ``docs/theory.md``): ``sigma = e' + kc1 e + kc2 int e - kc1 e(t0) - e'(t0)``, so that
-  ``sigma' = e'' + kc1 e' + kc2 e``;
+* sliding variable (4-19), written for the ``ch3`` reading of the gain pairing (the default
+  ``printed`` swaps ``kc1`` and ``kc2`` in this line and the next, as (4-19) and (4-21) print
+  them; see "Gain pairing" in ``docs/theory.md``): ``sigma = e' + kc1 e + kc2 int e - kc1 e(t0)
+  - e'(t0)``, so that ``sigma' = e'' + kc1 e' + kc2 e``;
 * bracket of (4-30): ``w = q_d'' - kc1 e' - kc2 e - kc3 sat(sigma / Phi)`` (``- h1 d_hat`` with
-  the observer, (4-43)); the regressor is ``rho = w`` for the attitude and ``rho = w + g`` for
-  the height, whose gravity is known;
+  the observer, (4-43)), ``kc3 sat(sigma / Phi)`` computed under the reading of the boundary
+  layer (``kc3 clip(sigma, -Phi, Phi)`` under the default ``clip``); the regressor is
+  ``rho = w`` for the attitude and ``rho = w + g`` for the height, whose gravity is known;
 * proposed control (4-30): ``tau = -Gamma_hat + Psi_hat h1^-1 rho`` (attitude, N m) and
   ``U_z = (Psi_hat_z rho_z - Gamma_hat_z) / (cos phi cos theta)``;
 * boundary-layer distance (4-33) ``sigma_Delta = sigma - Phi sat(sigma / Phi)``;
@@ -25,7 +27,9 @@ Per channel, with ``e = q - q_d`` (4-14):
 * AFSMC: ``Phi`` follows the fuzzy boundary layer (4-34) (:mod:`controllers.fuzzy_boundary_layer`);
 * cASMC, the adaptive SMC of [39] as Chapter 1 describes it (a reading, see the theory notes):
   the model-based law (4-27) with nominal ``F``, ``H`` and its switching gain adapted,
-  ``K_hat' = gamma_K |sigma_Delta|``, ``tau = Psi0 h1^-1 (w - F)`` with ``kc3 -> K_hat``;
+  ``K_hat' = gamma_K |sigma|`` (the default reading of Remark 4.1, ``casmc_adaptation``;
+  ``gamma_K |sigma_Delta|`` under ``sigma_delta``), ``tau = Psi0 h1^-1 (w - F)`` with
+  ``kc3 -> K_hat``;
 * observer variants (``observer=True``): the nonlinear disturbance observer (4-39) to (4-42)
   (:mod:`controllers.disturbance_observer`) and the law (4-43), (4-44).
 
@@ -103,12 +107,14 @@ class Ch4Gains:
     Parameters
     ----------
     kc1
-        Rate gain: ``sigma' = e'' + kc1 e' + kc2 e``. The printed ``k_c1 = diag(20, 20, 10)``
-        (named as in Chapters 3 and 6, where it multiplies ``e'``; (4-19), (4-21) print the two
-        names swapped), height 10 (Chapter 3's). Sliding motion ``s^2 + 20 s + 100``
-        (roll, pitch), ``s^2 + 10 s + 25`` (yaw, height): critically damped.
+        The printed ``k_c1 = diag(20, 20, 10)``, height 10 (Chapter 3's). Under the default
+        ``printed`` pairing it multiplies the error, ``sigma' = e'' + kc2 e' + kc1 e`` (roll,
+        pitch ``s^2 + 100 s + 20``: poles -0.2 and -99.8); under ``ch3`` the rate error, as in
+        Chapters 3 and 6, ``sigma' = e'' + kc1 e' + kc2 e`` (``s^2 + 20 s + 100``, yaw and
+        height ``s^2 + 10 s + 25``: critically damped).
     kc2
-        Error gain, the printed ``k_c2 = diag(100, 100, 25)``, height 25.
+        The printed ``k_c2 = diag(100, 100, 25)``, height 25: the rate gain under ``printed``,
+        the error gain under ``ch3``.
     kc3
         Discontinuous gain of (4-27), (4-30): the printed ``diag(12, 12, 10)``; height 1 m/s^2
         (the thesis gives none: small, so that the 0.6 kg payload of Section 4.5, a 2.9 m/s^2
@@ -133,8 +139,8 @@ class Ch4Gains:
         ``|Gamma_hat_i|`` is projected onto ``gamma_bound`` times the largest ``|nu_i|`` the
         healthy motors produce in that channel (1).
     switching_gain_rate
-        cASMC: ``gamma_K`` of ``K_hat' = gamma_K |sigma_Delta|`` (1/s): 50 on the attitude,
-        5 on the height.
+        cASMC: ``gamma_K`` of ``K_hat' = gamma_K |sigma|`` (``|sigma_Delta|`` under the
+        ``sigma_delta`` reading), 1/s: 50 on the attitude, 5 on the height.
     switching_gain_bounds
         cASMC: ``K_hat`` is kept in ``[lo, hi] kc3`` (1, 10); it starts at ``kc3``.
     min_tilt_cosine

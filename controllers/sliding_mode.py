@@ -60,9 +60,11 @@ def boundary_layer_distance(sigma: Symbolic, width: float | Symbolic) -> Symboli
 
     Zero inside the boundary layer ``|sigma| <= Phi``, the distance to it outside; channel by
     channel. The adaptive laws (3-31), (4-31), (4-32), (5-12) and (6-35) adapt only while it is
-    nonzero.
+    nonzero. Computed as ``sigma - clip(sigma, -Phi, Phi)``, the same value under both readings
+    of the boundary layer: ``Phi (sigma / Phi)`` is not ``sigma`` in floating point (off by
+    about 1e-17 for one in four values), and the adaptation would creep inside the layer.
     """
-    return sigma - width * sat(sigma, width)
+    return sigma - ca.fmin(ca.fmax(sigma, -width), width)
 
 
 def all_finite(values: Iterable[Symbolic]) -> Symbolic:

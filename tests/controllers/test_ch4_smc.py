@@ -3,16 +3,23 @@
 One step of every law is checked against an independent numpy transcription of (4-19),
 (4-30) to (4-34), (4-39) to (4-44) and of the compared ASMC, written from the equations (``h1``
 and its derivative by hand, ``h1^-1`` by numerical inversion, the fuzzy system from its closed
-form), for random states. The laws are exported to C and must equal CasADi. The closed-loop
-tests fly the Qball-X4 with the Table 4.4 calibration (8 N motors) at 1 kHz; findings that
-depart from the thesis are tested as findings:
+form), for random states, under the readings of :mod:`controllers.readings` (boundary layer,
+gain pairing, cASMC's adaptation, the Psi_hat gain, the fuzzy layer's rate): the defaults, the
+former defaults and their mixtures. The laws are exported to C and must equal CasADi. The
+closed-loop tests fly the Qball-X4 with the Table 4.4 calibration (8 N motors) at 1 kHz;
+findings that depart from the thesis are tested as findings, each under the readings it is a
+finding of (the former defaults unless said: ``boundary_layer="ratio"``,
+``gain_pairing="ch3"`` and, for cASMC, ``casmc_adaptation="sigma_delta"``):
 
-- on 100 rad/s motors ASMC4 tracks the pitch steps of Section 4.6 and estimates the payload
-  mass (Fig. 4.7);
-- on the 15 rad/s motors of Table 3.1 the thesis' roll/pitch layer (k = Kc3 / Phi = 60 1/s) is
-  unstable inside the layer, as in Chapter 3: ASMC4 limit-cycles, its Psi_hat drifts to its
-  bound and control is lost within 20 s, fault-free; AFSMC thickens the layer past the
-  stability limit and flies Table 4.3's scenario 2.
+- on 100 rad/s motors ASMC4 tracks the pitch steps of Section 4.6 (under the defaults) and
+  estimates the payload mass (Fig. 4.7);
+- on the 15 rad/s motors of Table 3.1 the thesis' roll/pitch layer (under ``ratio``, in-layer
+  gain k = Kc3 / Phi = 60 1/s) is unstable inside the layer, as in Chapter 3: ASMC4
+  limit-cycles, its Psi_hat drifts to its bound and control is lost within 25 s, before the
+  fault; AFSMC thickens the layer past the stability limit and flies Table 4.3's scenario 2.
+  Under the defaults (``clip``, in-layer gain Kc3 = 12 1/s) ASMC4 flies scenario 2;
+- cASMC adapts its switching gain only outside the layer under ``sigma_delta``, and on
+  ``|sigma|``, inside the layer too, under the default ``sigma`` (Remark 4.1).
 
 The disturbance observer the ``-DOB`` laws use is checked in
 tests/controllers/test_disturbance_observer.py.
@@ -39,6 +46,7 @@ from controllers.ch4_smc import (
 from controllers.disturbance_observer import ObserverGains
 from controllers.fuzzy_boundary_layer import FuzzyBoundaryLayer
 from controllers.quadrotor_channels import CHANNELS
+from controllers.readings import LAW_READINGS
 from controllers.registry import LAWS, make_law
 from controllers.smc import PositionLoop
 from models.disturbances import ParameterSchedule, ParametricUncertainty
@@ -56,20 +64,43 @@ from tests.controllers.ch4_plant import table44_vehicle
 needs_make = pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc") is None,
                                 reason="needs make and a C compiler")
 
-#: Every Chapter 4 law, by a test id: (factory, options).
+#: Every Chapter 4 law, by a test id: (factory, options). The readings of cASMC's adaptation,
+#: of the Psi_hat gain and of the fuzzy layer's rate are options (the defaults where not given:
+#: "tuned", "unprojected"); those every law takes are in :data:`READINGS`.
 VARIANTS = {
     "asmc4": (asmc4_law, {}),
+    "asmc4_psi_printed": (asmc4_law, {"psi_adaptation": "printed"}),
     "afsmc": (afsmc_law, {}),
-    "casmc": (casmc_law, {}),
-    "casmc_sigma": (casmc_law, {"casmc_adaptation": "sigma"}),
+    "afsmc_projected": (afsmc_law, {"fuzzy_rate": "projected"}),
+    "casmc": (casmc_law, {"casmc_adaptation": "sigma"}),
+    "casmc_sigma_delta": (casmc_law, {"casmc_adaptation": "sigma_delta"}),
     "asmc4_dob": (asmc4_law, {"observer": True}),
     "afsmc_dob_command": (afsmc_law, {"observer": True,
                                       "observer_gains": ObserverGains((4.0, 6.0, 8.0),
                                                                       "command")}),
-    "casmc_dob": (casmc_law, {"observer": True}),
+    "casmc_dob": (casmc_law, {"observer": True, "casmc_adaptation": "sigma_delta"}),
     "afsmc_loop": (afsmc_law, {"position_loop": PositionLoop(kp=(3.0, 5.0), kd=(4.0, 2.0)),
                                "fuzzy": FuzzyBoundaryLayer(sigma_big=4.0, rate_big=0.3)}),
 }
+
+#: The readings of the boundary layer and of the gain pairing (:mod:`controllers.readings`),
+#: by a test id: the defaults, the former defaults and the two mixed.
+READINGS = {
+    "clip-printed": {"boundary_layer": "clip", "gain_pairing": "printed"},
+    "ratio-ch3": {"boundary_layer": "ratio", "gain_pairing": "ch3"},
+    "ratio-printed": {"boundary_layer": "ratio", "gain_pairing": "printed"},
+    "clip-ch3": {"boundary_layer": "clip", "gain_pairing": "ch3"},
+}
+#: The former defaults, which the findings below were written for: the ratio boundary layer
+#: (in-layer gain kc3 / Phi), Chapter 3's gain pairing and, for cASMC, adaptation outside the
+#: layer only.
+FORMER = {"boundary_layer": "ratio", "gain_pairing": "ch3"}
+FORMER_CASMC = {**FORMER, "casmc_adaptation": "sigma_delta"}
+
+
+def former(name):
+    """The former default readings of the registered law ``name``."""
+    return FORMER_CASMC if name == "cASMC" else FORMER
 
 
 @pytest.fixture(scope="module")
@@ -114,9 +145,16 @@ def numpy_fuzzy(fz, a, b):
     return (c * weight).sum(axis=0) / weight.sum(axis=0)
 
 
-def numpy_step(vehicle, gains, y, r, s, dt, variant, *, adapt_on="sigma_delta", observer=False,
-               observer_gains=None, position_loop=None, fuzzy=None):
-    """One step of the law, from the equations (see the module docstring)."""
+def numpy_step(vehicle, gains, y, r, s, dt, variant, *, boundary_layer, gain_pairing,
+               adapt_on="sigma", psi_adaptation="tuned", fuzzy_rate="unprojected",
+               observer=False, observer_gains=None, position_loop=None, fuzzy=None):
+    """One step of the law, from the equations (see the module docstring), under the readings
+    (:mod:`controllers.readings`) ``boundary_layer`` (``"ratio"``: ``K sat(sigma / Phi)``;
+    ``"clip"``: ``K clip(sigma, -Phi, Phi)``), ``gain_pairing`` (``"ch3"``: ``kc1`` on ``e'``,
+    ``kc2`` on ``e``; ``"printed"``: ``kc2`` on ``e'``, ``kc1`` on ``e``), ``adapt_on``
+    (cASMC's ``K_hat' = gamma_K |sigma|`` or ``|sigma_Delta|``), ``psi_adaptation``
+    (``"tuned"``: the gains' ``psi_gain``; ``"printed"``: 1) and ``fuzzy_rate`` (the rate of
+    (4-32) or the change the projection made)."""
     og = observer_gains or ObserverGains()
     fz = fuzzy or FuzzyBoundaryLayer()
     body, act = vehicle.body, vehicle.actuators
@@ -163,16 +201,18 @@ def numpy_step(vehicle, gains, y, r, s, dt, variant, *, adapt_on="sigma_delta", 
             k += 4
     assert k == s.size
 
-    sigma = e_dot + kc1 * e + kc2 * integral - offset  # (4-19)
-    sat = np.clip(sigma / layer, -1.0, 1.0)
-    sigma_delta = sigma - layer * sat  # (4-33)
+    k_rate, k_error = {"ch3": (kc1, kc2), "printed": (kc2, kc1)}[gain_pairing]
+    sigma = e_dot + k_rate * e + k_error * integral - offset  # (4-19)
+    inside = np.minimum(np.maximum(sigma, -layer), layer)  # sigma clipped to the layer
+    sigma_delta = sigma - inside  # (4-33), the same under both readings
+    sat = {"ratio": np.clip(sigma / layer, -1.0, 1.0), "clip": inside}[boundary_layer]
     switching = (kc3 if proposed else k_hat) * sat
     l_ = np.asarray(og.gain)
     comp = np.zeros(4)
     if observer:
         d_hat = z + l_ * x2  # (4-39), p = l x2
         comp[:3] = H1 @ d_hat
-    w = accel - kc1 * e_dot - kc2 * e - switching - comp  # (4-30), (4-43)
+    w = accel - k_rate * e_dot - k_error * e - switching - comp  # (4-30), (4-43)
     rho = w + np.array([0.0, 0.0, 0.0, g])
     tilt = max(np.cos(phi) * np.cos(theta), gains.min_tilt_cosine)
     f2 = -np.cross(x2, inertia * x2) / inertia  # (4-6)
@@ -193,22 +233,24 @@ def numpy_step(vehicle, gains, y, r, s, dt, variant, *, adapt_on="sigma_delta", 
     diag = {"sigma": sigma, "sigma_delta": sigma_delta, "Phi": layer, "Psi_hat": psi_hat,
             "Gamma_hat": gam}
     if proposed:
-        psi_rate = -np.asarray(gains.psi_gain) * rho * sigma_delta  # (4-32)
+        psi_gain = {"tuned": np.asarray(gains.psi_gain), "printed": 1.0}[psi_adaptation]
+        psi_rate = -psi_gain * rho * sigma_delta  # (4-32)
         gam_rate = np.asarray(gains.gamma_gain) * sigma_delta  # (4-31)
         arm, t_max, y_max = body.arm_length, act.max_thrust, act.max_torque
         authority = gains.gamma_bound * np.array([2 * arm * t_max, 2 * arm * t_max, 4 * y_max,
                                                   4 * t_max])
         lo, hi = gains.psi_bounds
-        nxt += [np.clip(gam + dt * gam_rate, -authority, authority),
-                np.clip(psi_hat + dt * psi_rate, lo * psi0, hi * psi0)]
+        psi_next = np.clip(psi_hat + dt * psi_rate, lo * psi0, hi * psi0)
+        nxt += [np.clip(gam + dt * gam_rate, -authority, authority), psi_next]
         diag["Psi_hat_rate"] = psi_rate
         if variant == "afsmc":
-            rate = phi0 * numpy_fuzzy(fz, np.abs(sigma) / layer, np.abs(psi_rate) / psi0)
+            fed = {"unprojected": psi_rate, "projected": (psi_next - psi_hat) / dt}[fuzzy_rate]
+            rate = phi0 * numpy_fuzzy(fz, np.abs(sigma) / layer, np.abs(fed) / psi0)
             new = np.clip(layer + dt * rate, fz.min_scale * phi0, fz.max_scale * phi0)
             nxt.append(new - phi0)
             diag["Phi_rate"] = rate
     else:
-        drive = np.abs(sigma_delta if adapt_on == "sigma_delta" else sigma)
+        drive = np.abs({"sigma_delta": sigma_delta, "sigma": sigma}[adapt_on])
         lo, hi = gains.switching_gain_bounds
         nxt.append(np.clip(k_hat + dt * np.asarray(gains.switching_gain_rate) * drive,
                            lo * kc3, hi * kc3))
@@ -271,6 +313,7 @@ def test_gain_pairings_give_the_printed_0_2_rad_s_pole_or_critically_damped_slid
     # Chapter 3's pairing (k_c1 on e'): s^2 + 20 s + 100, critically damped at 10 rad/s.
     poles = Ch4Gains().sliding_poles("ch3")
     np.testing.assert_allclose(poles, [[-10, -10], [-10, -10], [-5, -5], [-5, -5]], atol=1e-6)
+    # kc3 / Phi: the in-layer gain under the "ratio" boundary layer (under "clip" it is kc3).
     np.testing.assert_allclose(Ch4Gains().switching_gain, [60.0, 60.0, 200.0 / 3.0, 10.0])
 
 
@@ -349,12 +392,22 @@ def test_registry_names_options_and_the_diagnostics_of_the_studies_interface(qua
 # --------------------------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("reading", list(READINGS))
 @pytest.mark.parametrize("variant", list(VARIANTS))
-def test_step_equals_numpy_transcription_for_random_states(quad, variant):
+def test_step_equals_numpy_transcription_for_random_states(quad, variant, reading):
     make, options = VARIANTS[variant]
+    readings = READINGS[reading]
     gains = Ch4Gains()
-    law = make(quad, gains, **options)
+    law = make(quad, gains, **options, **readings)
     kind = law.parameters["law"]
+    recorded = law.parameters["readings"]
+    given = {key: value for key, value in options.items() if key in LAW_READINGS}
+    assert {**recorded, **readings, **given} == recorded  # flown as asked
+    transcribed = {"boundary_layer": readings["boundary_layer"],
+                   "gain_pairing": readings["gain_pairing"],
+                   "adapt_on": options.get("casmc_adaptation"),
+                   "psi_adaptation": options.get("psi_adaptation", "tuned"),
+                   "fuzzy_rate": options.get("fuzzy_rate", "unprojected")}
     rng = np.random.default_rng(sum(map(ord, variant)))
     for i in range(30):
         scale = 1.0 if i % 2 else 0.01  # half inside the layer
@@ -364,9 +417,7 @@ def test_step_equals_numpy_transcription_for_random_states(quad, variant):
         s = random_state(rng, law, quad, gains, scale)
         dt = (1e-3, 2e-2, 1.0)[i % 3]  # the last one drives estimates into their bounds
         u, s_next, diag = call(law, y, r, s, dt)
-        u_ref, s_ref, d_ref = numpy_step(quad, gains, y, r, s, dt, kind,
-                                         adapt_on=options.get("casmc_adaptation",
-                                                              "sigma_delta"),
+        u_ref, s_ref, d_ref = numpy_step(quad, gains, y, r, s, dt, kind, **transcribed,
                                          observer=options.get("observer", False),
                                          observer_gains=options.get("observer_gains"),
                                          position_loop=options.get("position_loop"),
@@ -414,8 +465,12 @@ def test_initial_state_starts_on_the_surface_with_nominal_estimates(quad, name):
 
 
 @pytest.mark.parametrize("name", ["cASMC", "ASMC4", "AFSMC", "AFSMC-DOB"])
-def test_estimates_and_layer_do_not_move_inside_the_boundary_layer(quad, name):
-    law = make_law(name, quad)
+def test_estimates_and_layer_do_not_move_inside_the_boundary_layer_under_the_former_readings(
+    quad, name
+):
+    # cASMC adapting on sigma_Delta; under the default "sigma" its K_hat moves inside the layer
+    # (next test). The round-off of sigma_Delta inside the layer: the test after it.
+    law = make_law(name, quad, readings=former(name))
     rng = np.random.default_rng(7)
     layout = law.parameters["state_layout"]
     for _ in range(10):
@@ -432,6 +487,42 @@ def test_estimates_and_layer_do_not_move_inside_the_boundary_layer(quad, name):
             if key in layout:
                 a, b = layout[key]
                 np.testing.assert_array_equal(s_next[a:b], s[a:b], err_msg=key)
+
+
+@pytest.mark.parametrize("reading", list(READINGS))
+def test_casmc_adapts_its_switching_gain_on_sigma_inside_the_layer_by_default(quad, reading):
+    # Remark 4.1: the adaptation of [39] "is not easy to be stopped" (casmc_adaptation="sigma").
+    law = casmc_law(quad, **READINGS[reading])
+    assert law.parameters["readings"]["casmc_adaptation"] == "sigma"
+    gains, dt = Ch4Gains(), 1e-3
+    rng = np.random.default_rng(7)
+    layout = law.parameters["state_layout"]
+    for _ in range(10):
+        y = np.r_[rng.normal(0, 0.3, 6), rng.normal(0, 0.1, 3), rng.normal(0, 0.3, 3)]
+        r = rng.normal(0, 0.1, (6, 3))
+        s = law.initial_state(y, r)
+        a, b = layout["offset"]
+        s[a:b] -= rng.uniform(-0.9, 0.9, 4) * np.asarray(gains.boundary_layer)
+        _, s_next, diag = call(law, y, r, s, dt)
+        assert np.all(np.abs(diag["sigma"]) < diag["Phi"])
+        a, b = layout["K_hat"]
+        np.testing.assert_allclose(s_next[a:b], s[a:b] + dt * np.asarray(
+            gains.switching_gain_rate) * np.abs(diag["sigma"]), rtol=1e-14)
+        assert np.all(s_next[a:b] > s[a:b])
+
+
+def test_sigma_delta_is_exactly_zero_inside_the_layer_and_nothing_adapts_there(quad):
+    law = asmc4_law(quad)
+    y, r = np.zeros(12), np.zeros((6, 3))  # e = e' = 0
+    s = law.initial_state(y, r)
+    a, b = law.parameters["state_layout"]["offset"]
+    s[a:b] = [0.0, 0.0, -0.095, 0.0]  # sigma = -offset: 0.095 on yaw, inside Phi = 0.15
+    assert 0.095 - 0.15 * (0.095 / 0.15) != 0.0  # the round-off the distance must not keep
+    _, s_next, diag = call(law, y, r, s, 1e-3)
+    np.testing.assert_array_equal(diag["sigma"], [0.0, 0.0, 0.095, 0.0])
+    np.testing.assert_array_equal(diag["sigma_delta"], 0.0)
+    a, b = law.parameters["state_layout"]["Gamma_hat"]
+    np.testing.assert_array_equal(s_next[a:b], s[a:b])
 
 
 @pytest.mark.parametrize("name", ["cASMC", "ASMC4", "AFSMC", "ASMC4-DOB", "AFSMC-DOB"])
@@ -534,7 +625,9 @@ def test_asmc4_hovers_and_tracks_the_pitch_steps_on_100_rad_s_motors(fast_quad):
 
 
 def test_asmc4_adapts_psi_hat_to_a_50_percent_loss_and_keeps_tracking_on_100_rad_s(fast_quad):
-    result = flight(fast_quad, asmc4_law(fast_quad), loss=0.5)
+    # Under the former readings (ratio, ch3); under "clip" (switching level kc3 Phi outside the
+    # layer) sigma leaves the layer more and the estimate ends near 0.08 or above.
+    result = flight(fast_quad, asmc4_law(fast_quad, **FORMER), loss=0.5)
     assert result.metadata["completed"]
     psi_pitch = result.signals["Psi_hat"][:, 1]
     t = result.t
@@ -545,22 +638,34 @@ def test_asmc4_adapts_psi_hat_to_a_50_percent_loss_and_keeps_tracking_on_100_rad
     assert pitch_rmse_deg(result, 25.0, 60.0) < 0.5
 
 
-def test_casmc_adapts_its_switching_gain_only_outside_the_layer(fast_quad):
-    # A 30 % loss keeps the attitude inside its layer (the height, kc3 = 1, leaves it briefly).
-    mild = flight(fast_quad, casmc_law(fast_quad), loss=0.3)
+def test_casmc_adapts_its_switching_gain_only_outside_the_layer_under_sigma_delta(fast_quad):
+    # casmc_adaptation="sigma_delta", with the former readings (ratio, ch3): a 30 % loss keeps
+    # the attitude inside its layer (the height, kc3 = 1, leaves it briefly).
+    mild = flight(fast_quad, casmc_law(fast_quad, **FORMER_CASMC), loss=0.3)
     np.testing.assert_array_equal(mild.signals["K_hat"][-1, :3], Ch4Gains().kc3[:3])
-    severe = flight(fast_quad, casmc_law(fast_quad), loss=0.5)
+    severe = flight(fast_quad, casmc_law(fast_quad, **FORMER_CASMC), loss=0.5)
     assert severe.metadata["completed"]
     k_pitch = severe.signals["K_hat"][:, 1]
     assert k_pitch[severe.t < 25.0].max() == 12.0
     assert k_pitch[-1] > 20.0
     assert np.all(np.diff(k_pitch) >= 0.0)
+    # The default, "sigma" (Remark 4.1): fault-free, the attitude stays deep inside its layer
+    # and the gain grows all the same (pitch, whose steps move sigma), never down.
+    law = casmc_law(fast_quad)
+    assert law.parameters["readings"]["casmc_adaptation"] == "sigma"
+    default = flight(fast_quad, law, duration=25.0)
+    assert np.all(np.abs(default.signals["sigma"][:, :3]) < default.signals["Phi"][:, :3])
+    k_hat = default.signals["K_hat"]
+    assert k_hat[-1, 1] > 12.0
+    assert np.all(np.diff(k_hat, axis=0) >= 0.0)
 
 
 def test_payload_mass_is_estimated_by_the_height_channel_as_fig_4_7(fast_quad):
     reference, events = ch4_payload_mission()
     body = fast_quad.body
-    result = simulate(fast_quad, CasadiController(asmc4_law(fast_quad), 1e-3),
+    # Under the former readings (ratio, ch3); under "clip" the estimate after the pick-up
+    # overshoots to about 2.3 kg.
+    result = simulate(fast_quad, CasadiController(asmc4_law(fast_quad, **FORMER), 1e-3),
                       SimulationConfig(80.0), reference=reference,
                       parameters=ParameterSchedule(body.mass, body.inertia, events=events),
                       loss=LossCriteria(), engine="fused")
@@ -576,12 +681,18 @@ def test_payload_mass_is_estimated_by_the_height_channel_as_fig_4_7(fast_quad):
 
 @pytest.fixture(scope="module")
 def lagged_runs(quad):
-    """Scenario 2 of Table 4.3 (50 % on motor 1, 25-60 s) on the 15 rad/s plant."""
-    return {"ASMC4": flight(quad, asmc4_law(quad), loss=0.5),
-            "AFSMC": flight(quad, afsmc_law(quad), loss=0.5)}
+    """Scenario 2 of Table 4.3 (50 % on motor 1, 25-60 s) on the 15 rad/s plant, under the
+    former readings (ratio: in-layer gain kc3 / Phi) and ASMC4 under the defaults."""
+    default = asmc4_law(quad)
+    assert default.parameters["readings"]["boundary_layer"] == "clip"
+    return {"ASMC4": flight(quad, asmc4_law(quad, **FORMER), loss=0.5),
+            "AFSMC": flight(quad, afsmc_law(quad, **FORMER), loss=0.5),
+            "ASMC4-defaults": flight(quad, default, loss=0.5)}
 
 
-def test_15_rad_s_motors_make_asmc4_limit_cycle_and_overestimate_until_lost(lagged_runs):
+def test_15_rad_s_motors_make_asmc4_limit_cycle_and_overestimate_until_lost_under_ratio(
+    lagged_runs
+):
     result = lagged_runs["ASMC4"]
     assert not result.metadata["completed"]
     assert result.metadata["lost_control_at"] < 25.0  # before the fault
@@ -595,9 +706,14 @@ def test_15_rad_s_motors_make_asmc4_limit_cycle_and_overestimate_until_lost(lagg
     assert 20.0 < frequency < 36.0
     assert np.max(np.abs(result.signals["sigma"][cycling, 1])) > 0.2  # outside Phi = 0.2
     assert result.signals["Psi_hat"][:, 1].max() == pytest.approx(0.3)  # the 10x bound
+    # Under the defaults ("clip": in-layer gain kc3 = 12 1/s, within the limit) ASMC4 flies
+    # scenario 2, without overestimating to the bound.
+    default = lagged_runs["ASMC4-defaults"]
+    assert default.metadata["completed"]
+    assert default.signals["Psi_hat"][:, 1].max() < 0.15
 
 
-def test_15_rad_s_motors_afsmc_thickens_its_layer_past_the_limit_and_flies_scenario_2(
+def test_15_rad_s_motors_afsmc_thickens_its_layer_past_the_limit_and_flies_scenario_2_under_ratio(
     lagged_runs
 ):
     result = lagged_runs["AFSMC"]
@@ -617,7 +733,12 @@ def test_other_quadrotor_layouts_and_the_small_angle_form_fly_the_30_percent_cas
     vehicle = (make_vehicle("x_quad", flat_multirotor(4, 0.2, first_angle_deg=45.0),
                             actuators=actuators) if plant == "x_quadrotor"
                else qball_x4(actuators=actuators, form="small_angle"))
-    result = flight(vehicle, make_law(name, vehicle), loss=0.3, duration=40.0)
+    # The bounds are those of the former readings (ratio, ch3; cASMC on sigma_Delta); under
+    # the defaults ("clip", in-layer gain kc3 instead of kc3 / Phi) every law flies the case too.
+    result = flight(vehicle, make_law(name, vehicle, readings=former(name)), loss=0.3,
+                    duration=40.0)
     assert result.metadata["completed"]
     assert pitch_rmse_deg(result) < 0.05
     assert np.max(np.abs(result.tracking_error("z"))) < 0.02
+    assert flight(vehicle, make_law(name, vehicle), loss=0.3,
+                  duration=40.0).metadata["completed"]

@@ -73,10 +73,14 @@ def test_observer_error_decays_as_exp_minus_l_t_for_a_constant_disturbance_in_op
 
 
 def test_observer_estimate_converges_in_closed_loop_at_the_designed_rate(fast_quad):
-    # ASMC4-DOB on the drag-free 100 rad/s plant, the Section 4.5 step at 10 s.
+    # ASMC4-DOB on the drag-free 100 rad/s plant, the Section 4.5 step at 10 s, with Chapter
+    # 3's gain pairing (kc1 = 20 on e', critically damped sliding motion), which the bound on
+    # the estimate before the step was set for: what it sees then is the transient of the
+    # 5 s pitch step, 1.6e-3 here and 2.05e-3 under the "printed" pairing (rate gain 100).
     vehicle = table44_vehicle(100.0, drag=False)
     l_ = 10.0
-    law = asmc4_law(vehicle, observer=True, observer_gains=ObserverGains((l_, l_, l_)))
+    law = asmc4_law(vehicle, observer=True, observer_gains=ObserverGains((l_, l_, l_)),
+                    gain_pairing="ch3")
     result = simulate(vehicle, CasadiController(law, 1e-3), SimulationConfig(15.0),
                       reference=ch3_pitch_reference(),
                       disturbances=DisturbanceSet([StepDisturbance("pitch", 0.5, 10.0)]),
@@ -109,13 +113,23 @@ def test_commanded_input_observer_reshapes_the_motor_lag_as_derived():
             assert np.all(poles.imag == 0.0) and np.all(poles.real < 0.0)
 
 
-def test_observer_fed_the_command_destabilises_a_15_rad_s_loop_the_lag_model_keeps_stable(quad):
-    # A 3x boundary layer (k = 20 1/s, inside the 15 rad/s limit): stable without observer.
+@pytest.mark.parametrize("readings", [
+    {"boundary_layer": "ratio", "gain_pairing": "ch3"},
+    {},
+], ids=["ratio-ch3", "defaults"])
+def test_observer_fed_the_command_destabilises_a_15_rad_s_loop_the_lag_model_keeps_stable(
+    quad, readings
+):
+    # A 3x boundary layer: stable without observer. Under the "ratio" reading (and Chapter 3's
+    # gain pairing, which this was written for) it brings the in-layer gain kc3 / Phi down to
+    # k = 20 1/s, inside the 15 rad/s limit (at the design layer's 60 1/s the pitch error reaches
+    # 6.5 degrees); under the
+    # defaults ("clip": in-layer gain kc3 = 12 whatever Phi) the design layer is stable too.
     wide = Ch4Gains(boundary_layer=(0.6, 0.6, 0.45, 0.3))
     runs = {}
     for label, obs in (("none", None), ("lag_model", ObserverGains()),
                        ("command", ObserverGains(torque_input="command"))):
-        law = asmc4_law(quad, wide, observer=obs is not None, observer_gains=obs)
+        law = asmc4_law(quad, wide, observer=obs is not None, observer_gains=obs, **readings)
         runs[label] = simulate(quad, CasadiController(law, 1e-3), SimulationConfig(20.0),
                                reference=ch3_pitch_reference(), loss=LossCriteria(ground=-1.0),
                                engine="fused")

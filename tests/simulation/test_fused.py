@@ -323,14 +323,20 @@ def test_a_failed_generated_allocation_takes_the_python_fallback_as_stepwise(cas
 # ---- Losses ---------------------------------------------------------------------------------
 
 def test_lost_by_the_ground_in_closed_loop_with_the_same_first_violation():
-    # ch3 case 3 on the 15 rad/s plant: ASMC is lost before the first fault (docs: 18.2 s).
+    # ch3 case 3 on the 15 rad/s plant under the "ratio" boundary layer (kc3 sat(sigma / Phi),
+    # unstable inside the layer on these motors, "Chapter 3 controllers" in docs/theory.md):
+    # ASMC is lost by the ground before the first fault (docs: 18.17 s; the default "clip"
+    # reading flies these 25 s).
     study = STUDIES["ch3-case3"]
     scenario = next(s for s in study.scenarios if s.name == "lag15")
     design = next(d for d in study.designs if d.law == "ASMC")
     flight = replace(scenario, duration=25.0, quick_duration=25.0)
-    stepwise = run_design(flight, design)
-    fused = run_design(flight, design, engine="fused")
+    ratio = {"boundary_layer": "ratio"}
+    stepwise = run_design(flight, design, readings=ratio)
+    fused = run_design(flight, design, engine="fused", readings=ratio)
+    assert stepwise.metadata["readings"] == ratio
     assert not stepwise.metadata["completed"]
+    assert stepwise.metadata["lost_control_reason"] == "ground"
     assert_same_run(stepwise, fused)
 
 
