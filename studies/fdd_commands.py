@@ -65,9 +65,9 @@ from models.faults import FaultSchedule
 
 from .command_line import output_directory
 
-__all__ = ["MAX_DURATION", "SEED_CRITERION", "SEED_METRICS", "TRAIN_OPTIONS", "add_fdd_parser", "evaluate",
-           "median_seed", "parse_seeds", "run_fdd", "seed_summary", "seed_table", "seeds",
-           "train", "training_settings"]
+__all__ = ["MAX_DURATION", "SEED_CRITERION", "SEED_METRICS", "TRAIN_OPTIONS", "add_fdd_parser",
+           "evaluate", "median_seed", "parse_seeds", "run_fdd", "seed_summary", "seed_table",
+           "seeds", "train", "training_settings"]
 
 #: Longest ``--duration`` accepted, s (a flight of 10 minutes at 1 kHz).
 MAX_DURATION = 600.0
