@@ -464,6 +464,19 @@ def test_initial_state_starts_on_the_surface_with_nominal_estimates(quad, name):
     assert np.all(np.isfinite(s0))
 
 
+def _states_inside_the_layer(law, count=10, seed=7):
+    """``count`` random (measurement, reference, state) with every sliding variable moved
+    inside the design layer (|sigma| < 0.9 Phi) through the law's offset."""
+    rng = np.random.default_rng(seed)
+    a, b = law.parameters["state_layout"]["offset"]
+    for _ in range(count):
+        y = np.r_[rng.normal(0, 0.3, 6), rng.normal(0, 0.1, 3), rng.normal(0, 0.3, 3)]
+        r = rng.normal(0, 0.1, (6, 3))
+        s = law.initial_state(y, r)
+        s[a:b] -= rng.uniform(-0.9, 0.9, 4) * np.asarray(Ch4Gains().boundary_layer)
+        yield y, r, s
+
+
 @pytest.mark.parametrize("name", ["cASMC", "ASMC4", "AFSMC", "AFSMC-DOB"])
 def test_estimates_and_layer_do_not_move_inside_the_boundary_layer_under_the_former_readings(
     quad, name
@@ -471,15 +484,8 @@ def test_estimates_and_layer_do_not_move_inside_the_boundary_layer_under_the_for
     # cASMC adapting on sigma_Delta; under the default "sigma" its K_hat moves inside the layer
     # (next test). The round-off of sigma_Delta inside the layer: the test after it.
     law = make_law(name, quad, readings=former(name))
-    rng = np.random.default_rng(7)
     layout = law.parameters["state_layout"]
-    for _ in range(10):
-        y = np.r_[rng.normal(0, 0.3, 6), rng.normal(0, 0.1, 3), rng.normal(0, 0.3, 3)]
-        r = rng.normal(0, 0.1, (6, 3))
-        s = law.initial_state(y, r)
-        # Move sigma inside the layer (|sigma| < Phi) through the offset.
-        a, b = layout["offset"]
-        s[a:b] -= rng.uniform(-0.9, 0.9, 4) * np.asarray(Ch4Gains().boundary_layer)
+    for y, r, s in _states_inside_the_layer(law):
         _, s_next, diag = call(law, y, r, s, 1e-3)
         assert np.all(np.abs(diag["sigma"]) < diag["Phi"])
         np.testing.assert_array_equal(diag["sigma_delta"], 0.0)
@@ -495,14 +501,8 @@ def test_casmc_adapts_its_switching_gain_on_sigma_inside_the_layer_by_default(qu
     law = casmc_law(quad, **READINGS[reading])
     assert law.parameters["readings"]["casmc_adaptation"] == "sigma"
     gains, dt = Ch4Gains(), 1e-3
-    rng = np.random.default_rng(7)
     layout = law.parameters["state_layout"]
-    for _ in range(10):
-        y = np.r_[rng.normal(0, 0.3, 6), rng.normal(0, 0.1, 3), rng.normal(0, 0.3, 3)]
-        r = rng.normal(0, 0.1, (6, 3))
-        s = law.initial_state(y, r)
-        a, b = layout["offset"]
-        s[a:b] -= rng.uniform(-0.9, 0.9, 4) * np.asarray(gains.boundary_layer)
+    for y, r, s in _states_inside_the_layer(law):
         _, s_next, diag = call(law, y, r, s, dt)
         assert np.all(np.abs(diag["sigma"]) < diag["Phi"])
         a, b = layout["K_hat"]
