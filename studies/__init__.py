@@ -12,6 +12,7 @@ from pathlib import Path
 from .claims import Claim, MetricsTable
 from .designs import Design, parse_design
 from .registry import STUDIES, get_study
+from .runner import STUDY_ENGINE
 from .scenario import Plant, Scenario
 from .study import Study
 
@@ -30,8 +31,8 @@ __all__ = [
 
 
 def run(name: str, out_dir: str | Path = "results", *, quick: bool = False,
-        engine: str = "stepwise", readings: Mapping[str, str] | None = None) -> list[Path]:
-    """Run study ``name`` into ``out_dir/name`` (``engine``: "stepwise" or "fused";
+        engine: str = STUDY_ENGINE, readings: Mapping[str, str] | None = None) -> list[Path]:
+    """Run study ``name`` into ``out_dir/name`` (``engine``: "fused", the default, or "stepwise";
     ``readings``: readings of the thesis other than the defaults, :mod:`studies.readings`);
     return the files it wrote."""
     return get_study(name).run(Path(out_dir), quick=quick, engine=engine, readings=readings)

@@ -22,6 +22,7 @@ from .command_line import CommandError, output_directory
 from .fdd_commands import add_fdd_parser, run_fdd
 from .readings import READINGS, parse_readings
 from .registry import STUDIES, get_study
+from .runner import STUDY_ENGINE
 
 __all__ = ["main"]
 
@@ -33,7 +34,7 @@ CODEGEN_VEHICLES = ("octorotor", "qball_x4")
 
 
 def _run_and_report(names: Sequence[str], out: Path, quick: bool,
-                    engine: str = "stepwise", readings: dict[str, str] | None = None) -> None:
+                    engine: str = STUDY_ENGINE, readings: dict[str, str] | None = None) -> None:
     for name in names:
         written = get_study(name).run(out, quick=quick, engine=engine, readings=readings)
         for path in written:
@@ -130,8 +131,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("name", help="a study of 'rotorftc study list'")
     run.add_argument("--out", default="results", help="results directory")
     run.add_argument("--quick", action="store_true", help="shortened run (for checks)")
-    run.add_argument("--engine", choices=("stepwise", "fused"), default="stepwise",
-                     help="fused: the whole loop in generated C (same results, faster)")
+    run.add_argument("--engine", choices=("fused", "stepwise"), default=STUDY_ENGINE,
+                     help="fused (default): the whole loop in generated C, a design that does "
+                     "not fuse flies stepwise; stepwise: the Python loop (same results)")
     run.add_argument("--reading", action="append", default=[], metavar="KEY=VALUE",
                      help="a reading of the thesis other than the study's default (repeatable; "
                      "'rotorftc study readings' lists them), e.g. boundary_layer=clip")

@@ -9,6 +9,7 @@ one place in ``studies`` that calls the simulator.
 from __future__ import annotations
 
 import json
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
@@ -36,7 +37,13 @@ if TYPE_CHECKING:
 
     from .figures import FigureSet
 
-__all__ = ["Comparison", "fly", "metrics_row", "readings_line", "run_comparison", "run_design"]
+__all__ = ["STUDY_ENGINE", "Comparison", "fly", "metrics_row", "readings_line", "run_comparison",
+           "run_design"]
+
+#: The engine a study flies unless told otherwise: the whole loop as generated C, the fast
+#: path a user meets first; a design that does not fuse flies stepwise, with the reason in its
+#: run metadata. ``"stepwise"`` stays for comparison (the results are the same).
+STUDY_ENGINE: Engine = "fused"
 
 
 class Comparison(Protocol):
@@ -111,12 +118,20 @@ def fly(vehicle: Vehicle, controller: Controller, allocator: Allocator | None,
     **conditions
         ``reference``, ``faults``, ``information``, ``initial_state``, ``metadata``,
         ``engine`` ... of :func:`simulation.simulate`.
+
+    A design that cannot fly the fused engine falls back to the stepwise one silently here: the
+    reason is in the run's ``metadata["engine_note"]``, and the study lists it
+    (:func:`engine_notes`) instead of a warning per run.
     """
-    return simulate(vehicle, FlightControlSystem(controller, allocator), config, **conditions)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="engine='fused' is not possible",
+                                category=RuntimeWarning)
+        return simulate(vehicle, FlightControlSystem(controller, allocator), config,
+                        **conditions)
 
 
 def run_design(scenario: Scenario, design: Design, *, quick: bool = False,
-               control_rate: float = 1000.0, engine: Engine = "stepwise",
+               control_rate: float = 1000.0, engine: Engine = STUDY_ENGINE,
                readings: Mapping[str, str] | None = None) -> SimulationResult:
     """Fly ``design`` on ``scenario``.
 
@@ -164,6 +179,18 @@ def metrics_row(study: Comparison, scenario: Scenario, design: Design,
     return Row(scenario.name, design.shown, design.controller, design.allocator_label, values)
 
 
+def engine_notes(results: Mapping[str, Mapping[str, SimulationResult]]) -> dict[str, str]:
+    """Per design (its shown label) that flew the stepwise engine although the fused one was
+    asked for, the reason (the first run's ``engine_note``)."""
+    notes: dict[str, str] = {}
+    for runs in results.values():
+        for label, result in runs.items():
+            note = result.metadata.get("engine_note")
+            if note and result.metadata.get("engine") == "stepwise":
+                notes.setdefault(label, note)
+    return notes
+
+
 def identical_notes(study: Comparison, results: Mapping[str, Mapping[str, SimulationResult]]
                     ) -> list[str]:
     """One line per design that flew the trajectory of another in a scenario (to round-off,
@@ -183,7 +210,7 @@ def identical_notes(study: Comparison, results: Mapping[str, Mapping[str, Simula
 
 
 def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
-                   engine: Engine = "stepwise",
+                   engine: Engine = STUDY_ENGINE,
                    readings: Mapping[str, str] | None = None) -> list[Path]:
     """Run every design of ``study`` on every scenario and write the study's files.
 
@@ -216,7 +243,10 @@ def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
     verdicts = [(claim.text, claim.resolved(readings).evaluate(table))
                 for claim in study.claims]
     notes = identical_notes(study, results)
+    stepwise = engine_notes(results)
     lines = ["", "## Identical designs", "", *notes] if notes else []
+    lines += ["", "## Engine", "", f"Asked for: {engine}. Flown stepwise:", "",
+              *[f"- {label}: {note}" for label, note in stepwise.items()]] if stepwise else []
     lines += ["", "## Thesis claims", ""] if verdicts else []
     lines += [v.line(text)
               for text, v in verdicts]
@@ -232,6 +262,7 @@ def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
         "readings": readings,
         "claims": [v.record(t) for t, v in verdicts],
         "identical": notes,
+        "engine": {"asked": engine, "stepwise": stepwise},
         "setup": [s.describe() for s in study.scenarios],
         "versions": package_versions(),
     }

@@ -12,12 +12,14 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
+from simulation.simulator import ENGINES
+
 from .claims import Claim
 from .designs import Design, parse_design
 from .figures import FigureSet
 from .metrics import Column
 from .readings import READINGS, resolve
-from .runner import run_comparison
+from .runner import STUDY_ENGINE, run_comparison
 from .scenario import Scenario
 
 __all__ = ["Study"]
@@ -125,7 +127,8 @@ class Study:
             raise ValueError(f"study {self.name}: {exc}") from None
 
     def run(self, out_dir: str | Path = "results", quick: bool = False,
-            engine: str = "stepwise", readings: Mapping[str, Any] | None = None) -> list[Path]:
+            engine: str = STUDY_ENGINE, readings: Mapping[str, Any] | None = None
+            ) -> list[Path]:
         """Run the study into ``out_dir/<name>``; return the files it wrote.
 
         Parameters
@@ -135,14 +138,14 @@ class Study:
         quick
             Shortened runs (for tests and checks).
         engine
-            ``"stepwise"`` or ``"fused"`` (the whole loop in generated C; designs that cannot be
-            fused fly stepwise and say so in their run metadata). A study with its own runner
-            flies stepwise.
+            ``"fused"`` (the default, :data:`studies.runner.STUDY_ENGINE`: the whole loop in
+            generated C; designs that cannot be fused fly stepwise and say so in their run
+            metadata) or ``"stepwise"``. A study with its own runner flies stepwise.
         readings
             Readings of the thesis other than the defaults (:meth:`resolve_readings`).
         """
-        if engine not in ("stepwise", "fused"):
-            raise ValueError(f"engine must be 'stepwise' or 'fused', got {engine!r}")
+        if engine not in ENGINES:
+            raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
         resolved = self.resolve_readings(readings)
         if self.runner is not None:
             return self.runner(self, Path(out_dir), quick, readings=resolved)

@@ -144,7 +144,7 @@ def test_every_study_scenario_flies_the_same_fused(study, scenario, designs):
     # every design at the quick length is the slow test below.
     design = next(d for d in (compiled_design(d) for d in designs) if d is not None)
     flight = short(scenario)
-    stepwise = run_design(flight, design)
+    stepwise = run_design(flight, design, engine="stepwise")
     fused = run_design(flight, design, engine="fused")
     assert_same_run(stepwise, fused)
 
@@ -157,7 +157,7 @@ def test_every_study_design_flies_the_same_fused_at_the_quick_length(study, scen
         reference = compiled_design(design)
         if reference is None:
             continue
-        stepwise = run_design(scenario, reference, quick=True)
+        stepwise = run_design(scenario, reference, quick=True, engine="stepwise")
         fused = run_design(scenario, reference, quick=True, engine="fused")
         assert_same_run(stepwise, fused)
 
@@ -332,7 +332,7 @@ def test_lost_by_the_ground_in_closed_loop_with_the_same_first_violation():
     design = next(d for d in study.designs if d.law == "ASMC")
     flight = replace(scenario, duration=25.0, quick_duration=25.0)
     ratio = {"boundary_layer": "ratio"}
-    stepwise = run_design(flight, design, readings=ratio)
+    stepwise = run_design(flight, design, readings=ratio, engine="stepwise")
     fused = run_design(flight, design, engine="fused", readings=ratio)
     assert stepwise.metadata["readings"] == ratio
     assert not stepwise.metadata["completed"]
@@ -385,7 +385,8 @@ def test_ch3_motor_output_laws(label):
     study = STUDIES["ch3-case2"]
     scenario = short(study.scenarios[1], after_fault=1.0)
     design = parse_design(label)
-    assert_same_run(run_design(scenario, design), run_design(scenario, design, engine="fused"))
+    assert_same_run(run_design(scenario, design, engine="stepwise"),
+                    run_design(scenario, design, engine="fused"))
 
 
 # ---- What falls back, and what the fused engine changes --------------------------------------
@@ -398,12 +399,27 @@ def test_ch3_motor_output_laws(label):
 def test_designs_that_are_not_casadi_functions_fall_back_with_a_note(label, reason):
     scenario = replace(CASE2[0], duration=0.3, quick_duration=0.3)
     design = parse_design(label)
-    with pytest.warns(RuntimeWarning, match="flying the stepwise engine"):
+    # The studies' runs do not warn per run (the study lists the fallbacks); simulate does.
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
         fused = run_design(scenario, design, engine="fused")
     assert fused.metadata["engine"] == "stepwise"
     assert reason in fused.metadata["engine_note"]
-    stepwise = run_design(scenario, design)
+    stepwise = run_design(scenario, design, engine="stepwise")
     np.testing.assert_array_equal(fused.state, stepwise.state)
+
+
+def test_simulate_warns_when_it_falls_back_to_the_stepwise_engine():
+    from allocation import make_allocator
+    from controllers.smc_allocation import asmca_law
+
+    octo = coaxial_octorotor_vehicle()
+    allocator = make_allocator("seqdesat", AllocationProblem(octo.effectiveness, 0.0, 1.0))
+    system = FlightControlSystem(CasadiController(asmca_law(octo), 1e-3), allocator)
+    with pytest.warns(RuntimeWarning, match="flying the stepwise engine"):
+        result = simulate(octo, system, SimulationConfig(duration=0.05), engine="fused")
+    assert result.metadata["engine"] == "stepwise"
+    assert "no CasADi form" in result.metadata["engine_note"]
 
 
 def test_a_python_allocator_with_a_casadi_form_flies_as_its_generated_code():
@@ -412,9 +428,9 @@ def test_a_python_allocator_with_a_casadi_form_flies_as_its_generated_code():
         warnings.simplefilter("error")  # no fallback warning
         fused = run_design(scenario, parse_design("ASMCA/wls"), engine="fused")
     assert "compiled-wls" in fused.metadata["engine_note"]
-    compiled = run_design(scenario, parse_design("ASMCA/compiled-wls"))
+    compiled = run_design(scenario, parse_design("ASMCA/compiled-wls"), engine="stepwise")
     np.testing.assert_array_equal(fused.state, compiled.state)
-    python = run_design(scenario, parse_design("ASMCA/wls"))
+    python = run_design(scenario, parse_design("ASMCA/wls"), engine="stepwise")
     np.testing.assert_allclose(fused.state, python.state, rtol=0, atol=1e-6)
 
 
