@@ -133,7 +133,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--quick", action="store_true", help="shortened run (for checks)")
     run.add_argument("--engine", choices=("fused", "stepwise"), default=STUDY_ENGINE,
                      help="fused (default): the whole loop in generated C, a design that does "
-                     "not fuse flies stepwise; stepwise: the Python loop (same results)")
+                     "not fuse flies stepwise; stepwise: the Python loop (the same results to "
+                     "round-off)")
     run.add_argument("--reading", action="append", default=[], metavar="KEY=VALUE",
                      help="a reading of the thesis other than the study's default (repeatable; "
                      "'rotorftc study readings' lists them), e.g. boundary_layer=clip")

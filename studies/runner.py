@@ -42,7 +42,7 @@ __all__ = ["STUDY_ENGINE", "Comparison", "fly", "metrics_row", "readings_line", 
 
 #: The engine a study flies unless told otherwise: the whole loop as generated C, the fast
 #: path a user meets first; a design that does not fuse flies stepwise, with the reason in its
-#: run metadata. ``"stepwise"`` stays for comparison (the results are the same).
+#: run metadata. ``"stepwise"`` stays for comparison (the results are the same to round-off).
 STUDY_ENGINE: Engine = "fused"
 
 
