@@ -62,7 +62,7 @@ from .quadrotor_channels import (
     quadrotor_pseudo_inverse,
 )
 from .readings import BOUNDARY_LAYER, PSI_ADAPTATION
-from .sliding_mode import SlidingModeBuilder
+from .sliding_mode import SlidingModeBuilder, in_layer_gain
 from .smc import PositionLoop
 
 __all__ = [
@@ -182,8 +182,7 @@ class Ch5Gains:
         """(4,) the gain of the law inside the boundary layer, 1/s, under the reading
         ``boundary_layer``: ``kc3 / Phi`` (``"ratio"``) or ``kc3`` (``"clip"``), (5-8), (5-9).
         """
-        reading = BOUNDARY_LAYER.check(boundary_layer)
-        return self.switching_gain if reading == "ratio" else np.asarray(self.kc3, dtype=float)
+        return in_layer_gain(self.kc3, self.boundary_layer, boundary_layer)
 
     def sliding_poles(self) -> np.ndarray:
         """(4, 2) roots of ``s^2 + kc2 s + kc1``, the sliding motion of (5-5), per channel."""

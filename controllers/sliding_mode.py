@@ -44,6 +44,7 @@ __all__ = [
     "StateHook",
     "all_finite",
     "boundary_layer_distance",
+    "in_layer_gain",
     "sat",
 ]
 
@@ -53,6 +54,14 @@ Symbolic = ca.SX | ca.MX
 def sat(x: Symbolic, width: float | Symbolic) -> Symbolic:
     """Saturation ``sat(x / width)`` of (3-28) and (6-30): ``x / width`` clipped to [-1, 1]."""
     return ca.fmin(ca.fmax(x / width, -1.0), 1.0)
+
+
+def in_layer_gain(kc3: Any, width: Any, boundary_layer: str) -> np.ndarray:
+    """The switching term's gain inside the layer, 1/s, per channel: ``kc3 / Phi`` under the
+    ``"ratio"`` reading of (3-28), ``kc3`` under ``"clip"``."""
+    reading = BOUNDARY_LAYER.check(boundary_layer)
+    kc3 = np.asarray(kc3, dtype=float)
+    return kc3 / np.asarray(width, dtype=float) if reading == "ratio" else kc3
 
 
 def boundary_layer_distance(sigma: Symbolic, width: float | Symbolic) -> Symbolic:

@@ -22,7 +22,7 @@ from models.vehicle import Vehicle
 
 from .base import ControllerLaw
 from .readings import BOUNDARY_LAYER
-from .sliding_mode import SlidingModeBuilder
+from .sliding_mode import SlidingModeBuilder, in_layer_gain
 
 __all__ = [
     "DOF",
@@ -215,10 +215,9 @@ def boundary_layer_poles(gains: Ch3Gains, motor_bandwidth: float, *,
         as if those channels were actuated).
     """
     w = positive("motor_bandwidth", motor_bandwidth)
-    clip = BOUNDARY_LAYER.check(boundary_layer) == "clip"
     rows = []
-    for a, b, c in zip(gains.kc1, gains.kc2, gains.kc3, strict=True):
-        k = c if clip else c / gains.boundary_layer
+    gain = in_layer_gain(gains.kc3, gains.boundary_layer, boundary_layer)
+    for a, b, k in zip(gains.kc1, gains.kc2, gain, strict=True):
         rows.append(np.roots([1.0, w, w * (a + k), w * (b + k * a), w * k * b]))
     return np.array(rows)
 
