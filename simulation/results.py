@@ -128,9 +128,20 @@ class SimulationResult:
         npz = directory / "timeseries.npz"
         with atomic_writer(npz) as handle:
             (np.savez_compressed if compress else np.savez)(handle, **arrays)
-        text = json.dumps(self.metadata, indent=2, sort_keys=True, default=_json_default)
-        meta = atomic_write_text(directory / "run.json", text + "\n")
+        meta = atomic_write_text(directory / "run.json", self.metadata_text())
         return npz, meta
+
+    def metadata_text(self) -> str:
+        """``run.json`` as :meth:`save` writes it (sorted keys; arrays, numpy scalars and
+        paths as JSON values)."""
+        return json.dumps(self.metadata, indent=2, sort_keys=True, default=_json_default) + "\n"
+
+    def as_stored(self) -> SimulationResult:
+        """This result as :meth:`load` would read it back after :meth:`save`: the same
+        arrays, the metadata through JSON (tuples become lists, numpy scalars numbers)."""
+        return SimulationResult(**{name: getattr(self, name) for name in _ARRAYS},
+                                signals=dict(self.signals),
+                                metadata=json.loads(self.metadata_text()))
 
     @classmethod
     def load(cls, directory: str | os.PathLike) -> SimulationResult:

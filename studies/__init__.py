@@ -31,8 +31,11 @@ __all__ = [
 
 
 def run(name: str, out_dir: str | Path = "results", *, quick: bool = False,
-        engine: str = STUDY_ENGINE, readings: Mapping[str, str] | None = None) -> list[Path]:
+        engine: str = STUDY_ENGINE, readings: Mapping[str, str] | None = None,
+        workers: int = 1, scheduler: str | None = None) -> list[Path]:
     """Run study ``name`` into ``out_dir/name`` (``engine``: "fused", the default, or "stepwise";
-    ``readings``: readings of the thesis other than the defaults, :mod:`studies.readings`);
-    return the files it wrote."""
-    return get_study(name).run(Path(out_dir), quick=quick, engine=engine, readings=readings)
+    ``readings``: readings of the thesis other than the defaults, :mod:`studies.readings`;
+    ``workers``, ``scheduler``: where the runs fly, :meth:`studies.study.Study.run`); return
+    the files it wrote."""
+    return get_study(name).run(Path(out_dir), quick=quick, engine=engine, readings=readings,
+                               workers=workers, scheduler=scheduler)

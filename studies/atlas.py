@@ -29,7 +29,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,6 +44,7 @@ from models.faults import FaultSchedule
 
 from .campaign import run_campaign
 from .campaign_spec import CampaignSpec, parse_spec
+from .execution import Executor, usable_cores
 from .output import format_markdown_table, write_table
 from .study import Study
 
@@ -207,17 +207,20 @@ def _design_summary(spec: CampaignSpec, rows: Sequence[Mapping[str, str]]
 
 
 def run_atlas(study: Study, out_dir: Path, quick: bool = False, *,
-              readings: Mapping[str, str] | None = None) -> list[Path]:
+              readings: Mapping[str, str] | None = None,
+              executor: Executor | None = None) -> list[Path]:
     """Run every part of an atlas (a campaign each), then the agreement tables.
 
     Writes ``<part>/results.csv``, ``<part>/campaign.json``, ``<part>/figures/`` and
     ``<part>/agreement.csv`` per part, and ``metrics.csv`` (per part and design: flights,
     completed, tracked, median pitch RMSE) and ``metrics.md`` (that table, the agreement
-    summary with every disagreement, the agreement tables).
+    summary with every disagreement, the agreement tables). The campaigns' chunks fly on
+    ``executor`` (:class:`studies.execution.Executor`; None: a local cluster of the usable
+    cores, or this process for ``quick``).
     """
     out = Path(out_dir) / study.name
     parts = ATLAS_PARTS[study.name]
-    workers = 1 if quick else (os.cpu_count() or 1)
+    workers = 1 if quick else usable_cores()
     written: list[Path] = []
     agreement: list[tuple[str, list[dict[str, Any]]]] = []
     designs: list[dict[str, Any]] = []
@@ -227,7 +230,7 @@ def run_atlas(study: Study, out_dir: Path, quick: bool = False, *,
                      "these are not the atlas' results.\n")
     for part in parts:
         spec = part.spec(quick)
-        result = run_campaign(spec, out / part.name, workers=workers)
+        result = run_campaign(spec, out / part.name, workers=workers, executor=executor)
         written += [result.results, result.summary, *result.figures]
         rows = _read(result.results)
         table = agreement_rows(spec, rows)
@@ -258,7 +261,8 @@ def run_atlas(study: Study, out_dir: Path, quick: bool = False, *,
         text += f"\n## Agreement: {name}\n\n" + format_markdown_table(shown)
     written.append(atomic_write_text(out / "metrics.md", text))
     meta = {"study": study.name, "description": study.description, "quick": quick,
-            "parts": [p.name for p in parts], "workers": workers,
+            "parts": [p.name for p in parts],
+            "where": executor.description if executor is not None else f"{workers} workers",
             "attitude_tracked_rad": ATTITUDE_TRACKED, "height_tracked_m": HEIGHT_TRACKED,
             "margin_Nm": MARGIN, "versions": package_versions()}
     written.append(atomic_write_text(out / "run.json", json.dumps(meta, indent=2) + "\n"))

@@ -6,7 +6,7 @@ batches, on Dask.
 vehicle and the design's control system once, and flies its points as one
 :func:`simulation.batch.simulate_batch` (the whole loop as generated C) reducing each flight to
 its row of ``results.csv`` at once, so a worker holds one flight's time series at a time. The
-tasks go to
+tasks go to (:func:`studies.execution.open_executor`, the execution layer of the studies too)
 
 - the calling process, for ``workers=1`` (no cluster: nothing to start);
 - a :class:`distributed.LocalCluster` of ``workers`` processes (one thread each) listening on
@@ -29,9 +29,8 @@ import csv
 import functools
 import io
 import json
-import logging
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -50,6 +49,7 @@ from simulation.results import SimulationResult
 from simulation.simulator import ENGINES
 
 from .campaign_spec import CampaignSpec, chunks, parse_spec
+from .execution import Executor, open_executor
 from .metrics import loss_columns, run_metrics
 
 __all__ = ["METRIC_COLUMNS", "CampaignResult", "flight_row", "run_campaign", "run_chunk"]
@@ -62,8 +62,6 @@ METRIC_COLUMNS: tuple[str, ...] = (
 #: Controller rate of campaign flights, Hz (that of the studies).
 CONTROL_RATE = 1000.0
 _DIGEST_FILE = "DIGEST"
-#: How long a cluster given by address may take to show a worker, s.
-WORKER_WAIT_S = 60.0
 
 
 @dataclass
@@ -206,82 +204,10 @@ def _chunk_done(path: Path, columns: Sequence[str], expected: int) -> bool:
 Task = tuple[str, str, tuple[int, ...]]  # (chunk id, design, point indices)
 
 
-@dataclass
-class _Executor:
-    """Where chunks run: this process, a local cluster, or a cluster by address.
-
-    ``run(source, engine, tasks)`` yields ``(chunk id, rows)`` as chunks finish.
-    """
-
-    run: Callable[[Mapping[str, Any], str, Sequence[Task]],
-                  Iterable[tuple[str, list[dict[str, Any]]]]]
-    close: Callable[[], None]
-    description: str
-    workers: int  # workers seen (at the start, and at the end for a cluster by address)
-
-
-def _in_process() -> _Executor:
-    def run(source: Mapping[str, Any], engine: str, tasks: Sequence[Task]
-            ) -> Iterable[tuple[str, list[dict[str, Any]]]]:
-        for cid, design, indices in tasks:
-            yield cid, run_chunk(source, design, indices, engine)
-
-    return _Executor(run=run, close=lambda: None, description="in-process", workers=1)
-
-
-def _dask(workers: int, scheduler: str | None, dashboard: bool, tag: str) -> _Executor:
-    from distributed import Client, LocalCluster, as_completed
-
-    cluster = None
-    if scheduler is not None:
-        try:
-            client = Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError) as exc:
-            raise ValueError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
-        description = f"dask scheduler {scheduler}"
-        try:
-            client.wait_for_workers(1, timeout=WORKER_WAIT_S)
-        except TimeoutError:
-            client.close()
-            raise ValueError(f"the Dask scheduler at {scheduler} has no workers (none joined "
-                             f"within {WORKER_WAIT_S:g} s)") from None
-    else:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               host="127.0.0.1",
-                               dashboard_address="127.0.0.1:8787" if dashboard else None,
-                               silence_logs=logging.ERROR)
-        client = Client(cluster)
-        description = f"dask LocalCluster, {workers} worker processes on 127.0.0.1"
-        if dashboard:
-            description += f", dashboard {client.dashboard_link}"
-
-    def count() -> int:
-        return len(client.scheduler_info().get("workers", {}))
-
-    def run(source: Mapping[str, Any], engine: str, tasks: Sequence[Task]
-            ) -> Iterable[tuple[str, list[dict[str, Any]]]]:
-        # Keys name the campaign (spec digest and engine) and the chunk: a chunk resubmitted
-        # to a shared cluster is the same task.
-        futures = {client.submit(run_chunk, source, design, indices, engine,
-                                 key=f"rotorftc-{tag}-{cid}", pure=False, retries=1): cid
-                   for cid, design, indices in tasks}
-        for future in as_completed(futures):
-            yield futures[future], future.result()
-
-    def close() -> None:
-        executor.workers = max(executor.workers, count())
-        client.close()
-        if cluster is not None:
-            cluster.close()
-
-    executor = _Executor(run=run, close=close, description=description, workers=count())
-    return executor
-
-
 def run_campaign(spec: CampaignSpec, out_dir: str | Path, *, workers: int = 1,
                  scheduler: str | None = None, engine: str = "fused",
                  dashboard: bool = False, progress: bool = True,
-                 figures: bool = True) -> CampaignResult:
+                 figures: bool = True, executor: Executor | None = None) -> CampaignResult:
     """Run (or resume) the campaign ``spec`` into ``out_dir``.
 
     Parameters
@@ -303,6 +229,9 @@ def run_campaign(spec: CampaignSpec, out_dir: str | Path, *, workers: int = 1,
         Show a progress bar of finished flights.
     figures
         Write the atlas figures.
+    executor
+        An executor already open (:func:`studies.execution.open_executor`, shared with other
+        work); overrides ``workers``, ``scheduler`` and ``dashboard``, and is left open.
 
     Raises
     ------
@@ -332,22 +261,30 @@ def run_campaign(spec: CampaignSpec, out_dir: str | Path, *, workers: int = 1,
             if not _chunk_done(chunk_dir / f"{cid}.csv", columns, len(idx))]
     total = spec.n_flights
     done_before = total - sum(len(idx) for _, _, idx in todo)
-    executor = None
-    if todo:  # connect (or start the cluster) first: an unreachable scheduler fails at once
-        executor = (_dask(workers, scheduler, dashboard, f"{spec.digest()[:16]}-{engine}")
-                    if scheduler is not None or workers > 1 else _in_process())
+    own = executor is None
+    tag = f"{spec.digest()[:16]}-{engine}"
+    if not todo:
+        executor = None
+    elif executor is None:  # connect (or start the cluster) first: an unreachable scheduler
+        # fails at once. Keys name the campaign (spec digest and engine) and the chunk: a
+        # chunk resubmitted to a shared cluster is the same task.
+        executor = open_executor(workers, scheduler, dashboard=dashboard, tag=tag)
     bar = tqdm(total=total, initial=done_before, disable=not progress, desc="campaign",
                unit="flight", mininterval=0.5)
     flown = 0
     try:
         if executor is not None:
-            for cid, rows in executor.run(dict(spec.source), engine, todo):
+            source = dict(spec.source)
+            for cid, design, indices in todo:
+                executor.submit(f"{tag}-{cid}", run_chunk, source, design, indices, engine)
+            for key, rows in executor.completed():
+                cid = key.removeprefix(f"{tag}-")
                 atomic_write_text(chunk_dir / f"{cid}.csv", _csv_text(rows, columns))
                 flown += len(rows)
                 bar.update(len(rows))
     finally:
         bar.close()
-        if executor is not None:
+        if executor is not None and own:
             executor.close()
     wall = time.perf_counter() - start
 

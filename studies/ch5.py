@@ -77,6 +77,7 @@ from .claims import (
     Quantity,
     Row,
 )
+from .execution import Executor
 from .fdd_data import (
     NOISE_STD,
     PLANT,
@@ -675,7 +676,8 @@ ESTIMATION_CLAIMS = _estimation_claims()
 
 def run_estimation(study: Study, out_dir: Path, quick: bool = False, *,
                    model_dir: str | Path | None = None,
-                   readings: Mapping[str, str] | None = None) -> list[Path]:
+                   readings: Mapping[str, str] | None = None,
+                   executor: Executor | None = None) -> list[Path]:
     """``ch5-estimation``: one ASMC5 flight per scenario, every estimator replayed on it.
 
     ``readings`` (those the study takes, :meth:`studies.study.Study.resolve_readings`; the
@@ -766,7 +768,8 @@ ACTIVE_CLAIMS = _active_claims()
 
 def run_active(study: Study, out_dir: Path, quick: bool = False, *,
                model_dir: str | Path | None = None,
-               readings: Mapping[str, str] | None = None) -> list[Path]:
+               readings: Mapping[str, str] | None = None,
+               executor: Executor | None = None) -> list[Path]:
     """``ch5-active-ftc``: every design of :data:`ACTIVE_DESIGNS` on every scenario.
 
     ``readings`` as for :func:`run_estimation`: every law is built with them.

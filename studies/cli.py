@@ -12,8 +12,10 @@ import json
 import math
 import signal
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
+from uuid import uuid4
 
 from allocation.registry import CASADI_METHODS
 from controllers.readings import BOUNDARY_LAYER
@@ -34,17 +36,73 @@ CODEGEN_VEHICLES = ("octorotor", "qball_x4")
 
 
 def _run_and_report(names: Sequence[str], out: Path, quick: bool,
-                    engine: str = STUDY_ENGINE, readings: dict[str, str] | None = None) -> None:
-    for name in names:
-        written = get_study(name).run(out, quick=quick, engine=engine, readings=readings)
-        for path in written:
-            if path.name == "metrics.md":
-                print(f"\n## {name}\n")
-                print(path.read_text())
-        figures = [p for p in written if p.suffix == ".png"]
-        print("figures:")
-        for path in figures:
-            print(f"  {path}")
+                    engine: str = STUDY_ENGINE, readings: dict[str, str] | None = None, *,
+                    workers: int = 1, scheduler: str | None = None) -> None:
+    from .execution import open_executor
+
+    # One executor for all the studies: a local cluster is started once.
+    with open_executor(workers, scheduler, tag=f"study-{uuid4().hex}") as executor:
+        if not executor.in_process:
+            print(f"flying on {executor.description}", file=sys.stderr)
+        for name in names:
+            start = time.perf_counter()
+            written = get_study(name).run(out, quick=quick, engine=engine, readings=readings,
+                                          executor=executor)
+            for path in written:
+                if path.name == "metrics.md":
+                    print(f"\n## {name}\n")
+                    print(path.read_text())
+            figures = [p for p in written if p.suffix == ".png"]
+            print("figures:")
+            for path in figures:
+                print(f"  {path}")
+            print(f"{name}: {time.perf_counter() - start:.1f} s")
+
+
+def _workers(text: str | None, scheduler: str | None) -> int:
+    """``--workers``: a positive integer, the usable cores if None; more than the usable
+    cores is capped at them (one line on stderr), and it is ignored with ``--scheduler``."""
+    from .execution import usable_cores
+
+    cores = usable_cores()
+    if text is None:
+        return 1 if scheduler is not None else cores
+    try:
+        workers = int(text)
+    except ValueError:
+        workers = 0
+    if workers < 1:
+        raise CommandError(f"--workers must be a positive integer, got {text!r}")
+    if scheduler is not None:
+        print(f"rotorftc: --workers {workers} ignored: the cluster at {scheduler} has its own "
+              "workers", file=sys.stderr)
+        return 1
+    if workers > cores:
+        print(f"rotorftc: --workers {workers} capped at the {cores} usable cores",
+              file=sys.stderr)
+        return cores
+    return workers
+
+
+def _scheduler(text: str | None) -> str | None:
+    """``--scheduler``: an address like ``tcp://HOST:PORT``, checked before any work."""
+    if text is None:
+        return None
+    scheme, _, rest = text.partition("://")
+    host, _, port = rest.rpartition(":")
+    if scheme not in ("tcp", "tls", "inproc", "ucx") or not host or not port.isdigit():
+        raise CommandError(f"--scheduler must be an address like tcp://HOST:PORT, got "
+                           f"{text!r}")
+    return text
+
+
+def _add_execution(parser: argparse.ArgumentParser, what: str) -> None:
+    parser.add_argument("--workers", default=None,
+                        help=f"local Dask worker processes that fly the {what} (default: the "
+                        "usable cores; 1: in this process, no cluster)")
+    parser.add_argument("--scheduler", default=None,
+                        help="address of an existing Dask scheduler, tcp://HOST:PORT (it must "
+                        "be a trusted cluster: Dask ships tasks and results by pickle)")
 
 
 def _codegen_allocation(vehicle: str, method: str, out: Path, float32: bool) -> int:
@@ -122,19 +180,25 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="run the headline study and print its tables")
     demo.add_argument("--out", default="results", help="results directory")
+    _add_execution(demo, "runs")
     study = sub.add_parser("study", help="list or run studies")
     study_sub = study.add_subparsers(dest="action", required=True)
     study_sub.add_parser("list", help="list the studies")
     study_sub.add_parser("readings", help="list the readings of the thesis a study can be "
                          "flown under (--reading KEY=VALUE), their values and defaults")
-    run = study_sub.add_parser("run", help="run one study")
-    run.add_argument("name", help="a study of 'rotorftc study list'")
+    run = study_sub.add_parser(
+        "run", help="run a study (or all), resuming the runs an earlier call into the same "
+        "--out left")
+    run.add_argument("name", nargs="?", default=None, help="a study of 'rotorftc study list'")
+    run.add_argument("--all", action="store_true", help="run every study, in the order of "
+                     "'rotorftc study list'")
     run.add_argument("--out", default="results", help="results directory")
     run.add_argument("--quick", action="store_true", help="shortened run (for checks)")
     run.add_argument("--engine", choices=("fused", "stepwise"), default=STUDY_ENGINE,
                      help="fused (default): the whole loop in generated C, a design that does "
-                     "not fuse flies stepwise; stepwise: the Python loop (the same results to "
-                     "round-off)")
+                     "not fuse flies stepwise; stepwise: the Python loop. The engine changes "
+                     "the speed only: the results are the same to round-off")
+    _add_execution(run, "runs")
     run.add_argument("--reading", action="append", default=[], metavar="KEY=VALUE",
                      help="a reading of the thesis other than the study's default (repeatable; "
                      "'rotorftc study readings' lists them), e.g. boundary_layer=clip")
@@ -174,12 +238,7 @@ def _parser() -> argparse.ArgumentParser:
         "atlas figures")
     crun.add_argument("spec", help="campaign spec (TOML; see studies.campaign_spec)")
     crun.add_argument("--out", required=True, help="results directory (rerun to resume)")
-    crun.add_argument("--workers", default=None,
-                      help="local Dask worker processes (default: the machine's cores; 1: in "
-                      "this process, no cluster)")
-    crun.add_argument("--scheduler", default=None,
-                      help="address of an existing Dask scheduler, tcp://HOST:PORT (it must be "
-                      "a trusted cluster: Dask ships tasks and results by pickle)")
+    _add_execution(crun, "chunks")
     crun.add_argument("--engine", choices=("fused", "stepwise"), default="fused",
                       help="fused: the whole loop as generated C (default)")
     crun.add_argument("--dashboard", action="store_true",
@@ -190,27 +249,12 @@ def _parser() -> argparse.ArgumentParser:
 
 def _campaign_request(args: argparse.Namespace) -> dict:
     """The checked arguments of ``campaign run``, before any work."""
-    import os
-
     from .campaign_spec import load_spec
 
     spec = load_spec(args.spec)
-    if args.workers is None:
-        workers = os.cpu_count() or 1
-    else:
-        try:
-            workers = int(args.workers)
-        except ValueError:
-            workers = 0
-        if workers < 1:
-            raise CommandError(f"--workers must be a positive integer, got {args.workers!r}")
-    scheduler = args.scheduler
+    scheduler = _scheduler(args.scheduler)
+    workers = _workers(args.workers, scheduler)
     if scheduler is not None:
-        scheme, _, rest = scheduler.partition("://")
-        host, _, port = rest.rpartition(":")
-        if scheme not in ("tcp", "tls", "inproc", "ucx") or not host or not port.isdigit():
-            raise CommandError(f"--scheduler must be an address like tcp://HOST:PORT, got "
-                               f"{scheduler!r}")
         if args.dashboard:
             raise CommandError("--dashboard starts a local cluster's dashboard; it cannot be "
                                "used with --scheduler")
@@ -244,7 +288,10 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "analyse":
         return _analyse_boundary_layer(**_boundary_layer_request(args))
     if args.command == "demo":
-        _run_and_report(DEMO_STUDIES, output_directory(args.out), quick=False)
+        scheduler = _scheduler(args.scheduler)
+        workers = _workers(args.workers, scheduler)
+        _run_and_report(DEMO_STUDIES, output_directory(args.out), quick=False,
+                        workers=workers, scheduler=scheduler)
         return 0
     if args.command == "codegen":
         return _codegen_allocation(args.vehicle, args.method,
@@ -262,10 +309,18 @@ def _dispatch(args: argparse.Namespace) -> int:
             if reading.why_default:
                 print(f"    default because: {reading.why_default}")
         return 0
-    # An unknown study, reading or value fails before the output is touched.
-    readings = get_study(args.name).resolve_readings(parse_readings(args.reading))
-    _run_and_report([args.name], output_directory(args.out), args.quick, args.engine,
-                    readings)
+    # An unknown study, reading, value or option fails before the output is touched.
+    if args.all == (args.name is not None):
+        raise CommandError("give a study name or --all (not both)")
+    if args.all and args.reading:
+        raise CommandError("--reading applies to one study; it cannot be used with --all")
+    names = list(STUDIES) if args.all else [args.name]
+    readings = (None if args.all
+                else get_study(args.name).resolve_readings(parse_readings(args.reading)))
+    scheduler = _scheduler(args.scheduler)
+    workers = _workers(args.workers, scheduler)
+    _run_and_report(names, output_directory(args.out), args.quick, args.engine, readings,
+                    workers=workers, scheduler=scheduler)
     return 0
 
 

@@ -55,6 +55,7 @@ from .claims import (
     Verdict,
 )
 from .designs import Design
+from .execution import Executor
 from .metrics import (
     UNITS,
     AfterFaultChattering,
@@ -390,7 +391,8 @@ def _plot_pitch(traces: Mapping[str, Mapping[str, _PitchTrace]], plant: str,
 
 
 def run_thrust_margin(study: Study, out_dir: Path, quick: bool = False, *,
-                      readings: Mapping[str, str] | None = None) -> list[Path]:
+                      readings: Mapping[str, str] | None = None,
+                      executor: Executor | None = None) -> list[Path]:
     """Fly every scenario of ``study`` with its designs (the circle with the position loop),
     then write the metrics, the claims, ``thrust_margin.md``/``.csv`` and the figures.
 

@@ -19,6 +19,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.lines import Line2D
 
 from models.geometry import VIRTUAL_AXES
 from simulation.results import SimulationResult
@@ -302,15 +303,22 @@ def plot_virtual(results: Mapping[str, SimulationResult], path: Path, *, title: 
             outside = bool(np.any((demand < lo) | (demand > hi) | (achieved < lo)
                                   | (achieved > hi)))
             note = _lost_note(result) + (", clipped" if outside else "")
-            ax.plot(result.t, demand, "--", color=color, lw=0.8, label=f"{label} demanded{note}")
-            ax.plot(result.t, achieved, color=color, lw=0.9, label=f"{label} achieved")
+            ax.plot(result.t, demand, "--", color=color, lw=0.8)
+            ax.plot(result.t, achieved, color=color, lw=0.9, label=f"{label}{note}")
         ax.set_ylim(lo, hi)
         ax.set_ylabel(axis_name + (" (N)" if i == 0 else " (N m)"))
+        ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 4))  # short tick labels
         _mark(ax, fault_time)
-    _legend(axes[0])
+    # One entry per design (its colour) and one per line style: with many designs, an entry
+    # per line would not fit beside the axes.
+    handles, labels = axes[0].get_legend_handles_labels()
+    styles = [Line2D([], [], color="k", ls="--", lw=0.8), Line2D([], [], color="k", lw=0.9)]
+    if handles:  # beside the column, in the space the layout leaves it
+        fig.legend([*styles, *handles], ["demanded", "achieved", *labels], fontsize=7,
+                   loc="upper left", bbox_to_anchor=(0.8, 0.95), borderaxespad=0.0)
     axes[-1].set_xlabel("time (s)")
     fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.0, 0.8, 1.0) if handles else None)
     return _save(fig, path)
 
 

@@ -26,6 +26,7 @@ from models.vehicle import Vehicle, coaxial_octorotor_vehicle, qball_x4
 from simulation.flight import SimulationConfig
 from simulation.results import SimulationResult
 
+from .execution import Executor
 from .output import save_figure, write_table
 from .runner import fly
 from .study import Study
@@ -63,8 +64,13 @@ def _metrics(vehicle: Vehicle, fault: str, result: SimulationResult) -> dict:
 
 
 def run_open_loop_faults(study: Study, out_dir: Path, quick: bool = False, *,
-                         readings: Mapping[str, str] | None = None) -> list[Path]:
-    """Run the study into ``out_dir/<study.name>``; return the files written."""
+                         readings: Mapping[str, str] | None = None,
+                         executor: Executor | None = None) -> list[Path]:
+    """Run the study into ``out_dir/<study.name>``; return the files written.
+
+    Its four open-loop flights take a fraction of a second each and fly in this process
+    (``executor`` is accepted as every runner's, and not used).
+    """
     out = Path(out_dir) / study.name
     duration = 2.0 if quick else 5.0
     vehicles = (qball_x4(), coaxial_octorotor_vehicle())

@@ -40,6 +40,7 @@ from codegen.files import atomic_write_text
 from codegen.provenance import package_versions
 
 from .catalog import BASE_STUDIES
+from .execution import Executor
 from .output import csv_text
 from .output import format_markdown_table as format_summary
 from .readings import READINGS
@@ -313,10 +314,11 @@ def best_combination(cells: Sequence[CellVerdict], scores: Mapping[str, Table44S
     return chosen, reasons
 
 
-def _fly(study: Study, variant: Variant, out: Path, quick: bool, engine: str
-         ) -> tuple[list[CellVerdict], list[Table44Distance]]:
+def _fly(study: Study, variant: Variant, out: Path, quick: bool, engine: str,
+         executor: Executor | None) -> tuple[list[CellVerdict], list[Table44Distance]]:
     folder = out / "flights" / variant.folder
-    study.run(folder, quick=quick, engine=engine, readings=variant.readings_for(study))
+    study.run(folder, quick=quick, engine=engine, readings=variant.readings_for(study),
+              executor=executor, progress=False)
     cells = study_verdicts(folder / study.name / "run.json", variant.name)
     distances = (table44_distances(folder / study.name / "metrics.csv", variant.name)
                  if study.name == TABLE44_STUDY else [])
@@ -333,7 +335,8 @@ def _not_applicable(cells: Sequence[CellVerdict], study: str, variant: Variant
 def run_readings(study: Study, out_dir: Path, quick: bool = False, *,
                  readings: Mapping[str, str] | None = None,
                  studies: Sequence[str] = READINGS_STUDIES,
-                 keys: Sequence[str] | None = None, engine: str = "fused") -> list[Path]:
+                 keys: Sequence[str] | None = None, engine: str = "fused",
+                 executor: Executor | None = None) -> list[Path]:
     """Fly ``studies`` under the one-at-a-time variants of ``keys`` and the best combination,
     and write the matrix (module docstring).
 
@@ -353,6 +356,9 @@ def run_readings(study: Study, out_dir: Path, quick: bool = False, *,
         The readings varied (every one of :data:`~studies.readings.READINGS` if None).
     engine
         Engine of the comparison studies (``"fused"``: the same flights as stepwise, faster).
+    executor
+        Where the studies' runs fly (:class:`studies.execution.Executor`; None: in this
+        process).
 
     Raises
     ------
@@ -373,7 +379,7 @@ def run_readings(study: Study, out_dir: Path, quick: bool = False, *,
     jobs = [(variant, judged[name]) for variant in variants for name in judged
             if variant.takes(judged[name])]
     for variant, base in tqdm(jobs, desc=study.name, unit="study"):
-        new_cells, new_distances = _fly(base, variant, out, quick, engine)
+        new_cells, new_distances = _fly(base, variant, out, quick, engine, executor)
         cells += new_cells
         distances += new_distances
     for variant in variants[1:]:
@@ -388,7 +394,7 @@ def run_readings(study: Study, out_dir: Path, quick: bool = False, *,
         best = Variant("best", chosen)
         for base in tqdm([b for b in judged.values() if best.takes(b)],
                          desc=f"{study.name} (best)", unit="study"):
-            new_cells, new_distances = _fly(base, best, out, quick, engine)
+            new_cells, new_distances = _fly(base, best, out, quick, engine, executor)
             cells += new_cells
             distances += new_distances
         for name, base in judged.items():

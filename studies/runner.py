@@ -9,16 +9,19 @@ one place in ``studies`` that calls the simulator.
 from __future__ import annotations
 
 import json
+import tempfile
 import warnings
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
+from uuid import uuid4
 
 import numpy as np
 from tqdm import tqdm
 
-from codegen.files import atomic_write_text
-from codegen.provenance import package_versions
+from codegen.files import atomic_write_bytes, atomic_write_text
+from codegen.provenance import package_versions, source_fingerprint
 from controllers.base import CasadiController
 from models.vehicle import Vehicle
 from simulation.flight import SimulationConfig
@@ -28,6 +31,7 @@ from simulation.simulator import Engine, simulate
 
 from .claims import Claim, MetricsTable, Row
 from .designs import Design
+from .execution import Executor, open_executor
 from .metrics import UNITS, Column, identical_runs, loss_columns, run_metrics
 from .output import write_table
 from .scenario import Scenario
@@ -37,13 +41,17 @@ if TYPE_CHECKING:
 
     from .figures import FigureSet
 
-__all__ = ["STUDY_ENGINE", "Comparison", "fly", "metrics_row", "readings_line", "run_comparison",
-           "run_design"]
+__all__ = ["ROW_FILE", "STUDY_ENGINE", "Comparison", "FlownRun", "ScenarioOutputs", "fly",
+           "fly_run", "metrics_row", "readings_line", "run_comparison", "run_design",
+           "run_folder", "run_identity", "scenario_outputs", "study_figures"]
 
 #: The engine a study flies unless told otherwise: the whole loop as generated C, the fast
 #: path a user meets first; a design that does not fuse flies stepwise, with the reason in its
 #: run metadata. ``"stepwise"`` stays for comparison (the results are the same to round-off).
 STUDY_ENGINE: Engine = "fused"
+#: The file of a stored run written last: its metrics row and what it was flown with
+#: (:func:`run_identity`); a run without it is flown again.
+ROW_FILE = "row.json"
 
 
 class Comparison(Protocol):
@@ -209,13 +217,131 @@ def identical_notes(study: Comparison, results: Mapping[str, Mapping[str, Simula
     return notes
 
 
+@dataclass(frozen=True)
+class FlownRun:
+    """What a run task returns (:func:`fly_run`): the result, as it reads back from disk, and
+    its metrics row (plain JSON values)."""
+
+    result: SimulationResult
+    row: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class ScenarioOutputs:
+    """What a scenario task returns (:func:`scenario_outputs`): the figure files (path
+    relative to the scenario's folder, PNG bytes) and the notes of the scenario."""
+
+    files: dict[str, bytes]
+    identical: list[str]
+    stepwise: dict[str, str]
+
+
+def _plain(value: Any) -> Any:
+    # numpy scalars as Python ones: a row read back from row.json is the row that was flown.
+    return value.item() if isinstance(value, np.generic) else value
+
+
+def _row_record(row: Row) -> dict[str, Any]:
+    return {"scenario": row.scenario, "design": row.design, "controller": row.controller,
+            "allocator": row.allocator,
+            "values": {key: _plain(value) for key, value in row.values.items()}}
+
+
+def _row(record: Mapping[str, Any]) -> Row:
+    return Row(record["scenario"], record["design"], record["controller"], record["allocator"],
+               dict(record["values"]))
+
+
+def _find(study: Comparison, scenario: str, design: str) -> tuple[Scenario, Design]:
+    return (next(s for s in study.scenarios if s.name == scenario),
+            next(d for d in study.designs if d.label == design))
+
+
+def fly_run(study: Comparison, scenario: str, design: str, quick: bool, engine: Engine,
+            readings: Mapping[str, str]) -> FlownRun:
+    """Fly one run of ``study`` (the task of a worker): ``design`` (its label) on ``scenario``
+    (its name), and its metrics row."""
+    chosen, designed = _find(study, scenario, design)
+    result = run_design(chosen, designed, quick=quick, control_rate=study.control_rate,
+                        engine=engine, readings=readings).as_stored()
+    row = _row_record(metrics_row(study, chosen, designed, result))
+    return FlownRun(result=result, row=json.loads(json.dumps(row)))
+
+
+def scenario_outputs(study: Comparison, scenario: str, labels: Sequence[str],
+                     runs: Sequence[FlownRun | SimulationResult]) -> ScenarioOutputs:
+    """The figures of one scenario of ``study`` (drawn here, returned as bytes) and its notes
+    (:func:`identical_notes`, :func:`engine_notes`), from its runs in design order (``labels``:
+    the designs' shown names)."""
+    results = {label: getattr(run, "result", run) for label, run in zip(labels, runs,
+                                                                        strict=True)}
+    files: dict[str, bytes] = {}
+    if study.figures is not None:
+        chosen = next(s for s in study.scenarios if s.name == scenario)
+        with tempfile.TemporaryDirectory(prefix="rotorftc-figures-") as tmp:
+            for path in study.figures.draw(chosen, results, Path(tmp)):
+                files[path.relative_to(tmp).as_posix()] = path.read_bytes()
+    return ScenarioOutputs(files=files, identical=identical_notes(study, {scenario: results}),
+                           stepwise=engine_notes({scenario: results}))
+
+
+def study_figures(study: Comparison) -> dict[str, bytes]:
+    """The study-level figures of ``study`` (its figure set's ``draw_once``), as bytes."""
+    if study.figures is None:
+        return {}
+    with tempfile.TemporaryDirectory(prefix="rotorftc-figures-") as tmp:
+        return {path.relative_to(tmp).as_posix(): path.read_bytes()
+                for path in study.figures.draw_once(Path(tmp))}
+
+
+def run_identity(study: Comparison, scenario: Scenario, design: Design, *, quick: bool,
+                 engine: Engine, readings: Mapping[str, str]) -> dict[str, Any]:
+    """What a stored run must have been flown with to be reused by a resumed study: the
+    study, scenario (its description), design, duration, engine, readings, control rate,
+    package versions and the toolkit's code (:func:`codegen.provenance.source_fingerprint`)."""
+    return {"study": study.name, "scenario": scenario.describe(), "design": design.label,
+            "quick": quick, "engine": engine, "readings": dict(readings),
+            "control_rate": study.control_rate, "versions": package_versions(),
+            "source": source_fingerprint()}
+
+
+def _stored_row(folder: Path, identity: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The row of a run stored in ``folder`` if it is whole and was flown as ``identity``
+    says, else None."""
+    try:
+        record = json.loads((folder / ROW_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(record, dict) or record.get("identity") != json.loads(
+            json.dumps(identity)):
+        return None
+    if not ((folder / "timeseries.npz").is_file() and (folder / "run.json").is_file()):
+        return None
+    return record.get("row")
+
+
+def run_folder(out: Path, scenario: Scenario, design: Design) -> Path:
+    """Folder of one run of a study written into ``out`` (``<scenario>/<design label>``)."""
+    return out / scenario.name / design.label.replace("/", "_")
+
+
 def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
                    engine: Engine = STUDY_ENGINE,
-                   readings: Mapping[str, str] | None = None) -> list[Path]:
+                   readings: Mapping[str, str] | None = None, workers: int = 1,
+                   scheduler: str | None = None, executor: Executor | None = None,
+                   progress: bool = True) -> list[Path]:
     """Run every design of ``study`` on every scenario and write the study's files.
 
     ``engine`` and ``readings`` (the readings flown, checked: :meth:`studies.study.Study.run`)
     are those of :func:`run_design`; the claims are judged under the readings too.
+
+    The runs (:func:`fly_run`) and each scenario's figures (:func:`scenario_outputs`, as soon
+    as its runs are flown) are tasks of ``executor``, or of one opened here
+    (:func:`studies.execution.open_executor` with ``workers``, capped at the runs to fly, and
+    ``scheduler``); this process writes every file, so the outputs are the same bytes
+    wherever and in whatever order the tasks ran. Each run is written as it finishes, its
+    ``row.json`` last: a rerun into the same folder flies only the runs that are missing or
+    were flown otherwise (:func:`run_identity`), so an interrupted study resumes.
 
     Returns
     -------
@@ -224,26 +350,86 @@ def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
         ``run.json``.
     """
     out = Path(out_dir) / study.name
-    rows: list[Row] = []
-    written: list[Path] = []
-    results: dict[str, dict[str, SimulationResult]] = {s.name: {} for s in study.scenarios}
-    jobs = [(s, d) for s in study.scenarios for d in study.designs]
-    for scenario, design in tqdm(jobs, desc=study.name, unit="run"):
-        result = run_design(scenario, design, quick=quick, control_rate=study.control_rate,
-                            engine=engine, readings=readings)
-        results[scenario.name][design.shown] = result
-        written += list(result.save(out / scenario.name / design.label.replace("/", "_")))
-        rows.append(metrics_row(study, scenario, design, result))
-    table = MetricsTable(tuple(rows))
-    if study.figures is not None:
-        for scenario in study.scenarios:
-            written += study.figures.draw(scenario, results[scenario.name], out / scenario.name)
-        written += study.figures.draw_once(out)
     readings = dict(readings or {})
+    jobs = [(s, d) for s in study.scenarios for d in study.designs]
+    identities = [run_identity(study, s, d, quick=quick, engine=engine, readings=readings)
+                  for s, d in jobs]
+    rows: list[dict[str, Any] | None] = [_stored_row(run_folder(out, s, d), identity)
+                                         for (s, d), identity in zip(jobs, identities,
+                                                                     strict=True)]
+    todo = [i for i, row in enumerate(rows) if row is None]
+    own = executor is None
+    if executor is None:
+        executor = open_executor(min(workers, len(todo)) if todo and scheduler is None else 1,
+                                 scheduler if todo else None, tag=f"{study.name}-{uuid4().hex}")
+    runs: dict[int, Any] = {}  # job -> handle of its run task, or its stored result
+    pending = {s.name: sum(1 for i in todo if jobs[i][0] is s) for s in study.scenarios}
+    figures: dict[str, ScenarioOutputs] = {}
+    once: dict[str, bytes] = {}
+
+    def submit_scenario(scenario: Scenario) -> None:
+        members = [i for i, (s, _) in enumerate(jobs) if s is scenario]
+        for i in members:  # runs found finished: read back for the figures and notes
+            if i not in runs:
+                runs[i] = SimulationResult.load(run_folder(out, *jobs[i]))
+        executor.submit(f"scenario-{scenario.name}", scenario_outputs, study, scenario.name,
+                        [jobs[i][1].shown for i in members], [runs[i] for i in members])
+
+    bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc=study.name, unit="run",
+               disable=not progress)
+    try:
+        if study.figures is not None:
+            executor.submit("study-figures", study_figures, study)
+        for i in todo:
+            scenario, design = jobs[i]
+            runs[i] = executor.submit(f"run-{i}", fly_run, study, scenario.name, design.label,
+                                      quick, engine, readings)
+        for scenario in study.scenarios:
+            if not pending[scenario.name]:
+                submit_scenario(scenario)
+        for key, value in executor.completed():
+            kind, _, name = key.partition("-")
+            if kind == "run":
+                i = int(name)
+                folder = run_folder(out, *jobs[i])
+                value.result.save(folder)
+                record = {"identity": identities[i], "row": value.row}
+                atomic_write_text(folder / ROW_FILE, json.dumps(record, indent=1) + "\n")
+                rows[i] = value.row
+                bar.update()
+                scenario = jobs[i][0]
+                pending[scenario.name] -= 1
+                if not pending[scenario.name]:
+                    submit_scenario(scenario)
+            elif kind == "scenario":
+                figures[name] = value
+                for i, (s, _) in enumerate(jobs):  # the scenario's runs are no longer needed
+                    if s.name == name and i in todo:
+                        executor.release(runs[i])
+            else:
+                once = value
+    finally:
+        bar.close()
+        if own:
+            executor.close()
+
+    written: list[Path] = []
+    for (scenario, design) in jobs:
+        folder = run_folder(out, scenario, design)
+        written += [folder / "timeseries.npz", folder / "run.json"]
+    for scenario in study.scenarios:
+        for name, data in figures[scenario.name].files.items():
+            written.append(atomic_write_bytes(out / scenario.name / name, data))
+    for name, data in once.items():
+        written.append(atomic_write_bytes(out / name, data))
+    table = MetricsTable(tuple(_row(row) for row in rows if row is not None))
     verdicts = [(claim.text, claim.resolved(readings).evaluate(table))
                 for claim in study.claims]
-    notes = identical_notes(study, results)
-    stepwise = engine_notes(results)
+    notes = [line for s in study.scenarios for line in figures[s.name].identical]
+    stepwise: dict[str, str] = {}
+    for scenario in study.scenarios:
+        for label, note in figures[scenario.name].stepwise.items():
+            stepwise.setdefault(label, note)
     lines = ["", "## Identical designs", "", *notes] if notes else []
     lines += ["", "## Engine", "", f"Asked for: {engine}. Flown stepwise:", "",
               *[f"- {label}: {note}" for label, note in stepwise.items()]] if stepwise else []

@@ -11,11 +11,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
+from uuid import uuid4
 
 from simulation.simulator import ENGINES
 
 from .claims import Claim
 from .designs import Design, parse_design
+from .execution import Executor, open_executor
 from .figures import FigureSet
 from .metrics import Column
 from .readings import READINGS, resolve
@@ -49,8 +51,10 @@ class Study:
     control_rate
         Controller rate, Hz.
     runner
-        ``runner(study, out_dir, quick, readings=...) -> files`` for a study that is not a
-        comparison of designs over scenarios; None runs :func:`studies.runner.run_comparison`.
+        ``runner(study, out_dir, quick, readings=..., executor=...) -> files`` for a study
+        that is not a comparison of designs over scenarios (``executor``: where its flights
+        may run, :class:`studies.execution.Executor`); None runs
+        :func:`studies.runner.run_comparison`.
     runner_readings
         The readings a ``runner`` takes besides those of the study's designs and claims.
     default_readings
@@ -127,8 +131,9 @@ class Study:
             raise ValueError(f"study {self.name}: {exc}") from None
 
     def run(self, out_dir: str | Path = "results", quick: bool = False,
-            engine: str = STUDY_ENGINE, readings: Mapping[str, Any] | None = None
-            ) -> list[Path]:
+            engine: str = STUDY_ENGINE, readings: Mapping[str, Any] | None = None, *,
+            workers: int = 1, scheduler: str | None = None, executor: Executor | None = None,
+            progress: bool = True) -> list[Path]:
         """Run the study into ``out_dir/<name>``; return the files it wrote.
 
         Parameters
@@ -143,14 +148,33 @@ class Study:
             metadata) or ``"stepwise"``. A study with its own runner flies stepwise.
         readings
             Readings of the thesis other than the defaults (:meth:`resolve_readings`).
+        workers, scheduler
+            Where the runs fly (:func:`studies.execution.open_executor`): ``workers`` local
+            processes (1: this process; capped at the runs to fly) or the Dask cluster at
+            ``scheduler``. The results are the same bytes wherever they are flown.
+        executor
+            An executor already open (shared by several studies); overrides ``workers`` and
+            ``scheduler``.
+        progress
+            Show a progress bar of the runs.
+
+        A comparison study resumes: runs stored by an earlier call into the same ``out_dir``
+        with the same settings and code are not flown again
+        (:func:`studies.runner.run_comparison`).
         """
         if engine not in ENGINES:
             raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
         resolved = self.resolve_readings(readings)
         if self.runner is not None:
-            return self.runner(self, Path(out_dir), quick, readings=resolved)
+            if executor is not None:
+                return self.runner(self, Path(out_dir), quick, readings=resolved,
+                                   executor=executor)
+            with open_executor(workers, scheduler, tag=f"{self.name}-{uuid4().hex}") as opened:
+                return self.runner(self, Path(out_dir), quick, readings=resolved,
+                                   executor=opened)
         return run_comparison(self, Path(out_dir), quick=quick, engine=engine,
-                              readings=resolved)
+                              readings=resolved, workers=workers, scheduler=scheduler,
+                              executor=executor, progress=progress)
 
 
 def _unique(study: str, what: str, names: Sequence[str]) -> None:

@@ -1,0 +1,207 @@
+"""Where the studies' runs and the campaigns' chunks are flown: this process, a Dask
+``LocalCluster`` on this machine, or an existing Dask cluster by its scheduler's address.
+
+One layer for both (:func:`open_executor`): a task is a module-level function fed plain data
+(Dask ships it and its arguments by pickle, so a cluster given by address must be a trusted
+one); :meth:`Executor.submit` queues it under a key and :meth:`Executor.completed` yields the
+tasks as they finish, including those submitted while it runs, so that a task can be fed the
+handles of earlier ones (a study's figures of a scenario, once its runs are flown). The
+process that submits writes every file: workers return data, so a cluster on other machines
+needs no shared file system.
+
+- ``workers=1`` and no address: the calling process runs each task when :meth:`completed`
+  reaches it, in submission order (nothing to start).
+- ``workers=N``: a :class:`distributed.LocalCluster` of N processes, one thread each, listening
+  on 127.0.0.1 only, with no dashboard unless asked. Starting it costs about 1.5 s on this
+  kind of machine (the workers import the toolkit).
+- ``scheduler="tcp://HOST:PORT"``: the cluster behind that scheduler.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections import deque
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+__all__ = ["WORKER_WAIT_S", "Executor", "open_executor", "usable_cores"]
+
+#: How long a cluster given by address may take to show a worker, s.
+WORKER_WAIT_S = 60.0
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity, else the machine's count)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+@dataclass
+class _Pending:
+    """A task of the in-process executor: run when :meth:`Executor.completed` reaches it."""
+
+    key: str
+    fn: Callable[..., Any]
+    args: tuple[Any, ...]
+    value: Any = None
+    done: bool = False
+
+
+def _resolve(value: Any) -> Any:
+    """``value`` with the in-process handles in it (at the top or in a list or tuple) replaced
+    by their results, as Dask does with futures."""
+    if isinstance(value, _Pending):
+        if not value.done:
+            raise RuntimeError(f"task {value.key} is used before it ran")
+        return value.value
+    if isinstance(value, list | tuple):
+        return type(value)(_resolve(v) for v in value)
+    return value
+
+
+@dataclass
+class Executor:
+    """Runs tasks here or on a Dask cluster (made by :func:`open_executor`).
+
+    Attributes
+    ----------
+    description
+        Where the tasks run, for records and messages (``"in-process"``, ``"dask
+        LocalCluster, 2 worker processes on 127.0.0.1"``, ``"dask scheduler tcp://..."``).
+    workers
+        Workers seen (at the start, and at the end for a cluster by address).
+    """
+
+    description: str
+    workers: int
+    _client: Any = None
+    _cluster: Any = None
+    _tag: str = ""
+    _queue: deque = field(default_factory=deque)
+    _keys: dict = field(default_factory=dict)
+    _ac: Any = None
+
+    @property
+    def in_process(self) -> bool:
+        """Whether the tasks run in this process."""
+        return self._client is None
+
+    def submit(self, key: str, fn: Callable[..., Any], *args: Any) -> Any:
+        """Queue ``fn(*args)`` under ``key`` (unique among this executor's tasks); return its
+        handle, which may be passed (alone or in a list or tuple) to a later task in place of
+        its result."""
+        if self._client is None:
+            task = _Pending(key, fn, args)
+            self._queue.append(task)
+            return task
+        future = self._client.submit(fn, *args, key=f"rotorftc-{self._tag}-{key}", pure=False,
+                                     retries=1)
+        self._keys[future] = key
+        if self._ac is None:
+            from distributed import as_completed
+
+            self._ac = as_completed()
+        self._ac.add(future)
+        return future
+
+    def completed(self) -> Iterator[tuple[str, Any]]:
+        """``(key, result)`` of each task as it finishes, until none is left (tasks submitted
+        meanwhile included). A task's exception is raised here."""
+        if self._client is None:
+            while self._queue:
+                task = self._queue.popleft()
+                task.value = task.fn(*_resolve(task.args))
+                task.done = True
+                yield task.key, task.value
+            return
+        while self._keys:  # every future submitted is in _keys and in _ac
+            future = next(self._ac)
+            yield self._keys.pop(future), future.result()
+
+    def release(self, handle: Any) -> None:
+        """Forget a task's result (a cluster may free its memory)."""
+        if self._client is not None:
+            handle.release()
+        else:
+            handle.value = None
+
+    def close(self) -> None:
+        """Stop what was started (the local cluster); leave a cluster by address running."""
+        self._queue.clear()
+        if self._client is None:
+            return
+        try:
+            self.workers = max(self.workers, len(self._client.scheduler_info().get("workers",
+                                                                                  {})))
+        except Exception:  # the count is a record; closing must go on
+            pass
+        self._client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+        self._client = self._cluster = None
+
+    def __enter__(self) -> Executor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def open_executor(workers: int = 1, scheduler: str | None = None, *, dashboard: bool = False,
+                  tag: str = "") -> Executor:
+    """Where to run tasks: this process (``workers=1``), a local cluster of ``workers``
+    processes, or the cluster of ``scheduler``.
+
+    Parameters
+    ----------
+    workers
+        Local worker processes; ignored with ``scheduler``.
+    scheduler
+        Address of an existing Dask scheduler (``tcp://HOST:PORT``).
+    dashboard
+        Start the local cluster's dashboard (127.0.0.1:8787).
+    tag
+        Part of every task key on the cluster: a task resubmitted under the same tag and key
+        is the same task (a campaign's chunk on a shared cluster).
+
+    Raises
+    ------
+    ValueError
+        For ``workers < 1``, an unreachable scheduler or one without workers (within
+        :data:`WORKER_WAIT_S`).
+    """
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    if scheduler is None and workers == 1:
+        return Executor(description="in-process", workers=1)
+    from distributed import Client, LocalCluster
+
+    cluster = None
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise ValueError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+        description = f"dask scheduler {scheduler}"
+        try:
+            client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+        except TimeoutError:
+            client.close()
+            raise ValueError(f"the Dask scheduler at {scheduler} has no workers (none joined "
+                             f"within {WORKER_WAIT_S:g} s)") from None
+    else:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               host="127.0.0.1",
+                               dashboard_address="127.0.0.1:8787" if dashboard else None,
+                               silence_logs=logging.ERROR)
+        client = Client(cluster)
+        description = f"dask LocalCluster, {workers} worker processes on 127.0.0.1"
+        if dashboard:
+            description += f", dashboard {client.dashboard_link}"
+    seen = len(client.scheduler_info().get("workers", {}))
+    return Executor(description=description, workers=seen, _client=client, _cluster=cluster,
+                    _tag=tag)

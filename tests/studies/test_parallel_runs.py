@@ -1,0 +1,98 @@
+"""A study's runs on the execution layer of the campaigns (:mod:`studies.execution`): the same
+bytes from one process and from a local Dask cluster of two workers, a resume that flies only
+what is missing, and stored runs never reused when they were flown otherwise."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from studies import Plant, Scenario, Study
+from studies.execution import open_executor
+from studies.figures import CH6_FIGURES
+from studies.metrics import AfterFaultRMSE
+from studies.runner import ROW_FILE
+
+
+def _study() -> Study:
+    # Two scenarios, so that figures of one are drawn while the other's runs fly; a design that
+    # fuses and one that does not (sls has no CasADi form).
+    scenarios = tuple(Scenario(name, Plant("octorotor", bandwidth=100.0), reference="ch6",
+                               duration=0.4, quick_duration=0.3, fault_time=0.1,
+                               faults=(f"fail:motor={motor},start=0.1",))
+                      for name, motor in (("one", 1), ("two", 2)))
+    return Study("par", "Two designs, two scenarios, flown anywhere.", scenarios=scenarios,
+                 designs=("ASMCA/wpi", "ASMCA/sls"), figures=CH6_FIGURES,
+                 columns=(AfterFaultRMSE("theta"),))
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    return {p.relative_to(folder).as_posix(): p.read_bytes()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def in_process(tmp_path_factory):
+    out = tmp_path_factory.mktemp("one")
+    written = _study().run(out, quick=True, workers=1)
+    return out / "par", written
+
+
+def test_a_study_on_two_dask_workers_writes_the_bytes_of_the_in_process_run(in_process,
+                                                                             tmp_path):
+    folder, written = in_process
+    files = _study().run(tmp_path, quick=True, workers=2)
+    assert [p.relative_to(tmp_path) for p in files] == \
+        [p.relative_to(folder.parent) for p in written]
+    mine, theirs = _files(tmp_path / "par"), _files(folder)
+    assert list(mine) == list(theirs)
+    assert all(mine[name] == theirs[name] for name in mine), \
+        [name for name in mine if mine[name] != theirs[name]]
+    assert any(name.endswith(".png") for name in mine)
+
+
+def test_a_rerun_flies_only_the_runs_that_are_missing(in_process, tmp_path):
+    folder, _ = in_process
+    study = _study()
+    study.run(tmp_path, quick=True)
+    out = tmp_path / "par"
+    kept = out / "one" / "ASMCA_wpi" / "timeseries.npz"
+    lost = out / "two" / "ASMCA_sls"
+    before = kept.stat().st_mtime_ns
+    (lost / ROW_FILE).unlink()  # as if interrupted before its row was written
+    (lost / "timeseries.npz").unlink()
+    study.run(tmp_path, quick=True)
+    assert kept.stat().st_mtime_ns == before  # found finished: not flown again
+    assert (lost / ROW_FILE).is_file() and (lost / "timeseries.npz").is_file()
+    mine, theirs = _files(out), _files(folder)
+    assert mine.keys() == theirs.keys() and all(mine[k] == theirs[k] for k in mine)
+
+
+def test_stored_runs_flown_otherwise_are_flown_again(in_process, tmp_path):
+    """A stored run is reused only if it was flown with the same settings and code: another
+    engine (or duration, readings, versions, sources) flies it again."""
+    study = _study()
+    study.run(tmp_path, quick=True)
+    row = tmp_path / "par" / "one" / "ASMCA_wpi" / ROW_FILE
+    before = row.stat().st_mtime_ns
+    study.run(tmp_path, quick=True, engine="stepwise")
+    assert row.stat().st_mtime_ns != before
+    record = json.loads(row.read_text())
+    assert record["identity"]["engine"] == "stepwise"
+    assert record["identity"]["source"] and record["identity"]["design"] == "ASMCA/wpi"
+
+
+def test_an_executor_is_shared_by_studies_and_left_open(tmp_path):
+    with open_executor(1) as executor:
+        _study().run(tmp_path / "a", quick=True, executor=executor)
+        _study().run(tmp_path / "b", quick=True, executor=executor)
+        assert executor.in_process
+    assert _files(tmp_path / "a" / "par") == _files(tmp_path / "b" / "par")
+
+
+def test_bad_workers_are_refused_before_anything_runs(tmp_path):
+    with pytest.raises(ValueError, match="workers must be a positive integer"):
+        _study().run(tmp_path, quick=True, workers=0)
+    assert not (tmp_path / "par").exists()
