@@ -17,11 +17,13 @@ $(STAMP): pyproject.toml requirements-lock.txt
 demo: $(STAMP)
 	$(VENV)/bin/rotorftc demo
 
+# Test files are spread over the cores (pytest-xdist), one file per worker so that a file's
+# module fixtures are built once.
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --dist loadfile
 
 test-full: $(STAMP)
-	$(PY) -m pytest -q -m ''
+	$(PY) -m pytest -q -n auto --dist loadfile -m ''
 	$(MAKE) docs
 
 # The HTML site (docs/_build/html/index.html): guides, theory notes, API reference from the

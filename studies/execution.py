@@ -194,9 +194,11 @@ def open_executor(workers: int = 1, scheduler: str | None = None, *, dashboard: 
             raise ValueError(f"the Dask scheduler at {scheduler} has no workers (none joined "
                              f"within {WORKER_WAIT_S:g} s)") from None
     else:
+        # The scheduler serves HTTP (health routes) even without a dashboard, on 8787 unless
+        # told: a free loopback port instead, so that a second cluster does not warn.
+        http = "127.0.0.1:8787" if dashboard else "127.0.0.1:0"
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               host="127.0.0.1",
-                               dashboard_address="127.0.0.1:8787" if dashboard else None,
+                               host="127.0.0.1", dashboard_address=http,
                                silence_logs=logging.ERROR)
         client = Client(cluster)
         description = f"dask LocalCluster, {workers} worker processes on 127.0.0.1"
