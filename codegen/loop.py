@@ -118,6 +118,12 @@ FIELDS: tuple[tuple[str, str], ...] = (
     ("invalid", "unsigned char*"), ("diag", "casadi_real*"),
     ("v_demand", "casadi_real*"), ("v_alloc", "casadi_real*"), ("status", "int8_t*"),
     ("iterations", "int32_t*"), ("saturated", "unsigned char*"),
+    # Health the controller is told (its state holds it at HEALTH_AT): the reported health of
+    # each step and where it changes; a fault estimator's state (in at k0, out at the stop),
+    # the health last told, and their logs.
+    ("reported", "const casadi_real*"), ("report_change", "const unsigned char*"),
+    ("q", "casadi_real*"), ("told", "casadi_real*"), ("told_log", "casadi_real*"),
+    ("fdi_diag", "casadi_real*"),
 )
 
 _CTYPES = {"long long": ctypes.c_longlong, "int": ctypes.c_int, "double": ctypes.c_double}
@@ -151,6 +157,9 @@ class LoopLayout:
     ntheta: int
     k: int
     warm: bool
+    nq: int = 0
+    nqd: int = 0
+    health_at: int = -1
 
 
 def _check_inputs(fn: casadi.Function, what: str, sizes: Sequence[int | None]) -> None:
@@ -164,13 +173,16 @@ def _check_inputs(fn: casadi.Function, what: str, sizes: Sequence[int | None]) -
 
 
 def layout_of(controller: casadi.Function, plant: casadi.Function,
-              allocator: casadi.Function | None) -> LoopLayout:
+              allocator: casadi.Function | None, fdi: casadi.Function | None = None,
+              health_at: int = -1) -> LoopLayout:
     """The sizes of a loop, checked against the signatures the driver calls.
 
     ``controller(t, y[12], r, s, dt) -> (command, s_next, diagnostics)``,
     ``plant(x, u[m], l_c[m], d, theta, dt) -> x_next``,
     ``allocator(v[k], l_c[m], umin[m], umax[m][, u_prev[m]]) -> (u[m], v_achieved[k],
-    iterations, converged)``.
+    iterations, converged)``, ``fdi(t, y[12], r, u_prev[m], reported[m], q) -> (told[m],
+    q_next, diagnostics)``; ``health_at``: where the controller state holds the health it is
+    told (-1: it is not told).
     """
     if plant.n_in() != 6 or plant.n_out() != 1:
         raise LoopBuildError(f"plant {plant.name()} must be (x, u, l_c, d, theta, dt) -> x_next")
@@ -204,16 +216,37 @@ def layout_of(controller: casadi.Function, plant: casadi.Function,
     elif nc != m:
         raise LoopBuildError(f"controller {controller.name()} commands {nc} values for {m} "
                              "motors")
-    return LoopLayout(nx=nx, m=m, nr=controller.nnz_in(2), ns=ns, nc=nc,
+    nr = controller.nnz_in(2)
+    nq = nqd = 0
+    if fdi is not None:
+        if allocator is not None:
+            raise LoopBuildError("a fault estimator in the loop is for a law that commands the "
+                                 "motors (the allocator's health segments are tabulated)")
+        if fdi.n_out() != 3:
+            raise LoopBuildError(f"fault estimator {fdi.name()} must return (told, q_next, "
+                                 "diagnostics)")
+        _check_inputs(fdi, "fault estimator", (1, 12, nr, m, m, None))
+        nq, nqd = fdi.nnz_in(5), fdi.nnz_out(2)
+        if fdi.nnz_out(0) != m or fdi.nnz_out(1) != nq:
+            raise LoopBuildError(f"fault estimator {fdi.name()} outputs must have sizes ({m}, "
+                                 f"{nq}, ...)")
+    if health_at >= 0 and (allocator is not None or health_at + m > ns):
+        raise LoopBuildError(f"the controller's health at {health_at} does not fit its state "
+                             f"({ns} values, {m} motors) or the loop has an allocator")
+    return LoopLayout(nx=nx, m=m, nr=nr, ns=ns, nc=nc,
                       nd=controller.nnz_out(2), ndist=plant.nnz_in(3),
-                      ntheta=plant.nnz_in(4), k=k, warm=warm)
+                      ntheta=plant.nnz_in(4), k=k, warm=warm, nq=nq, nqd=nqd,
+                      health_at=health_at)
 
 
 def generate_loop_source(controller: casadi.Function, plant: casadi.Function,
-                         allocator: casadi.Function | None = None) -> tuple[str, LoopLayout]:
+                         allocator: casadi.Function | None = None,
+                         fdi: casadi.Function | None = None,
+                         health_at: int = -1) -> tuple[str, LoopLayout]:
     """C source of the loop (the functions and the driver) and its layout."""
-    layout = layout_of(controller, plant, allocator)
-    functions = [controller, *([allocator] if allocator is not None else []), plant]
+    layout = layout_of(controller, plant, allocator, fdi, health_at)
+    functions = [controller, *([allocator] if allocator is not None else []), plant,
+                 *([fdi] if fdi is not None else [])]
     names = [fn.name() for fn in functions]
     if len(set(names)) != len(names):
         raise LoopBuildError(f"the loop's functions need distinct names, got {names}")
@@ -250,6 +283,10 @@ def generate_loop_source(controller: casadi.Function, plant: casadi.Function,
         "ALLOC": allocator.name() if allocator is not None else "rl_no_allocator",
         "ALLOC_MEM": mem[allocator.name()] if allocator is not None else "0",
         "PLANT": plant.name(), "PLANT_MEM": mem[plant.name()],
+        "HAS_FDI": int(fdi is not None), "NQ": layout.nq, "NQD": layout.nqd,
+        "HEALTH_AT": layout.health_at,
+        "FDI": fdi.name() if fdi is not None else "rl_no_fdi",
+        "FDI_MEM": mem[fdi.name()] if fdi is not None else "0",
         "MEM_DECL": "\n".join(decl), "MEM_SETUP": "\n".join(setup),
         "MEM_TEARDOWN": "\n".join(teardown),
     })
@@ -335,6 +372,8 @@ def compile_loop(
     plant: casadi.Function,
     allocator: casadi.Function | None = None,
     *,
+    fdi: casadi.Function | None = None,
+    health_at: int = -1,
     cache_dir: str | os.PathLike | None = None,
     cflags: Sequence[str] = ("-O2",),
     compiler: str | None = None,
@@ -350,6 +389,13 @@ def compile_loop(
     allocator
         ``alloc(v, l_c, umin, umax[, u_prev]) -> (u, v_achieved, iterations, converged)``,
         or None when the controller commands the motors.
+    fdi
+        ``fdi(t, y, r, u_prev, reported, q) -> (told, q_next, diagnostics)``: fault
+        diagnosis and the health the controller is told, run before the controller each
+        period (a law that commands the motors only), or None.
+    health_at
+        Offset in the controller state of the health it holds (the driver writes the health
+        told there, clipped to [0, 1], whenever it changes), or -1.
     cache_dir, cflags, compiler
         As for :func:`codegen.compile_function` (same cache, same default flags).
 
@@ -364,9 +410,9 @@ def compile_loop(
     if cmd is None:
         raise LoopBuildError(f"C compiler {compiler or os.environ.get('CC') or 'gcc/cc'!r} "
                              "not found")
-    src, layout = generate_loop_source(controller, plant, allocator)
+    src, layout = generate_loop_source(controller, plant, allocator, fdi, health_at)
     reentrant = is_reentrant(src)
-    stem = "_".join(fn.name() for fn in (controller, allocator, plant) if fn is not None)
+    stem = "_".join(fn.name() for fn in (controller, allocator, plant, fdi) if fn is not None)
     target = library_path(f"loop_{stem[:80]}", src, cmd, cflags, cache_dir)
     if target.exists() and cached_entry_intact(target):
         try:

@@ -159,12 +159,17 @@ class FusedLaw:
     notes
         What the fused run of this part changes against its stepwise run (e.g. "ran in
         CasADi's virtual machine when stepwise"), for the run's ``engine_note``.
+    health
+        For a law that is told the actuator health: the slice of its state that holds it. The
+        loop writes the health the control system tells it there, clipped to [0, 1], whenever
+        that changes (what ``set_health`` does stepwise); None: the law is not told.
     """
 
     step: ca.Function
     dt: float
     diagnostics: Mapping[str, slice]
     notes: tuple[str, ...] = ()
+    health: slice | None = None
 
 
 @runtime_checkable
@@ -296,12 +301,15 @@ class CasadiController:
         if callable(getattr(self, "set_health", None)):
             raise NotFusable(f"controller {self.law.name} is told the health through Python "
                              "(set_health), which the fused loop cannot do")
+        return self._fused_law()
+
+    def _fused_law(self, health: slice | None = None) -> FusedLaw:
         notes: tuple[str, ...] = ()
         if getattr(self._fn, "library_path", None) is None:
             notes = (f"controller {self.law.name} ran in CasADi's virtual machine when "
                      "stepwise; the fused engine runs its generated C",)
         return FusedLaw(step=self.law.step, dt=self.dt, diagnostics=self.law.diagnostics,
-                        notes=notes)
+                        notes=notes, health=health)
 
     def reset(self, t0: float, measurement: np.ndarray, reference: np.ndarray) -> None:
         """Start on the sliding surface for the first measurement and reference."""

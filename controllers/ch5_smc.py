@@ -53,7 +53,7 @@ from models.subsystems import channel_affine_function
 from models.validation import positive, positive_vector
 from models.vehicle import Vehicle
 
-from .base import CasadiController, ControllerLaw, StateLayout
+from .base import CasadiController, ControllerLaw, FusedLaw, StateLayout
 from .quadrotor_channels import (
     CHANNEL_NAMES,
     CHANNELS,
@@ -445,3 +445,8 @@ class Ch5Controller(CasadiController):
     def health(self) -> np.ndarray:
         """The ``L_hat_c`` the law currently holds."""
         return self._state[STATE_LAYOUT.slices["health"]].copy()
+
+    def fused_form(self) -> FusedLaw:
+        """The law for the fused loop, which writes the health it is told into the state's
+        ``health`` slice as :meth:`set_health` does (:class:`controllers.base.FusedLaw`)."""
+        return self._fused_law(health=STATE_LAYOUT.slices["health"])

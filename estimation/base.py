@@ -8,11 +8,13 @@ health (elementwise minimum) and tells the allocator and the controller.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, Protocol
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
 
+import casadi as ca
 import numpy as np
 
-__all__ = ["Estimator"]
+__all__ = ["Estimator", "FusableEstimator", "FusedEstimator"]
 
 
 class Estimator(Protocol):
@@ -31,4 +33,55 @@ class Estimator(Protocol):
     def step(self, t: float, measurement: np.ndarray, reference: np.ndarray,
              u_prev: np.ndarray) -> tuple[np.ndarray, Mapping[str, Any]]:
         """One control period: the health estimate and diagnostics."""
+        ...
+
+
+@dataclass(frozen=True)
+class FusedEstimator:
+    """What an estimator hands to the fused engine's generated loop (:mod:`simulation.fused`).
+
+    Attributes
+    ----------
+    step
+        ``step(t, y[12], r[18], u_prev[m], e) -> (l_hat[m], e_next, diagnostics)``: one
+        control period of :meth:`Estimator.step` (``r`` the reference row, channel-major as
+        the simulator tabulates it; ``e`` the estimator's state), with the same floating-point
+        operations, so that the fused flight equals the stepwise one. The loop's library is
+        cached by this function's identity: hand out the same function for the same
+        estimator.
+    diagnostics
+        Name of each diagnostic and its columns of the ``diagnostics`` output: a slice (a
+        vector signal) or an int (a scalar one, logged as one value per step).
+    notes
+        What the fused run changes against the stepwise one, for the run's ``engine_note``.
+    """
+
+    step: ca.Function
+    diagnostics: Mapping[str, slice | int] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
+
+
+@runtime_checkable
+class FusableEstimator(Protocol):
+    """An estimator that can run inside the generated loop: beside :class:`Estimator`'s
+    methods, its fused form and its state as the loop carries it."""
+
+    def fused_form(self) -> FusedEstimator:
+        """The estimator's CasADi step (:class:`FusedEstimator`).
+
+        Raises
+        ------
+        codegen.loop.NotFusable
+            With the reason, if it cannot run in the loop.
+        """
+        ...
+
+    def fused_state(self) -> np.ndarray:
+        """The state ``e`` of :attr:`FusedEstimator.step` now (after ``reset``: where the
+        loop starts)."""
+        ...
+
+    def load_fused_state(self, state: np.ndarray) -> None:
+        """Continue from the state the loop ended with (left as the stepwise engine leaves
+        the estimator)."""
         ...

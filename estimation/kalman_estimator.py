@@ -41,6 +41,8 @@ from models.trim import hover_trim
 from models.validation import positive
 from models.vehicle import Vehicle
 
+from .base import FusedEstimator
+
 __all__ = ["KalmanEstimator", "KalmanSettings", "kalman_step_function"]
 
 
@@ -241,6 +243,8 @@ class KalmanEstimator:
         self._p = np.zeros((self._n, self._n))
         self._t: float | None = None
         self._p0 = self._initial_covariance()
+        self._cycle = fn
+        self._fused: FusedEstimator | None = None
 
     def _initial_covariance(self) -> np.ndarray:
         s = self.settings
@@ -293,6 +297,49 @@ class KalmanEstimator:
         std = np.sqrt(np.clip(np.diag(self._p)[self._nx:], 0.0, None))
         diagnostics = {"kf_health": l_raw.copy(), "kf_std": std, "kf_valid": float(valid)}
         return np.minimum(l_raw, 1.0), diagnostics
+
+    def fused_form(self) -> FusedEstimator:
+        """The period as the fused loop runs it (:class:`estimation.base.FusedEstimator`),
+        the checks and holds of :meth:`step` included; the state is ``[X, P (column-major),
+        t_prev, has_t]`` (``has_t`` 0 before the first cycle)."""
+        if self._fused is None:
+            n, m, nx = self._n, self._m, self._nx
+            t, y, r = ca.SX.sym("t"), ca.SX.sym("y", 12), ca.SX.sym("r", 18)
+            u, e = ca.SX.sym("u_prev", m), ca.SX.sym("e", n + n * n + 2)
+            x, p, t_prev, has_t = e[:n], e[n:n + n * n], e[n + n * n], e[n + n * n + 1]
+            dt = ca.if_else(has_t, t - t_prev, 0.0)
+            big = np.finfo(float).max
+
+            def finite(v: ca.SX) -> ca.SX:  # the sum is finite, as step() tests it
+                return ca.fabs(ca.sum1(v)) <= big
+
+            valid = finite(y) * finite(u) * (ca.fabs(dt) <= big) * (dt >= 0.0)
+            x_new, p_new, _ = self._cycle(x, p, u, y, dt)
+            valid = valid * finite(x_new) * finite(p_new)
+            e_next = ca.if_else(valid, ca.vertcat(x_new, p_new, t, 1.0), e)
+            x_kept, p_kept = e_next[:n], ca.reshape(e_next[n:n + n * n], n, n)
+            l_raw = x_kept[nx:]
+            std = ca.sqrt(ca.fmax(ca.diag(p_kept)[nx:], 0.0))
+            fn = ca.Function(f"{self._cycle.name()}_fused", [t, y, r, u, e],
+                             [ca.fmin(l_raw, 1.0), e_next, ca.vertcat(l_raw, std, valid)],
+                             ["t", "y", "r", "u_prev", "e"], ["l_hat", "e_next", "diagnostics"])
+            self._fused = FusedEstimator(fn, {"kf_health": slice(0, m),
+                                              "kf_std": slice(m, 2 * m), "kf_valid": 2 * m})
+        return self._fused
+
+    def fused_state(self) -> np.ndarray:
+        """The state of :meth:`fused_form`: ``[X, P (column-major), t_prev, has_t]``."""
+        has_t = self._t is not None
+        return np.concatenate([self._x, self._p.reshape(-1, order="F"),
+                               [self._t if has_t else 0.0, float(has_t)]])
+
+    def load_fused_state(self, state: np.ndarray) -> None:
+        """Continue from a state of :meth:`fused_form`."""
+        n = self._n
+        state = np.asarray(state, dtype=float)
+        self._x = state[:n].copy()
+        self._p = state[n:n + n * n].reshape(n, n, order="F").copy()
+        self._t = float(state[n + n * n]) if state[n + n * n + 1] else None
 
     def describe(self) -> dict[str, Any]:
         """JSON-able description for run metadata."""

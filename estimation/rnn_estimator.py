@@ -51,6 +51,8 @@ import numpy as np
 
 from codegen import CompiledFunction, VirtualMachineFunction, compile_function
 
+from .base import FusedEstimator
+
 __all__ = [
     "ERROR_CHANNELS",
     "RNNArchitecture",
@@ -544,6 +546,7 @@ class RNNEstimator:
         self._state = slice(m + 2, None)
         self._l_hat = slice(m + 2 + m * n1, 2 * m + 2 + m * n1)
         self._raw = slice(2 * m + 2 + m * n1, None)
+        self._fused: FusedEstimator | None = None
         self.reset(0.0, np.zeros(12), np.zeros((6, 3)), m)
 
     def reset(self, t0: float, measurement: np.ndarray, reference: np.ndarray,
@@ -570,6 +573,34 @@ class RNNEstimator:
         flat[self._state] = res[:-1]
         return flat[self._l_hat].copy(), {"rnn_raw": flat[self._raw].copy(),
                                           "rnn_invalid_input": float(res[-1])}
+
+    def fused_form(self) -> FusedEstimator:
+        """The period as the fused loop runs it (:class:`estimation.base.FusedEstimator`):
+        :func:`estimator_step_function` on the tracking errors of the measurement and the
+        reference row; the state is its ``[context, l_hat, raw]``."""
+        if self._fused is None:
+            m = self._m
+            t, y, r = ca.SX.sym("t"), ca.SX.sym("y", 12), ca.SX.sym("r", 18)
+            u, e = ca.SX.sym("u_prev", m), ca.SX.sym("e", self._flat.size - m - 2)
+            # The reference row is channel-major: entry 3 c + d is derivative d of channel c.
+            errors = ca.vertcat(y[_PHI_ROW] - r[3 * _PHI_CHANNEL],
+                                y[_THETA_ROW] - r[3 * _THETA_CHANNEL])
+            e_next, invalid = estimator_step_function(self.bank)(u, errors, e)
+            n1 = self.bank.architecture.n_context
+            l_hat, raw = e_next[m * n1:m * n1 + m], e_next[m * n1 + m:]
+            fn = ca.Function("rnn_estimator_fused", [t, y, r, u, e],
+                             [l_hat, e_next, ca.vertcat(raw, invalid)],
+                             ["t", "y", "r", "u_prev", "e"], ["l_hat", "e_next", "diagnostics"])
+            self._fused = FusedEstimator(fn, {"rnn_raw": slice(0, m), "rnn_invalid_input": m})
+        return self._fused
+
+    def fused_state(self) -> np.ndarray:
+        """The state of :meth:`fused_form`: ``[context, l_hat, raw]``."""
+        return self._flat[self._state].copy()
+
+    def load_fused_state(self, state: np.ndarray) -> None:
+        """Continue from a state of :meth:`fused_form`."""
+        self._flat[self._state] = state
 
     def describe(self) -> dict[str, Any]:
         """JSON-able description for run metadata."""

@@ -32,9 +32,20 @@ allocator's ``fallback``), for which the driver hands the step back and resumes 
 detection (ground, tilt, envelope, non-finite state) runs in the loop and stops it at the first
 violation, the one :func:`simulation.loss.first_loss` finds on the stepwise trajectory.
 
+A fault estimator fuses through its ``fused_form()``
+(:class:`estimation.base.FusedEstimator`: the RNN bank, the Kalman filter and the sampled
+wrapper around either have one): :func:`fdi_function` adds the health combination of
+:class:`~simulation.flight_control.FlightControlSystem` (a finite estimate believed, clipped,
+combined with the reported health by the minimum), the driver runs it before the law and writes
+the health told into the law's state where its :class:`~controllers.base.FusedLaw` says
+(``health``) whenever it changes, as ``set_health`` does; a law told the reported health
+without an estimator is written the same way at each change. The estimator's state rides in
+the driver like the controller's. An estimator beside an allocator does not fuse (the
+allocator's data are tabulated per reported-health segment).
+
 A system with a part that is not fusable (a QP solved by OSQP or another Python solver,
-sequential desaturation, yaw-last, a Python control law, a controller that listens to the
-health, a fault estimator) raises :class:`~codegen.loop.NotFusable`;
+sequential desaturation, yaw-last, a Python control law or estimator, an estimator beside an
+allocator) raises :class:`~codegen.loop.NotFusable`;
 :func:`~simulation.simulate` then flies the stepwise engine and says why in
 ``metadata["engine_note"]``.
 """
@@ -62,9 +73,10 @@ from codegen.loop import (
     compile_loop,
 )
 from controllers.base import FusedLaw
+from estimation.base import FusedEstimator
 
 from .flight import Flown, SimulationConfig, Tabulated
-from .flight_control import ALLOCATION_SIGNALS, FlightControlSystem
+from .flight_control import ALLOCATION_SIGNALS, ESTIMATE_SIGNAL, FlightControlSystem
 from .loss import GROUND_TOLERANCE, LossCriteria, LossReason
 
 if TYPE_CHECKING:
@@ -91,6 +103,43 @@ class FusedParts:
     allocator: Any | None
     allocation: FusedAllocation | None
     notes: tuple[str, ...]
+    estimator: Any | None = None
+    estimation: FusedEstimator | None = None
+    fdi: ca.Function | None = None
+
+
+#: The fault-diagnosis stage of each estimator form, by the id of its step (kept alive here).
+_FDI: OrderedDict[int, tuple[ca.Function, ca.Function]] = OrderedDict()
+
+
+def fdi_function(estimation: FusedEstimator, m: int) -> ca.Function:
+    """The estimator's period and the health combination of
+    :class:`~simulation.flight_control.FlightControlSystem` as one function.
+
+    ``fdi(t, y, r, u_prev, reported, q) -> (told, q_next, diagnostics)`` with ``q = [e,
+    told_prev]``: the estimate is believed if it is finite (else what was told before is
+    kept), clipped to [0, 1] and combined with the reported health by the minimum.
+    """
+    hit = _FDI.get(id(estimation.step))
+    if hit is not None and hit[0] is estimation.step:
+        return hit[1]
+    step = estimation.step
+    ne = step.nnz_in(4)
+    t, y, r = ca.SX.sym("t"), ca.SX.sym("y", 12), ca.SX.sym("r", step.nnz_in(2))
+    u, reported, q = ca.SX.sym("u_prev", m), ca.SX.sym("reported", m), ca.SX.sym("q", ne + m)
+    l_hat, e_next, diag = step(t, y, r, u, q[:ne])
+    finite = 1.0
+    for value in ca.vertsplit(l_hat):
+        finite = finite * (ca.fabs(value) <= np.finfo(float).max)
+    believed = ca.if_else(finite, l_hat, q[ne:])
+    told = ca.fmin(reported, ca.fmin(ca.fmax(believed, 0.0), 1.0))
+    fn = ca.Function(f"fdi_{step.name()}", [t, y, r, u, reported, q],
+                     [told, ca.vertcat(e_next, told), diag],
+                     ["t", "y", "r", "u_prev", "reported", "q"], ["told", "q_next", "diagnostics"])
+    _FDI[id(step)] = (step, fn)
+    while len(_FDI) > _MAX_LIBRARIES:
+        _FDI.popitem(last=False)
+    return fn
 
 
 def _fused_form(part: Any, what: str, interface: str) -> Any:
@@ -113,37 +162,52 @@ def fused_parts(system: Any) -> FusedParts:
         # A subclass could add Python logic to the step that the loop would skip.
         raise NotFusable(f"the control system ({type(system).__name__}) is not a "
                          "simulation.flight_control.FlightControlSystem")
-    controller, allocator = system.controller, system.allocator
-    if system.estimator is not None:
-        raise NotFusable(f"the system has a fault estimator "
-                         f"({type(system.estimator).__name__}), which the fused loop does not "
-                         "run")
+    controller, allocator, estimator = system.controller, system.allocator, system.estimator
     law = _fused_form(controller, "controller", "controllers.base.FusableController")
     if not isinstance(law, FusedLaw):
         raise NotFusable(f"the controller's fused form is a {type(law).__name__}, not a "
                          "controllers.base.FusedLaw")
+    if callable(getattr(controller, "set_health", None)) and law.health is None:
+        raise NotFusable(f"the controller ({type(controller).__name__}) is told the health "
+                         "(set_health) but its fused form does not say where it holds it")
+    estimation = None
+    if estimator is not None:
+        if allocator is not None:
+            raise NotFusable("the system has a fault estimator and an allocator: the fused "
+                             "loop tells an allocator tabulated health only")
+        estimation = _fused_form(estimator, "fault estimator",
+                                 "estimation.base.FusableEstimator")
+        if not isinstance(estimation, FusedEstimator) or not callable(
+                getattr(estimator, "fused_state", None)):
+            raise NotFusable(f"the estimator's fused form is a {type(estimation).__name__}, "
+                             "not an estimation.base.FusedEstimator (with fused_state)")
     allocation = None
     if allocator is not None:
         allocation = _fused_form(allocator, "allocator", "allocation.base.Allocator.fused_form")
         if not isinstance(allocation, FusedAllocation):
             raise NotFusable(f"the allocator's fused form is a {type(allocation).__name__}, "
                              "not an allocation.base.FusedAllocation")
-    notes = law.notes + (allocation.notes if allocation is not None else ())
+    notes = law.notes + (allocation.notes if allocation is not None else ()) \
+        + (estimation.notes if estimation is not None else ())
     return FusedParts(controller=controller, law=law, allocator=allocator,
-                      allocation=allocation, notes=tuple(notes))
+                      allocation=allocation, notes=tuple(notes), estimator=estimator,
+                      estimation=estimation)
 
 
 def _library(parts: FusedParts, plant: ca.Function) -> LoopLibrary:
     """The compiled loop of ``parts`` (built once per process and set of functions)."""
+    fdi = (fdi_function(parts.estimation, plant.nnz_in(1)) if parts.estimation is not None
+           else None)
+    health_at = parts.law.health.start if parts.law.health is not None else -1
     functions = (parts.law.step, None if parts.allocation is None else parts.allocation.function,
-                 plant)
-    key = tuple(id(fn) for fn in functions)
+                 plant, fdi)
+    key = (*(id(fn) for fn in functions), health_at)
     hit = _LIBRARIES.get(key)
     if hit is not None:
         _LIBRARIES.move_to_end(key)
         return hit[1]
     try:
-        lib = compile_loop(parts.law.step, plant, functions[1])
+        lib = compile_loop(parts.law.step, plant, functions[1], fdi=fdi, health_at=health_at)
     except LoopBuildError as exc:
         raise NotFusable(str(exc)) from exc
     # The entry keeps the functions alive, so that their ids stay theirs.
@@ -319,6 +383,24 @@ class FusedFlight:
             io.iterations = ptr(log["alloc_iterations"], np.int32)
             io.saturated = ptr(log["alloc_saturated"].view(np.uint8), np.uint8)
 
+        self._q = np.zeros(1)
+        self.told_log = self.fdi_diag = None
+        if layout.health_at >= 0 or parts.estimation is not None:
+            io.reported = ptr(_f64(run.reported))
+            io.report_change = ptr(np.ascontiguousarray(run.report_changes, dtype=bool)
+                                   .view(np.uint8), np.uint8)
+        if parts.estimation is not None:
+            # The estimator's state after start() (its reset), then the health last told.
+            e0 = np.asarray(parts.estimator.fused_state(), dtype=float).reshape(-1)
+            if e0.size + m != layout.nq:
+                raise NotFusable(f"the estimator state has {e0.size} values, its fused form "
+                                 f"{layout.nq - m}")
+            self._q = np.concatenate([e0, np.ones(m)])
+            io.q, io.told = ptr(self._q), ptr(np.ones(m))
+            self.told_log = np.empty((n, m))
+            self.fdi_diag = np.empty((n, max(layout.nqd, 1)))
+            io.told_log, io.fdi_diag = ptr(self.told_log), ptr(self.fdi_diag)
+
         self._keep = keep
         self._io, self._lib, self._parts, self._plant_fn = io, lib, parts, plant_fn
         self._run, self._segments, self._log = run, segments, log
@@ -384,8 +466,8 @@ class FusedFlight:
                 k0 = step
                 continue
             if code == LoopCode.EVAL_ERROR:
-                what = {1: self._parts.law.step.name(),
-                        3: self._plant_fn.name()}.get(io.fb_iter, "?")
+                what = {1: self._parts.law.step.name(), 3: self._plant_fn.name(),
+                        4: "the fault estimator"}.get(io.fb_iter, "?")
                 raise RuntimeError(f"evaluation of {what} failed at step {io.stop_k}")
             if code not in _LOSS_CODES:
                 raise RuntimeError(f"the fused loop stopped with code {code}")
@@ -417,9 +499,17 @@ class FusedFlight:
                                   self.commands[end - 1].copy())
             if self._lib.layout.ns:
                 controller.load_state(self._s.copy())
+            if parts.estimation is not None:
+                parts.estimator.load_fused_state(self._q[:self._lib.layout.nq
+                                                         - self.commands.shape[1]].copy())
 
         signals = {key: value[:end] for key, value in self._log.items()}
         owned = frozenset(ALLOCATION_SIGNALS if allocation is not None else ())
+        if parts.estimation is not None:
+            signals[ESTIMATE_SIGNAL] = self.told_log[:end]
+            for key, columns in parts.estimation.diagnostics.items():
+                signals[key] = np.ascontiguousarray(self.fdi_diag[:end, columns])
+            owned = owned | {ESTIMATE_SIGNAL}
         for key, sl in parts.law.diagnostics.items():
             if key not in owned:
                 signals[key] = np.ascontiguousarray(self.diag[:end, sl])

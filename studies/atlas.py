@@ -208,7 +208,7 @@ def _design_summary(spec: CampaignSpec, rows: Sequence[Mapping[str, str]]
 
 def run_atlas(study: Study, out_dir: Path, quick: bool = False, *,
               readings: Mapping[str, str] | None = None,
-              executor: Executor | None = None) -> list[Path]:
+              executor: Executor | None = None, engine: str = "fused") -> list[Path]:
     """Run every part of an atlas (a campaign each), then the agreement tables.
 
     Writes ``<part>/results.csv``, ``<part>/campaign.json``, ``<part>/figures/`` and
@@ -230,7 +230,8 @@ def run_atlas(study: Study, out_dir: Path, quick: bool = False, *,
                      "these are not the atlas' results.\n")
     for part in parts:
         spec = part.spec(quick)
-        result = run_campaign(spec, out / part.name, workers=workers, executor=executor)
+        result = run_campaign(spec, out / part.name, workers=workers, executor=executor,
+                              engine=engine)
         written += [result.results, result.summary, *result.figures]
         rows = _read(result.results)
         table = agreement_rows(spec, rows)

@@ -405,10 +405,10 @@ def scenario_actuator_noise(scenario: Scenario, readings: Mapping[str, str] | No
 def fly(scenario: Scenario, design: Ch5Design, *, quick: bool = False,
         control_rate: float = 1000.0, rnn: tuple[Any, Mapping[str, Any]] | None = None,
         duration: float | None = None,
-        readings: Mapping[str, str] | None = None) -> SimulationResult:
+        readings: Mapping[str, str] | None = None,
+        engine: str = "fused") -> SimulationResult:
     """Fly ``design`` on ``scenario`` with the Chapter 5 sensor noise and the actuator noise of
-    the ``actuator_noise`` reading (stepwise: a law that is told the health, or a system with an
-    estimator, cannot be fused).
+    the ``actuator_noise`` reading.
 
     Parameters
     ----------
@@ -425,6 +425,9 @@ def fly(scenario: Scenario, design: Ch5Design, *, quick: bool = False,
     readings
         Readings of the thesis (:mod:`studies.readings`): the law takes those it has
         (:meth:`controllers.registry.LawSpec.build`); the run's metadata records them all.
+    engine
+        ``"fused"`` (the default: the law, the estimator and the plant as one generated C
+        loop; the same flight as stepwise) or ``"stepwise"``.
     """
     vehicle = scenario.vehicle.build()
     dt = 1.0 / control_rate
@@ -446,7 +449,8 @@ def fly(scenario: Scenario, design: Ch5Design, *, quick: bool = False,
         parameters=scenario.parameter_schedule(vehicle), actuator_noise=actuator_noise,
         metadata={"scenario": scenario.name, "design": design.name, "quick": quick,
                   "information": design.source or "none",
-                  "noise_seed": scenario_noise(scenario).seed, "readings": readings})
+                  "noise_seed": scenario_noise(scenario).seed, "readings": readings},
+        engine=engine)
 
 
 # --------------------------------------------------------------------------------------------
@@ -677,12 +681,13 @@ ESTIMATION_CLAIMS = _estimation_claims()
 def run_estimation(study: Study, out_dir: Path, quick: bool = False, *,
                    model_dir: str | Path | None = None,
                    readings: Mapping[str, str] | None = None,
-                   executor: Executor | None = None) -> list[Path]:
+                   executor: Executor | None = None, engine: str = "fused") -> list[Path]:
     """``ch5-estimation``: one ASMC5 flight per scenario, every estimator replayed on it.
 
     ``readings`` (those the study takes, :meth:`studies.study.Study.resolve_readings`; the
     defaults if None) fly the law and are recorded in every ``run.json`` and in the header of
-    ``metrics.md``.
+    ``metrics.md``. ``engine``: of the flights (:func:`fly`). The flights and the replays run
+    in this process (``executor`` is accepted as every runner's, and not used).
     """
     out = Path(out_dir) / study.name
     readings = study.resolve_readings(readings)
@@ -692,7 +697,7 @@ def run_estimation(study: Study, out_dir: Path, quick: bool = False, *,
     written: list[Path] = []
     for scenario in tqdm(study.scenarios, desc=study.name, unit="scenario"):
         result = fly(scenario, _WATCHED, quick=quick, control_rate=study.control_rate,
-                     readings=readings)
+                     readings=readings, engine=engine)
         written += list(result.save(out / scenario.name / "flight"))
         vehicle = scenario.vehicle.build()
         estimates: dict[str, tuple[np.ndarray, np.ndarray]] = {}
@@ -769,10 +774,12 @@ ACTIVE_CLAIMS = _active_claims()
 def run_active(study: Study, out_dir: Path, quick: bool = False, *,
                model_dir: str | Path | None = None,
                readings: Mapping[str, str] | None = None,
-               executor: Executor | None = None) -> list[Path]:
+               executor: Executor | None = None, engine: str = "fused") -> list[Path]:
     """``ch5-active-ftc``: every design of :data:`ACTIVE_DESIGNS` on every scenario.
 
-    ``readings`` as for :func:`run_estimation`: every law is built with them.
+    ``readings`` as for :func:`run_estimation`: every law is built with them. ``engine``: of
+    the flights (:func:`fly`; fused, the estimator in the loop, by default). The flights run
+    in this process (``executor`` is accepted as every runner's, and not used).
     """
     out = Path(out_dir) / study.name
     readings = study.resolve_readings(readings)
@@ -784,7 +791,7 @@ def run_active(study: Study, out_dir: Path, quick: bool = False, *,
     results: dict[str, dict[str, SimulationResult]] = {s.name: {} for s in study.scenarios}
     for scenario, design in tqdm(jobs, desc=study.name, unit="run"):
         result = fly(scenario, design, quick=quick, control_rate=study.control_rate, rnn=rnn,
-                     readings=readings)
+                     readings=readings, engine=engine)
         results[scenario.name][design.name] = result
         written += list(result.save(out / scenario.name / design.name))
         values: dict[str, Any] = dict(run_metrics(

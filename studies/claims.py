@@ -194,8 +194,10 @@ class ReadingQuantity:
         return self.choices[self.reading.default]
 
     def __getattr__(self, name: str) -> Any:
-        # column, label, unit, shown, format, ...: those of the default.
-        if name in ("reading", "choices"):
+        # column, label, unit, shown, format, ...: those of the default. Not for the fields,
+        # the default itself or special names, which an object being unpickled has not yet
+        # (else the lookup would recurse).
+        if name in ("reading", "choices", "default") or name.startswith("__"):
             raise AttributeError(name)
         return getattr(self.default, name)
 

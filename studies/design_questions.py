@@ -392,7 +392,8 @@ def _plot_pitch(traces: Mapping[str, Mapping[str, _PitchTrace]], plant: str,
 
 def run_thrust_margin(study: Study, out_dir: Path, quick: bool = False, *,
                       readings: Mapping[str, str] | None = None,
-                      executor: Executor | None = None) -> list[Path]:
+                      executor: Executor | None = None,
+                      engine: str = "fused") -> list[Path]:
     """Fly every scenario of ``study`` with its designs (the circle with the position loop),
     then write the metrics, the claims, ``thrust_margin.md``/``.csv`` and the figures.
 
@@ -417,7 +418,8 @@ def run_thrust_margin(study: Study, out_dir: Path, quick: bool = False, *,
             runs: dict[str, SimulationResult] = {}
             for design in _designs_for(study, scenario):
                 result = run_design(scenario, design, quick=quick,
-                                    control_rate=study.control_rate, readings=readings)
+                                    control_rate=study.control_rate, readings=readings,
+                                    engine=engine)
                 runs[design.label] = result
                 # No per-run time series: the sweep's 36 runs would take 1.3 GB, and its 8 N
                 # runs are those that ch3-case2 and ch3-case3 keep.

@@ -197,9 +197,11 @@ def open_executor(workers: int = 1, scheduler: str | None = None, *, dashboard: 
         # The scheduler serves HTTP (health routes) even without a dashboard, on 8787 unless
         # told: a free loopback port instead, so that a second cluster does not warn.
         http = "127.0.0.1:8787" if dashboard else "127.0.0.1:0"
+        # Logs silenced: a task's error is raised here and reported as one line, and closing
+        # after Ctrl-C (workers' connections cut) is not an error to print.
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                host="127.0.0.1", dashboard_address=http,
-                               silence_logs=logging.ERROR)
+                               silence_logs=logging.CRITICAL)
         client = Client(cluster)
         description = f"dask LocalCluster, {workers} worker processes on 127.0.0.1"
         if dashboard:

@@ -38,14 +38,14 @@ HOVER_HEIGHT = 1.0
 FAULT = f"loe:motor=1,loss=0.5,start={FAULT_TIME:g}"
 
 
-def _run(vehicle: Vehicle, faulty: bool, duration: float) -> SimulationResult:
+def _run(vehicle: Vehicle, faulty: bool, duration: float, engine: str) -> SimulationResult:
     trim = hover_trim(vehicle, position=(0.0, 0.0, HOVER_HEIGHT))
     faults = FaultSchedule.from_text((FAULT,) if faulty else (), vehicle.n_motors)
     return fly(
         vehicle, OpenLoop(trim.command), None, SimulationConfig(duration=duration),
         initial_state=trim.state, faults=faults,
         metadata={"study": "open-loop-faults", "fault": "motor 1: 50 % loss" if faulty else
-                  "none"},
+                  "none"}, engine=engine,
     )
 
 
@@ -65,7 +65,8 @@ def _metrics(vehicle: Vehicle, fault: str, result: SimulationResult) -> dict:
 
 def run_open_loop_faults(study: Study, out_dir: Path, quick: bool = False, *,
                          readings: Mapping[str, str] | None = None,
-                         executor: Executor | None = None) -> list[Path]:
+                         executor: Executor | None = None,
+                         engine: str = "fused") -> list[Path]:
     """Run the study into ``out_dir/<study.name>``; return the files written.
 
     Its four open-loop flights take a fraction of a second each and fly in this process
@@ -79,7 +80,7 @@ def run_open_loop_faults(study: Study, out_dir: Path, quick: bool = False, *,
     cases = [(v, faulty) for v in vehicles for faulty in (False, True)]
     for vehicle, faulty in tqdm(cases, desc=study.name, unit="run"):
         label = "motor 1: 50 % loss" if faulty else "none"
-        result = _run(vehicle, faulty, duration)
+        result = _run(vehicle, faulty, duration, engine)
         rows.append(_metrics(vehicle, label, result))
         written += list(result.save(out / f"{vehicle.name}-{'fault' if faulty else 'healthy'}"))
         axes[0].plot(result.t, np.degrees(result.rigid("theta")), label=f"{vehicle.name}, {label}")

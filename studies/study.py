@@ -51,9 +51,10 @@ class Study:
     control_rate
         Controller rate, Hz.
     runner
-        ``runner(study, out_dir, quick, readings=..., executor=...) -> files`` for a study
-        that is not a comparison of designs over scenarios (``executor``: where its flights
-        may run, :class:`studies.execution.Executor`); None runs
+        ``runner(study, out_dir, quick, readings=..., executor=..., engine=...) -> files``
+        for a study that is not a comparison of designs over scenarios (``executor``: where
+        its flights may run, :class:`studies.execution.Executor`; ``engine``: as for
+        :meth:`run`); None runs
         :func:`studies.runner.run_comparison`.
     runner_readings
         The readings a ``runner`` takes besides those of the study's designs and claims.
@@ -145,7 +146,7 @@ class Study:
         engine
             ``"fused"`` (the default, :data:`studies.runner.STUDY_ENGINE`: the whole loop in
             generated C; designs that cannot be fused fly stepwise and say so in their run
-            metadata) or ``"stepwise"``. A study with its own runner flies stepwise.
+            metadata) or ``"stepwise"``; a study with its own runner is given it too.
         readings
             Readings of the thesis other than the defaults (:meth:`resolve_readings`).
         workers, scheduler
@@ -168,10 +169,10 @@ class Study:
         if self.runner is not None:
             if executor is not None:
                 return self.runner(self, Path(out_dir), quick, readings=resolved,
-                                   executor=executor)
+                                   executor=executor, engine=engine)
             with open_executor(workers, scheduler, tag=f"{self.name}-{uuid4().hex}") as opened:
                 return self.runner(self, Path(out_dir), quick, readings=resolved,
-                                   executor=opened)
+                                   executor=opened, engine=engine)
         return run_comparison(self, Path(out_dir), quick=quick, engine=engine,
                               readings=resolved, workers=workers, scheduler=scheduler,
                               executor=executor, progress=progress)

@@ -93,12 +93,14 @@ def test_an_estimator_without_the_protocol_is_refused():
                             object())
 
 
-def test_a_system_with_an_estimator_flies_stepwise_and_says_why():
-    octo = coaxial_octorotor_vehicle()
-    system = FlightControlSystem(FixedVirtual(octo.effectiveness @ np.full(8, 0.5)),
-                                 WeightedPseudoInverse(AllocationProblem(octo.effectiveness,
-                                                                         0.0, 1.0)),
-                                 StepEstimator(0.0, 0.9))
-    with pytest.warns(RuntimeWarning, match="fault estimator"):
-        result = simulate(octo, system, SimulationConfig(duration=0.01), engine="fused")
+def test_a_system_with_an_estimator_without_a_fused_form_flies_stepwise_and_says_why():
+    from controllers.base import CasadiController
+    from controllers.registry import make_law
+    from models.vehicle import qball_x4
+
+    qball = qball_x4()
+    system = FlightControlSystem(CasadiController(make_law("ASMC5", qball), 1e-3),
+                                 estimator=StepEstimator(0.0, 0.9))
+    with pytest.warns(RuntimeWarning, match=r"fault estimator .StepEstimator. has no fused"):
+        result = simulate(qball, system, SimulationConfig(duration=0.01), engine="fused")
     assert result.metadata["engine"] == "stepwise"

@@ -96,3 +96,16 @@ def test_bad_workers_are_refused_before_anything_runs(tmp_path):
     with pytest.raises(ValueError, match="workers must be a positive integer"):
         _study().run(tmp_path, quick=True, workers=0)
     assert not (tmp_path / "par").exists()
+
+
+def test_every_registered_study_survives_the_pickle_round_trip_of_a_dask_task():
+    import pickle
+
+    import cloudpickle
+
+    from studies.registry import STUDIES
+
+    for study in STUDIES.values():
+        copy = pickle.loads(cloudpickle.dumps(study))
+        assert copy.name == study.name and copy.designs == study.designs
+        assert [c.text for c in copy.claims] == [c.text for c in study.claims]
