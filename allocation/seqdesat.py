@@ -8,7 +8,15 @@ second pass may re-centre), then yaw added with a 15 % margin above the upper li
 reduced again, and a final clip. ``mode="weighted"`` mixes with the fault-updated weighted
 pseudo-inverse (6-13) instead and judges weak entries relative to each column. A heuristic that
 solves no optimisation problem: it gives up yaw first, then the other axes as far as needed,
-and does not look for the command closest to the demand; it has no CasADi form.
+and does not look for the command closest to the demand.
+
+PX4's mode has a CasADi form (:meth:`SequentialDesaturation._casadi_form`): the passes are
+loops with fixed bounds, so the same rules (:func:`desaturation_gain`'s twin
+:func:`desaturation_gain_sx`) unroll into straight-line code; the mixer's pseudo-inverse is
+taken through the Gram matrix with its null space completed
+(:func:`allocation.casadi_kernels.gram_solve`), which equals numpy's SVD pseudo-inverse to
+round-off whenever the effective matrix's singular values are not within ``1e-12`` of each
+other's scale (see the tests).
 """
 
 from __future__ import annotations
@@ -16,16 +24,19 @@ from __future__ import annotations
 import math
 from typing import Any, ClassVar, Literal
 
+import casadi as ca
 import numpy as np
 
 from models.validation import require_non_negative
 
+from .casadi_kernels import gram_solve
+from .casadi_problem import Constants, Faulted, allocation_outputs, symbols, tolerances
 from .kernels import desaturation_gain
 from .problem import AllocationProblem
 from .status import AllocationStatus
 from .wpi import PseudoInverseBase
 
-__all__ = ["MODES", "SequentialDesaturation"]
+__all__ = ["MODES", "SequentialDesaturation", "desaturation_gain_sx"]
 
 #: The mixers of :class:`SequentialDesaturation`.
 MODES: tuple[str, ...] = ("px4", "weighted")
@@ -67,6 +78,21 @@ def px4_mixer_scale(mix: np.ndarray) -> np.ndarray:
     return np.array([thrust.sum() / nonzero if nonzero else 1.0, rp, rp, float(mix[:, YAW].max())])
 
 
+def desaturation_gain_sx(u: ca.SX, d: ca.SX, lo: ca.SX, hi: ca.SX, usable: ca.SX) -> ca.SX:
+    """:func:`allocation.kernels.desaturation_gain` in CasADi: the same steps ``k_j`` of the
+    usable motors outside their limits, ``min(0, min k) + max(0, max k)`` (0 when none is)."""
+    k_min, k_max = ca.SX(0.0), ca.SX(0.0)
+    for j in range(u.numel()):
+        below = usable[j] * (u[j] < lo[j])
+        above = usable[j] * (u[j] > hi[j])
+        # The step of a motor that is not violated is never used (if_else keeps it out).
+        step = ca.if_else(below, (lo[j] - u[j]) / d[j], (hi[j] - u[j]) / d[j])
+        violated = below + above
+        k_min = ca.if_else(violated, ca.fmin(k_min, step), k_min)
+        k_max = ca.if_else(violated, ca.fmax(k_max, step), k_max)
+    return k_min + k_max
+
+
 class SequentialDesaturation(PseudoInverseBase):
     """Sequential desaturation with yaw given up first, as PX4 mixes a multicopter.
 
@@ -96,6 +122,7 @@ class SequentialDesaturation(PseudoInverseBase):
     method: ClassVar[str] = "seqdesat"
     title: ClassVar[str] = "PX4's sequential desaturation (air-mode off), yaw given up first"
     exact: ClassVar[bool] = False
+    has_casadi_form: ClassVar[bool] = True
 
     def __init__(self, problem: AllocationProblem, *, mode: Literal["px4", "weighted"] = "px4",
                  yaw_headroom: float = PX4_YAW_MARGIN, weak: float = 0.2,
@@ -176,6 +203,63 @@ class SequentialDesaturation(PseudoInverseBase):
         u, n_yaw = self._desaturate(u, YAW, lo, hi + self.yaw_headroom * (hi - lo))
         u, n_final = self._desaturate(u, THRUST, lo, hi, reduce_thrust_only=True)
         return u, n_thrust + n_roll + n_pitch + n_yaw + n_final, AllocationStatus.OPTIMAL
+
+    def _casadi_form(self, *, float32: bool = False, name: str | None = None) -> ca.Function:
+        """The CasADi form of PX4's mode: ``(v, l_c, umin, umax) -> (u, v_achieved,
+        iterations, converged)``, the mixer of ``l_c`` and the passes of :meth:`_solve`
+        unrolled; ``iterations`` counts the passes that moved the command, ``converged`` is 1.
+        See :meth:`allocation.base.Allocator.casadi_function`.
+
+        Raises
+        ------
+        NotImplementedError
+            In the weighted mode (its mixer is the fault-updated weighted pseudo-inverse; use
+            ``mode="px4"``).
+        """
+        if self.mode != "px4":
+            raise NotImplementedError("sequential desaturation has a CasADi form in PX4's mode "
+                                      f"only, not mode={self.mode!r}")
+        c = Constants.of(self.problem)
+        k, m = c.shape
+        x = symbols(k, m)
+        f = Faulted.build(c, x["v"], x["l_c"], x["umin"], x["umax"])
+        b_eff = ca.DM(self.problem.B) * ca.repmat(x["l_c"].T, k, 1)  # B diag(l_c), as numpy
+        sign = ca.DM(_PX4_SIGN)
+        effective = (b_eff * ca.repmat(f.healthy.T, k, 1)) * ca.repmat(sign, 1, m)
+        gram = ca.mtimes(effective, effective.T)
+        rank_tol = tolerances(float32).rank
+        inverse = ca.horzcat(*[gram_solve(gram, ca.SX.eye(k)[:, i], 0.0, rank_tol)[0]
+                               for i in range(k)])
+        mix = ca.mtimes(effective.T, inverse) / ca.repmat(ca.DM(self._px4_scale).T, m, 1)
+        mix = ca.if_else(ca.fabs(mix) < _PX4_ZERO, 0.0, mix)
+        usable = [ca.fabs(mix[:, i]) >= _PX4_WEAK for i in range(4)]
+        thrust = ca.dot(b_eff[THRUST, :].T, mix[:, THRUST])
+        thrust_sign = ca.sign(thrust)
+        lo, hi = f.lo, f.hi
+        passes = ca.SX(0.0)
+
+        def desaturate(u: ca.SX, axis: int, upper: ca.SX, reduce_only: bool) -> ca.SX:
+            nonlocal passes
+            d = mix[:, axis]
+            gain = desaturation_gain_sx(u, d, lo, upper, usable[axis])
+            refused = gain * thrust_sign > 0 if reduce_only else ca.SX(0.0)
+            gain = ca.if_else(refused, 0.0, gain)
+            first = u + gain * d
+            half = 0.5 * desaturation_gain_sx(first, d, lo, upper, usable[axis])
+            half = ca.if_else(refused, 0.0, half)
+            passes = passes + (gain != 0) + (half != 0)
+            return ca.if_else(refused, u, first + half * d)
+
+        demand = ca.DM(self._px4_scale * _PX4_SIGN) * x["v"]
+        yaw = mix[:, YAW] * demand[YAW]
+        u = ca.mtimes(mix, demand) - yaw
+        u = desaturate(u, THRUST, hi, True)
+        u = desaturate(u, ROLL, hi, False)
+        u = desaturate(u, PITCH, hi, False)
+        u = u + yaw
+        u = desaturate(u, YAW, hi + self.yaw_headroom * (hi - lo), False)
+        u = desaturate(u, THRUST, hi, True)
+        return allocation_outputs(name or f"alloc_{self.method}", x, u, f, passes, ca.SX(1))
 
     def settings(self) -> dict[str, Any]:
         """The method's options."""

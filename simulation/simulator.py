@@ -100,7 +100,7 @@ def simulate(
         allocator and plant step are the same generated functions, so the result is the
         stepwise one with the compiled allocator (``CompiledAllocator``), bit for bit (the
         logged ``B_eff u``, ``v_allocated``, to round-off: numpy's BLAS sums otherwise). A
-        system that is not made of CasADi functions (an OSQP or sequential-desaturation
+        system that is not made of CasADi functions (an OSQP or sequential-least-squares
         allocator, a Python controller) is flown stepwise, with a ``RuntimeWarning``;
         ``metadata["engine"]`` says which engine flew and ``metadata["engine_note"]`` why
         (or what the fused engine changed).

@@ -259,8 +259,8 @@ def test_compiled_allocator_behaves_as_the_python_one(method, octo, compiled):
 
 
 def test_unknown_method_is_refused(octo):
-    with pytest.raises(ValueError, match="seqdesat"):
-        CompiledAllocator(octo, method="seqdesat")
+    with pytest.raises(ValueError, match="sls"):
+        CompiledAllocator(octo, method="sls")
 
 
 # ---------------------------------------------------------------------------------------------

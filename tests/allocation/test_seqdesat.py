@@ -243,3 +243,59 @@ def test_a_positive_thrust_demand_never_turns_every_motor_off(mode, octo, thrust
     assert np.all(np.isfinite(result.u))
     assert np.all((result.u >= 0.0) & (result.u <= 1.0))
     assert result.u.max() > 0.0
+
+
+# --------------------------------------------------------------------------------------------
+# the CasADi form (PX4's mode): the generated C equals the numpy form
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def generated(vehicle):
+    from codegen import compile_function
+
+    B, _ = vehicle
+    allocator = SequentialDesaturation(AllocationProblem(B, 0.0, 1.0))
+    return allocator, compile_function(allocator.casadi_function())
+
+
+def test_the_generated_form_equals_the_numpy_form_to_1e_12(generated):
+    """Random demands around hover, healthy, one motor weakened, one failed, one failed and
+    another weakened: the same command to 1e-12 (the mixer's pseudo-inverse is taken through
+    the Gram matrix, numpy's by an SVD; a pass that moves a command by round-off may be
+    counted by one and not the other)."""
+    allocator, fn = generated
+    B = allocator.problem.B
+    m = B.shape[1]
+    rng = np.random.default_rng(7)
+    scale = np.array([3.0, 0.3, 0.3, 0.05])
+    worst = 0.0
+    for trial in range(1200):
+        health = np.ones(m)
+        if trial % 4 == 1:
+            health[rng.integers(m)] = rng.uniform(0.2, 1.0)
+        elif trial % 4 == 2:
+            health[rng.integers(m)] = 0.0
+        elif trial % 4 == 3:
+            a, b = rng.choice(m, 2, replace=False)
+            health[a], health[b] = 0.0, rng.uniform(0.3, 1.0)
+        v = B @ rng.uniform(0.0, 1.0, m) * rng.uniform(0.5, 1.5) + rng.normal(0.0, 1.0, 4) * scale
+        allocator.set_health(health)
+        expected = allocator.allocate(v, None)
+        u, v_achieved, iterations, converged = (np.asarray(out).ravel() for out in
+                                                fn(v, health, np.zeros(m), np.ones(m)))
+        worst = max(worst, float(np.max(np.abs(u - expected.u))))
+        assert converged[0] == 1.0 and 0 <= iterations[0] <= 10  # at most two per pass
+        np.testing.assert_allclose(v_achieved, allocator.problem.effective_B(health) @ u,
+                                   rtol=1e-12, atol=1e-12)
+    assert worst <= 1e-12, worst
+
+
+def test_only_px4_mode_has_a_casadi_form(octo_B):
+    from codegen.loop import NotFusable
+
+    weighted = SequentialDesaturation(AllocationProblem(octo_B, 0.0, 1.0), mode="weighted")
+    with pytest.raises(NotImplementedError, match="PX4's mode only"):
+        weighted.casadi_function()
+    with pytest.raises(NotFusable, match="no usable CasADi form"):
+        weighted.fused_form()

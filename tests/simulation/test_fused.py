@@ -392,7 +392,7 @@ def test_ch3_motor_output_laws(label):
 # ---- What falls back, and what the fused engine changes --------------------------------------
 
 @pytest.mark.parametrize(("label", "reason"), [
-    ("ASMCA/seqdesat", "no CasADi form"),
+    ("ASMCA/sls", "no CasADi form"),
     ("ASMCA/qp-osqp", "solves with osqp"),
     ("ASMCA/yawlast-wls", "no CasADi form"),
 ])
@@ -414,7 +414,7 @@ def test_simulate_warns_when_it_falls_back_to_the_stepwise_engine():
     from controllers.smc_allocation import asmca_law
 
     octo = coaxial_octorotor_vehicle()
-    allocator = make_allocator("seqdesat", AllocationProblem(octo.effectiveness, 0.0, 1.0))
+    allocator = make_allocator("sls", AllocationProblem(octo.effectiveness, 0.0, 1.0))
     system = FlightControlSystem(CasadiController(asmca_law(octo), 1e-3), allocator)
     with pytest.warns(RuntimeWarning, match="flying the stepwise engine"):
         result = simulate(octo, system, SimulationConfig(duration=0.05), engine="fused")

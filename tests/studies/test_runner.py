@@ -57,7 +57,7 @@ def test_study_archives_are_uncompressed_by_default(tiny_study):
 
 def test_a_study_flies_fused_by_default_and_lists_the_designs_that_fell_back(tmp_path):
     """The default engine is the fused one; a design that cannot fuse (PX4's sequential
-    desaturation has no CasADi form) flies stepwise without a warning per run, and the study
+    least squares has no CasADi form) flies stepwise without a warning per run, and the study
     says which and why in metrics.md and run.json."""
     import json
     import warnings
@@ -70,16 +70,16 @@ def test_a_study_flies_fused_by_default_and_lists_the_designs_that_fell_back(tmp
         scenarios=(Scenario("s", Plant("octorotor", bandwidth=100.0), reference="ch6",
                             duration=0.3, quick_duration=0.2, fault_time=0.1,
                             faults=("fail:motor=1,start=0.1",)),),
-        designs=("ASMCA/wpi", "ASMCA/seqdesat"), columns=(AfterFaultRMSE("theta"),))
+        designs=("ASMCA/wpi", "ASMCA/sls"), columns=(AfterFaultRMSE("theta"),))
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)
         study.run(tmp_path, quick=True)
     folder = tmp_path / "engines"
     engine = json.loads((folder / "run.json").read_text())["engine"]
-    assert engine["asked"] == "fused" and list(engine["stepwise"]) == ["ASMCA/seqdesat"]
-    assert "no CasADi form" in engine["stepwise"]["ASMCA/seqdesat"]
+    assert engine["asked"] == "fused" and list(engine["stepwise"]) == ["ASMCA/sls"]
+    assert "no CasADi form" in engine["stepwise"]["ASMCA/sls"]
     text = (folder / "metrics.md").read_text()
-    assert "## Engine" in text and "- ASMCA/seqdesat: fused engine not possible" in text
+    assert "## Engine" in text and "- ASMCA/sls: fused engine not possible" in text
     runs = {p.parent.name: json.loads(p.read_text()) for p in folder.rglob("run.json")
             if p.parent != folder}
     assert runs["ASMCA_wpi"]["engine"] == "fused"
