@@ -6,7 +6,10 @@ generated allocator (``CompiledAllocator``: wpi, rpi, wls, qp), once with the st
 and once with the fused one (``simulate(..., engine="fused")``), in one process, after a
 warm-up run of each (which compiles and caches). Reports, in µs per control step: the whole
 ``simulate`` call of each engine (tabulation, trim and packaging included), the fused engine's
-C loop alone, the speed-ups, and whether the two runs are identical. Run with ``make bench``.
+C loop alone, the speed-ups, and whether the two runs are identical. Then Chapter 5's active
+FTC (ASMC5 told the health, Qball-X4, the first scenario of ``ch5-active-ftc`` at its full
+length) with its fault estimator in the loop: the shipped RNN bank (sampled and smoothed), the
+Kalman filter (oracle), and the true health without an estimator. Run with ``make bench``.
 """
 
 from __future__ import annotations
@@ -58,8 +61,10 @@ def _best(fly, repeats):
 def _identical(a, b) -> bool:
     same = all(np.array_equal(getattr(a, name), getattr(b, name))
                for name in ("state", "command", "applied", "invalid_command"))
-    return same and all(np.array_equal(a.signals[k], b.signals[k]) for k in a.signals
-                        if k not in ("v_allocated", "v_demand"))
+    # NaN where a signal is not logged yet (an estimator before its first sample).
+    return same and all(np.array_equal(a.signals[k], b.signals[k],
+                                       equal_nan=a.signals[k].dtype.kind == "f")
+                        for k in a.signals if k not in ("v_allocated", "v_demand"))
 
 
 def main() -> None:
@@ -101,5 +106,37 @@ def main() -> None:
               f"{'yes' if _identical(a_run, b_run) else 'NO'} |")
 
 
+def chapter5() -> None:
+    from studies import ch5
+
+    study = ch5.CH5_ACTIVE_FTC
+    readings = study.resolve_readings(None)
+    rnn = ch5.rnn_for_readings(readings, None)
+    scenario = study.scenarios[0]
+    designs = {d.source: d for d in ch5.ACTIVE_DESIGNS}
+    print(f"\nChapter 5 active FTC ({scenario.name}, {scenario.duration:g} s at 1 kHz), µs per "
+          f"step (best of {REPEATS} fused runs; stepwise once)")
+    print("| health told | stepwise | fused (whole call) | fused (C loop) | speed-up (loop) | "
+          "identical |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for source in ("rnn", "kalman-oracle", "perfect"):
+        design = designs[source]
+
+        def fly(engine, design=design):
+            return ch5.fly(scenario, design, control_rate=study.control_rate, rnn=rnn,
+                           readings=readings, engine=engine)
+
+        fly("stepwise")
+        fly("fused")  # warm-up
+        a_run, t_step, _ = _best(lambda: fly("stepwise"), 1)
+        b_run, t_fused, t_loop = _best(lambda: fly("fused"), REPEATS)
+        assert b_run.metadata["engine"] == "fused", b_run.metadata.get("engine_note")
+        n = a_run.t.size
+        us_step, us_fused, us_loop = (1e6 * t / n for t in (t_step, t_fused, t_loop))
+        print(f"| {design.name} ({source}) | {us_step:.2f} | {us_fused:.2f} | {us_loop:.2f} | "
+              f"{us_step / us_loop:.1f}x | {'yes' if _identical(a_run, b_run) else 'NO'} |")
+
+
 if __name__ == "__main__":
     main()
+    chapter5()
