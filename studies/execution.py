@@ -12,8 +12,9 @@ needs no shared file system.
 - ``workers=1`` and no address: the calling process runs each task when :meth:`completed`
   reaches it, in submission order (nothing to start).
 - ``workers=N``: a :class:`distributed.LocalCluster` of N processes, one thread each, listening
-  on 127.0.0.1 only, with no dashboard unless asked. Starting it costs about 1.5 s on this
-  kind of machine (the workers import the toolkit).
+  on 127.0.0.1 only, with no dashboard unless asked, started when the first task is submitted
+  (an executor that is never given a task costs nothing). Starting it costs about 1.5 s on
+  this kind of machine (the workers import the toolkit).
 - ``scheduler="tcp://HOST:PORT"``: the cluster behind that scheduler.
 """
 
@@ -80,6 +81,7 @@ class Executor:
     workers: int
     _client: Any = None
     _cluster: Any = None
+    _start: Callable[[], tuple[Any, Any]] | None = None
     _tag: str = ""
     _queue: deque = field(default_factory=deque)
     _keys: dict = field(default_factory=dict)
@@ -88,12 +90,16 @@ class Executor:
     @property
     def in_process(self) -> bool:
         """Whether the tasks run in this process."""
-        return self._client is None
+        return self._client is None and self._start is None
 
     def submit(self, key: str, fn: Callable[..., Any], *args: Any) -> Any:
         """Queue ``fn(*args)`` under ``key`` (unique among this executor's tasks); return its
         handle, which may be passed (alone or in a list or tuple) to a later task in place of
-        its result."""
+        its result. The first task starts a local cluster."""
+        if self._start is not None:
+            self._client, self._cluster = self._start()
+            self._start = None
+            self.workers = len(self._client.scheduler_info().get("workers", {}))
         if self._client is None:
             task = _Pending(key, fn, args)
             self._queue.append(task)
@@ -132,6 +138,7 @@ class Executor:
     def close(self) -> None:
         """Stop what was started (the local cluster); leave a cluster by address running."""
         self._queue.clear()
+        self._start = None
         if self._client is None:
             return
         try:
@@ -180,32 +187,32 @@ def open_executor(workers: int = 1, scheduler: str | None = None, *, dashboard: 
         return Executor(description="in-process", workers=1)
     from distributed import Client, LocalCluster
 
-    cluster = None
-    if scheduler is not None:
-        try:
-            client = Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError) as exc:
-            raise ValueError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
-        description = f"dask scheduler {scheduler}"
-        try:
-            client.wait_for_workers(1, timeout=WORKER_WAIT_S)
-        except TimeoutError:
-            client.close()
-            raise ValueError(f"the Dask scheduler at {scheduler} has no workers (none joined "
-                             f"within {WORKER_WAIT_S:g} s)") from None
-    else:
-        # The scheduler serves HTTP (health routes) even without a dashboard, on 8787 unless
-        # told: a free loopback port instead, so that a second cluster does not warn.
-        http = "127.0.0.1:8787" if dashboard else "127.0.0.1:0"
-        # Logs silenced: a task's error is raised here and reported as one line, and closing
-        # after Ctrl-C (workers' connections cut) is not an error to print.
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=http,
-                               silence_logs=logging.CRITICAL)
-        client = Client(cluster)
+    if scheduler is None:
+        def start() -> tuple[Any, Any]:
+            # The scheduler serves HTTP (health routes) even without a dashboard, on 8787
+            # unless told: a free loopback port instead, so a second cluster does not warn.
+            http = "127.0.0.1:8787" if dashboard else "127.0.0.1:0"
+            # Logs silenced: a task's error is raised here and reported as one line, and
+            # closing after Ctrl-C (workers' connections cut) is not an error to print.
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   host="127.0.0.1", dashboard_address=http,
+                                   silence_logs=logging.CRITICAL)
+            return Client(cluster), cluster
+
         description = f"dask LocalCluster, {workers} worker processes on 127.0.0.1"
         if dashboard:
-            description += f", dashboard {client.dashboard_link}"
+            description += ", dashboard on 127.0.0.1:8787"
+        return Executor(description=description, workers=0, _start=start, _tag=tag)
+    try:
+        client = Client(scheduler, timeout="20s")
+    except (OSError, TimeoutError) as exc:
+        raise ValueError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+    description = f"dask scheduler {scheduler}"
+    try:
+        client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+    except TimeoutError:
+        client.close()
+        raise ValueError(f"the Dask scheduler at {scheduler} has no workers (none joined "
+                         f"within {WORKER_WAIT_S:g} s)") from None
     seen = len(client.scheduler_info().get("workers", {}))
-    return Executor(description=description, workers=seen, _client=client, _cluster=cluster,
-                    _tag=tag)
+    return Executor(description=description, workers=seen, _client=client, _tag=tag)
