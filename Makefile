@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv demo test test-full docs bench bench-alloc bench-codegen lint clean
+.PHONY: venv demo test test-full docs bench bench-alloc bench-codegen bench-studies lint clean
 
 venv: $(STAMP)
 
@@ -47,6 +47,10 @@ bench-alloc: $(STAMP)
 
 bench-codegen: $(STAMP)
 	$(PY) benchmarks/bench_codegen.py
+
+# Each study's wall time as `rotorftc study run` (minutes); QUICK=1 for shortened runs.
+bench-studies: $(STAMP)
+	$(PY) benchmarks/bench_studies.py $(if $(QUICK),--quick,)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

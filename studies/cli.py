@@ -37,17 +37,18 @@ CODEGEN_VEHICLES = ("octorotor", "qball_x4")
 
 def _run_and_report(names: Sequence[str], out: Path, quick: bool,
                     engine: str = STUDY_ENGINE, readings: dict[str, str] | None = None, *,
-                    workers: int = 1, scheduler: str | None = None) -> None:
+                    workers: int = 1, scheduler: str | None = None, auto: bool = False) -> None:
     from .execution import open_executor
 
-    # One executor for all the studies: a local cluster is started once.
+    # One executor for all the studies: a local cluster is started once, at the first study
+    # that uses it (with ``auto``, a study with a few runs flies them here).
     with open_executor(workers, scheduler, tag=f"study-{uuid4().hex}") as executor:
         if not executor.in_process:
             print(f"flying on {executor.description}", file=sys.stderr)
         for name in names:
             start = time.perf_counter()
             written = get_study(name).run(out, quick=quick, engine=engine, readings=readings,
-                                          executor=executor)
+                                          executor=executor, workers=None if auto else workers)
             for path in written:
                 if path.name == "metrics.md":
                     print(f"\n## {name}\n")
@@ -99,7 +100,8 @@ def _scheduler(text: str | None) -> str | None:
 def _add_execution(parser: argparse.ArgumentParser, what: str) -> None:
     parser.add_argument("--workers", default=None,
                         help=f"local Dask worker processes that fly the {what} (default: the "
-                        "usable cores; 1: in this process, no cluster)")
+                        "usable cores, or this process for a study of a few runs; 1: in this "
+                        "process, no cluster)")
     parser.add_argument("--scheduler", default=None,
                         help="address of an existing Dask scheduler, tcp://HOST:PORT (it must "
                         "be a trusted cluster: Dask ships tasks and results by pickle)")
@@ -291,7 +293,7 @@ def _dispatch(args: argparse.Namespace) -> int:
         scheduler = _scheduler(args.scheduler)
         workers = _workers(args.workers, scheduler)
         _run_and_report(DEMO_STUDIES, output_directory(args.out), quick=False,
-                        workers=workers, scheduler=scheduler)
+                        workers=workers, scheduler=scheduler, auto=args.workers is None)
         return 0
     if args.command == "codegen":
         return _codegen_allocation(args.vehicle, args.method,
@@ -320,7 +322,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     scheduler = _scheduler(args.scheduler)
     workers = _workers(args.workers, scheduler)
     _run_and_report(names, output_directory(args.out), args.quick, args.engine, readings,
-                    workers=workers, scheduler=scheduler)
+                    workers=workers, scheduler=scheduler, auto=args.workers is None)
     return 0
 
 

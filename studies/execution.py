@@ -88,6 +88,12 @@ class Executor:
     _ac: Any = None
 
     @property
+    def local(self) -> bool:
+        """Whether the tasks run on this machine (in this process or a local cluster), not
+        on a cluster given by address."""
+        return self._cluster is not None or self._start is not None or self._client is None
+
+    @property
     def in_process(self) -> bool:
         """Whether the tasks run in this process."""
         return self._client is None and self._start is None

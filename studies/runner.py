@@ -31,7 +31,7 @@ from simulation.simulator import Engine, simulate
 
 from .claims import Claim, MetricsTable, Row
 from .designs import Design
-from .execution import Executor, open_executor
+from .execution import Executor, open_executor, usable_cores
 from .metrics import UNITS, Column, identical_runs, loss_columns, run_metrics
 from .output import write_table
 from .scenario import Scenario
@@ -41,14 +41,19 @@ if TYPE_CHECKING:
 
     from .figures import FigureSet
 
-__all__ = ["ROW_FILE", "STUDY_ENGINE", "Comparison", "FlownRun", "ScenarioOutputs", "fly",
-           "fly_run", "metrics_row", "readings_line", "run_comparison", "run_design",
-           "run_folder", "run_identity", "scenario_outputs", "study_figures"]
+__all__ = ["PARALLEL_FROM_RUNS", "ROW_FILE", "STUDY_ENGINE", "Comparison", "FlownRun",
+           "ScenarioOutputs", "fly", "fly_run", "metrics_row", "readings_line",
+           "run_comparison", "run_design", "run_folder", "run_identity", "scenario_outputs",
+           "study_figures"]
 
 #: The engine a study flies unless told otherwise: the whole loop as generated C, the fast
 #: path a user meets first; a design that does not fuse flies stepwise, with the reason in its
 #: run metadata. ``"stepwise"`` stays for comparison (the results are the same to round-off).
 STUDY_ENGINE: Engine = "fused"
+#: With ``workers=None`` (the command line's default), a study with fewer runs to fly than
+#: this flies them in this process: a local cluster's start-up and each worker's first build
+#: of the designs (about 3 s on 2 cores) cost more than a handful of runs gain.
+PARALLEL_FROM_RUNS = 8
 #: The file of a stored run written last: its metrics row and what it was flown with
 #: (:func:`run_identity`); a run without it is flown again.
 ROW_FILE = "row.json"
@@ -327,7 +332,7 @@ def run_folder(out: Path, scenario: Scenario, design: Design) -> Path:
 
 def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
                    engine: Engine = STUDY_ENGINE,
-                   readings: Mapping[str, str] | None = None, workers: int = 1,
+                   readings: Mapping[str, str] | None = None, workers: int | None = 1,
                    scheduler: str | None = None, executor: Executor | None = None,
                    progress: bool = True) -> list[Path]:
     """Run every design of ``study`` on every scenario and write the study's files.
@@ -338,7 +343,9 @@ def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
     The runs (:func:`fly_run`) and each scenario's figures (:func:`scenario_outputs`, as soon
     as its runs are flown) are tasks of ``executor``, or of one opened here
     (:func:`studies.execution.open_executor` with ``workers``, capped at the runs to fly, and
-    ``scheduler``); this process writes every file, so the outputs are the same bytes
+    ``scheduler``). ``workers=None`` chooses: the usable cores, or this process for fewer
+    than :data:`PARALLEL_FROM_RUNS` runs to fly (also in place of a local cluster given as
+    ``executor``). This process writes every file, so the outputs are the same bytes
     wherever and in whatever order the tasks ran. Each run is written as it finishes, its
     ``row.json`` last: a rerun into the same folder flies only the runs that are missing or
     were flown otherwise (:func:`run_identity`), so an interrupted study resumes.
@@ -358,9 +365,13 @@ def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
                                          for (s, d), identity in zip(jobs, identities,
                                                                      strict=True)]
     todo = [i for i, row in enumerate(rows) if row is None]
+    small = workers is None and len(todo) < PARALLEL_FROM_RUNS and scheduler is None
+    if small and executor is not None and executor.local:
+        executor = None  # a few runs: here, without starting (or using) the local cluster
     own = executor is None
     if executor is None:
-        executor = open_executor(min(workers, len(todo)) if todo and scheduler is None else 1,
+        count = (1 if small else usable_cores()) if workers is None else workers
+        executor = open_executor(min(count, len(todo)) if todo and scheduler is None else 1,
                                  scheduler if todo else None, tag=f"{study.name}-{uuid4().hex}")
     runs: dict[int, Any] = {}  # job -> handle of its run task, or its stored result
     pending = {s.name: sum(1 for i in todo if jobs[i][0] is s) for s in study.scenarios}

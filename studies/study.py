@@ -17,7 +17,7 @@ from simulation.simulator import ENGINES
 
 from .claims import Claim
 from .designs import Design, parse_design
-from .execution import Executor, open_executor
+from .execution import Executor, open_executor, usable_cores
 from .figures import FigureSet
 from .metrics import Column
 from .readings import READINGS, resolve
@@ -133,7 +133,8 @@ class Study:
 
     def run(self, out_dir: str | Path = "results", quick: bool = False,
             engine: str = STUDY_ENGINE, readings: Mapping[str, Any] | None = None, *,
-            workers: int = 1, scheduler: str | None = None, executor: Executor | None = None,
+            workers: int | None = 1, scheduler: str | None = None,
+            executor: Executor | None = None,
             progress: bool = True) -> list[Path]:
         """Run the study into ``out_dir/<name>``; return the files it wrote.
 
@@ -151,8 +152,9 @@ class Study:
             Readings of the thesis other than the defaults (:meth:`resolve_readings`).
         workers, scheduler
             Where the runs fly (:func:`studies.execution.open_executor`): ``workers`` local
-            processes (1: this process; capped at the runs to fly) or the Dask cluster at
-            ``scheduler``. The results are the same bytes wherever they are flown.
+            processes (1: this process; capped at the runs to fly; None: the usable cores, or
+            this process for a few runs, :data:`studies.runner.PARALLEL_FROM_RUNS`) or the Dask
+            cluster at ``scheduler``. The results are the same bytes wherever they are flown.
         executor
             An executor already open (shared by several studies); overrides ``workers`` and
             ``scheduler``.
@@ -170,7 +172,8 @@ class Study:
             if executor is not None:
                 return self.runner(self, Path(out_dir), quick, readings=resolved,
                                    executor=executor, engine=engine)
-            with open_executor(workers, scheduler, tag=f"{self.name}-{uuid4().hex}") as opened:
+            count = usable_cores() if workers is None else workers
+            with open_executor(count, scheduler, tag=f"{self.name}-{uuid4().hex}") as opened:
                 return self.runner(self, Path(out_dir), quick, readings=resolved,
                                    executor=opened, engine=engine)
         return run_comparison(self, Path(out_dir), quick=quick, engine=engine,

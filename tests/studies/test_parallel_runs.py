@@ -109,3 +109,15 @@ def test_every_registered_study_survives_the_pickle_round_trip_of_a_dask_task():
         copy = pickle.loads(cloudpickle.dumps(study))
         assert copy.name == study.name and copy.designs == study.designs
         assert [c.text for c in copy.claims] == [c.text for c in study.claims]
+
+
+def test_with_workers_chosen_a_study_of_a_few_runs_flies_here_without_a_cluster(tmp_path):
+    """``workers=None`` (the command line's default): four runs are fewer than
+    PARALLEL_FROM_RUNS, so a local cluster handed over is not started for them."""
+    from studies.runner import PARALLEL_FROM_RUNS
+
+    assert len(_study().scenarios) * len(_study().designs) < PARALLEL_FROM_RUNS
+    with open_executor(2) as executor:
+        _study().run(tmp_path, quick=True, executor=executor, workers=None)
+        assert executor.workers == 0  # never started
+    assert (tmp_path / "par" / "metrics.csv").is_file()
