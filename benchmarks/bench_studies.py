@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def studies(tree: Path) -> list[str]:
     """The studies of ``tree`` in the order of ``rotorftc study list``."""
     out = subprocess.run([sys.executable, "-m", "studies.cli", "study", "list"], check=True,
-                         capture_output=True, text=True, env=_env(tree, None)).stdout
+                         capture_output=True, text=True, env=_env(tree, None), cwd=tree).stdout
     return [line for line in out.splitlines() if line and not line.startswith(" ")]
 
 
@@ -46,8 +46,9 @@ def timed(command: list[str], tree: Path, cold: bool) -> tuple[float, int]:
     with tempfile.TemporaryDirectory(prefix="rotorftc-bench-") as tmp:
         cache = str(Path(tmp) / "cache") if cold else None
         start = time.perf_counter()
+        # cwd: ``python -m`` puts the working directory first on the path, before PYTHONPATH.
         proc = subprocess.run([sys.executable, "-m", "studies.cli", *command, "--out",
-                               str(Path(tmp) / "results")], env=_env(tree, cache),
+                               str(Path(tmp) / "results")], env=_env(tree, cache), cwd=tree,
                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         elapsed = time.perf_counter() - start
     if proc.returncode:

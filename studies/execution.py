@@ -191,10 +191,12 @@ def open_executor(workers: int = 1, scheduler: str | None = None, *, dashboard: 
         raise ValueError(f"workers must be a positive integer, got {workers!r}")
     if scheduler is None and workers == 1:
         return Executor(description="in-process", workers=1)
-    from distributed import Client, LocalCluster
-
     if scheduler is None:
         def start() -> tuple[Any, Any]:
+            # Imported here: distributed takes about a second to import, which a study that
+            # never starts its cluster should not pay.
+            from distributed import Client, LocalCluster
+
             # The scheduler serves HTTP (health routes) even without a dashboard, on 8787
             # unless told: a free loopback port instead, so a second cluster does not warn.
             http = "127.0.0.1:8787" if dashboard else "127.0.0.1:0"
@@ -209,6 +211,8 @@ def open_executor(workers: int = 1, scheduler: str | None = None, *, dashboard: 
         if dashboard:
             description += ", dashboard on 127.0.0.1:8787"
         return Executor(description=description, workers=0, _start=start, _tag=tag)
+    from distributed import Client
+
     try:
         client = Client(scheduler, timeout="20s")
     except (OSError, TimeoutError) as exc:
