@@ -10,7 +10,7 @@ pseudo-inverse (6-13) instead and judges weak entries relative to each column. A
 solves no optimisation problem: it gives up yaw first, then the other axes as far as needed,
 and does not look for the command closest to the demand.
 
-PX4's mode has a CasADi form (:meth:`SequentialDesaturation._casadi_form`): the passes are
+PX4's mode has a CasADi form (``SequentialDesaturation.casadi_function()``): the passes are
 loops with fixed bounds, so the same rules (:func:`desaturation_gain`'s twin
 :func:`desaturation_gain_sx`) unroll into straight-line code; the mixer's pseudo-inverse is
 taken through the Gram matrix with its null space completed

@@ -82,7 +82,7 @@ from .loss import GROUND_TOLERANCE, LossCriteria, LossReason
 if TYPE_CHECKING:
     from models.vehicle import Vehicle
 
-__all__ = ["FusedFlight", "FusedParts", "NotFusable", "fly_fused", "fused_parts"]
+__all__ = ["FusedFlight", "FusedParts", "NotFusable", "fdi_function", "fly_fused", "fused_parts"]
 
 #: Steps per driver call when a progress bar is shown.
 _CHUNK = 2000

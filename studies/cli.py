@@ -20,7 +20,7 @@ from uuid import uuid4
 from allocation.registry import CASADI_METHODS
 from controllers.readings import BOUNDARY_LAYER
 
-from .command_line import CommandError, output_directory
+from .command_line import CommandError, output_directory, positive_int
 from .fdd_commands import add_fdd_parser, run_fdd
 from .readings import READINGS, parse_readings
 from .registry import STUDIES, get_study
@@ -68,12 +68,7 @@ def _workers(text: str | None, scheduler: str | None) -> int:
     cores = usable_cores()
     if text is None:
         return 1 if scheduler is not None else cores
-    try:
-        workers = int(text)
-    except ValueError:
-        workers = 0
-    if workers < 1:
-        raise CommandError(f"--workers must be a positive integer, got {text!r}")
+    workers = positive_int("--workers", text)
     if scheduler is not None:
         print(f"rotorftc: --workers {workers} ignored: the cluster at {scheduler} has its own "
               "workers", file=sys.stderr)

@@ -7,11 +7,22 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-__all__ = ["CommandError", "output_directory"]
+__all__ = ["CommandError", "output_directory", "positive_int"]
 
 
 class CommandError(Exception):
     """A problem with the command line, reported as one line on stderr (exit status 2)."""
+
+
+def positive_int(option: str, text: str) -> int:
+    """``text`` as a positive integer, else a :class:`CommandError` naming ``option``."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise CommandError(f"{option} must be a positive integer, got {text!r}")
+    return value
 
 
 def output_directory(text: str, what: str = "results") -> Path:

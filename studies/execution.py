@@ -9,8 +9,8 @@ handles of earlier ones (a study's figures of a scenario, once its runs are flow
 process that submits writes every file: workers return data, so a cluster on other machines
 needs no shared file system.
 
-- ``workers=1`` and no address: the calling process runs each task when :meth:`completed`
-  reaches it, in submission order (nothing to start).
+- ``workers=1`` and no address: the calling process runs each task when
+  :meth:`Executor.completed` reaches it, in submission order (nothing to start).
 - ``workers=N``: a :class:`distributed.LocalCluster` of N processes, one thread each, listening
   on 127.0.0.1 only, with no dashboard unless asked, started when the first task is submitted
   (an executor that is never given a task costs nothing). Starting it costs about 1.5 s on

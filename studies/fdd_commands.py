@@ -63,7 +63,7 @@ import numpy as np
 from codegen import atomic_write_text
 from models.faults import FaultSchedule
 
-from .command_line import output_directory
+from .command_line import output_directory, positive_int
 
 __all__ = ["MAX_DURATION", "SEED_CRITERION", "SEED_METRICS", "TRAIN_OPTIONS", "add_fdd_parser",
            "evaluate", "median_seed", "parse_seeds", "run_fdd", "seed_summary", "seed_table",
@@ -168,16 +168,6 @@ def _seed(text: str) -> int:
     return seed
 
 
-def _positive_int(option: str, text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise FddError(f"{option} must be a positive integer, got {text!r}")
-    return value
-
-
 def _number(option: str, text: str, *, positive: bool) -> float:
     try:
         value = float(text)
@@ -204,7 +194,7 @@ def _training_changes(args: argparse.Namespace) -> tuple[dict[str, Any], dict[st
     data: dict[str, Any] = {}
     training: dict[str, Any] = {}
     if args.flights is not None:
-        data["episodes"] = _positive_int("--flights", args.flights)
+        data["episodes"] = positive_int("--flights", args.flights)
     if args.flight_duration is not None:
         data["duration"] = _number("--flight-duration", args.flight_duration, positive=True)
     if args.actuator_noise is not None:
@@ -215,9 +205,9 @@ def _training_changes(args: argparse.Namespace) -> tuple[dict[str, Any], dict[st
     if args.schedule is not None:
         training["annealing"] = _choice("--schedule", args.schedule, tuple(SCHEDULES))
     if args.epochs is not None:
-        training["epochs"] = _positive_int("--epochs", args.epochs)
+        training["epochs"] = positive_int("--epochs", args.epochs)
     if args.points is not None:
-        training["points"] = _positive_int("--points", args.points)
+        training["points"] = positive_int("--points", args.points)
     if args.reading:
         data["law_readings"] = _law_readings(args.reading)
     return data, training

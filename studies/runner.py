@@ -42,7 +42,8 @@ if TYPE_CHECKING:
     from .figures import FigureSet
 
 __all__ = ["PARALLEL_FROM_RUNS", "ROW_FILE", "STUDY_ENGINE", "Comparison", "FlownRun",
-           "ScenarioOutputs", "fly", "fly_run", "metrics_row", "readings_line",
+           "ScenarioOutputs", "engine_notes", "fly", "fly_run", "identical_notes", "metrics_row",
+           "readings_line",
            "run_comparison", "run_design", "run_folder", "run_identity", "scenario_outputs",
            "study_figures"]
 
