@@ -11,7 +11,9 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml requirements-lock.txt
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -c requirements-lock.txt -e '.[test,docs]'
+	# setuptools' note on editable installs of a flat layout is set-up noise, not the user's.
+	PYTHONWARNINGS="ignore::UserWarning:setuptools.command.editable_wheel" \
+		$(PY) -m pip install --quiet -c requirements-lock.txt -e '.[test,docs]'
 	touch $(STAMP)
 
 demo: $(STAMP)
