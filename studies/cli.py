@@ -43,8 +43,8 @@ def _run_and_report(names: Sequence[str], out: Path, quick: bool,
     # One executor for all the studies: a local cluster is started once, at the first study
     # that uses it (with ``auto``, a study with a few runs flies them here).
     with open_executor(workers, scheduler, tag=f"study-{uuid4().hex}") as executor:
-        if not executor.in_process:
-            print(f"flying on {executor.description}", file=sys.stderr)
+        if not executor.in_process:  # started only for a study with enough runs
+            print(f"parallel runs: {executor.description}", file=sys.stderr)
         for name in names:
             start = time.perf_counter()
             written = get_study(name).run(out, quick=quick, engine=engine, readings=readings,
