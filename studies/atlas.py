@@ -216,7 +216,7 @@ def run_atlas(study: Study, out_dir: Path, quick: bool = False, *,
     completed, tracked, median pitch RMSE) and ``metrics.md`` (that table, the agreement
     summary with every disagreement, the agreement tables). The campaigns' chunks fly on
     ``executor`` (:class:`studies.execution.Executor`; None: a local cluster of the usable
-    cores, or this process for ``quick``).
+    cores), or in this process for ``quick``.
     """
     out = Path(out_dir) / study.name
     parts = ATLAS_PARTS[study.name]
@@ -230,8 +230,9 @@ def run_atlas(study: Study, out_dir: Path, quick: bool = False, *,
                      "these are not the atlas' results.\n")
     for part in parts:
         spec = part.spec(quick)
-        result = run_campaign(spec, out / part.name, workers=workers, executor=executor,
-                              engine=engine)
+        # A quick atlas is a few short flights: in this process, as a cluster would cost more.
+        result = run_campaign(spec, out / part.name, workers=workers,
+                              executor=None if quick else executor, engine=engine)
         written += [result.results, result.summary, *result.figures]
         rows = _read(result.results)
         table = agreement_rows(spec, rows)
@@ -263,7 +264,8 @@ def run_atlas(study: Study, out_dir: Path, quick: bool = False, *,
     written.append(atomic_write_text(out / "metrics.md", text))
     meta = {"study": study.name, "description": study.description, "quick": quick,
             "parts": [p.name for p in parts],
-            "where": executor.description if executor is not None else f"{workers} workers",
+            "where": (executor.description if executor is not None and not quick
+                      else f"{workers} workers"),
             "attitude_tracked_rad": ATTITUDE_TRACKED, "height_tracked_m": HEIGHT_TRACKED,
             "margin_Nm": MARGIN, "versions": package_versions()}
     written.append(atomic_write_text(out / "run.json", json.dumps(meta, indent=2) + "\n"))
