@@ -22,6 +22,7 @@ __all__ = [
     "cholesky_solve",
     "clip",
     "const_times",
+    "desaturation_gain_sx",
     "early_exit_loop",
     "entries",
     "first_argmin",
@@ -193,6 +194,22 @@ def all_true(mask: ca.SX) -> ca.SX:
     for j in range(1, mask.size1()):
         out = ca.logic_and(out, mask[j])
     return out
+
+
+def desaturation_gain_sx(u: ca.SX, d: ca.SX, lo: ca.SX, hi: ca.SX, usable: ca.SX) -> ca.SX:
+    """The CasADi twin of ``allocation.kernels.desaturation_gain`` (PX4's rule): the same
+    steps ``k_j`` of the usable motors outside their limits, ``min(0, min k) + max(0, max k)``
+    (0 when none is)."""
+    k_min, k_max = ca.SX(0.0), ca.SX(0.0)
+    for j in range(u.numel()):
+        below = usable[j] * (u[j] < lo[j])
+        above = usable[j] * (u[j] > hi[j])
+        # The step of a motor that is not violated is never used (if_else keeps it out).
+        step = ca.if_else(below, (lo[j] - u[j]) / d[j], (hi[j] - u[j]) / d[j])
+        violated = below + above
+        k_min = ca.if_else(violated, ca.fmin(k_min, step), k_min)
+        k_max = ca.if_else(violated, ca.fmax(k_max, step), k_max)
+    return k_min + k_max
 
 
 def clip(u: ca.SX, lo: ca.SX, hi: ca.SX) -> ca.SX:

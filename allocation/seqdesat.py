@@ -11,12 +11,14 @@ solves no optimisation problem: it gives up yaw first, then the other axes as fa
 and does not look for the command closest to the demand.
 
 PX4's mode has a CasADi form (``SequentialDesaturation.casadi_function()``): the passes are
-loops with fixed bounds, so the same rules (:func:`desaturation_gain`'s twin
-:func:`desaturation_gain_sx`) unroll into straight-line code; the mixer's pseudo-inverse is
-taken through the Gram matrix with its null space completed
-(:func:`allocation.casadi_kernels.gram_solve`), which equals numpy's SVD pseudo-inverse to
-round-off whenever the effective matrix's singular values are not within ``1e-12`` of each
-other's scale (see the tests).
+loops with fixed bounds, so the same rules
+(:func:`allocation.kernels.desaturation_gain` and its twin
+:func:`allocation.casadi_kernels.desaturation_gain_sx`) unroll into straight-line code; the
+mixer's pseudo-inverse is taken through the Gram matrix with its null space completed
+(:func:`allocation.casadi_kernels.gram_solve`). That equals numpy's SVD pseudo-inverse to
+round-off (1e-13 on the command in the tests) except for a near-singular effective matrix, where
+a Gram pivot below ``1e-12`` of its diagonal counts as zero and numpy's cutoff (singular values
+below ``1e-15`` of the largest) decides otherwise.
 """
 
 from __future__ import annotations
@@ -29,14 +31,14 @@ import numpy as np
 
 from models.validation import require_non_negative
 
-from .casadi_kernels import gram_solve
+from .casadi_kernels import desaturation_gain_sx, gram_solve
 from .casadi_problem import Constants, Faulted, allocation_outputs, symbols, tolerances
 from .kernels import desaturation_gain
 from .problem import AllocationProblem
 from .status import AllocationStatus
 from .wpi import PseudoInverseBase
 
-__all__ = ["MODES", "SequentialDesaturation", "desaturation_gain_sx"]
+__all__ = ["MODES", "SequentialDesaturation"]
 
 #: The mixers of :class:`SequentialDesaturation`.
 MODES: tuple[str, ...] = ("px4", "weighted")
@@ -76,21 +78,6 @@ def px4_mixer_scale(mix: np.ndarray) -> np.ndarray:
     nonzero = int(np.count_nonzero(thrust > _FLT_EPSILON))
     rp = max(roll_pitch(mix[:, ROLL]), roll_pitch(mix[:, PITCH]))
     return np.array([thrust.sum() / nonzero if nonzero else 1.0, rp, rp, float(mix[:, YAW].max())])
-
-
-def desaturation_gain_sx(u: ca.SX, d: ca.SX, lo: ca.SX, hi: ca.SX, usable: ca.SX) -> ca.SX:
-    """:func:`allocation.kernels.desaturation_gain` in CasADi: the same steps ``k_j`` of the
-    usable motors outside their limits, ``min(0, min k) + max(0, max k)`` (0 when none is)."""
-    k_min, k_max = ca.SX(0.0), ca.SX(0.0)
-    for j in range(u.numel()):
-        below = usable[j] * (u[j] < lo[j])
-        above = usable[j] * (u[j] > hi[j])
-        # The step of a motor that is not violated is never used (if_else keeps it out).
-        step = ca.if_else(below, (lo[j] - u[j]) / d[j], (hi[j] - u[j]) / d[j])
-        violated = below + above
-        k_min = ca.if_else(violated, ca.fmin(k_min, step), k_min)
-        k_max = ca.if_else(violated, ca.fmax(k_max, step), k_max)
-    return k_min + k_max
 
 
 class SequentialDesaturation(PseudoInverseBase):

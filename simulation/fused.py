@@ -105,7 +105,6 @@ class FusedParts:
     notes: tuple[str, ...]
     estimator: Any | None = None
     estimation: FusedEstimator | None = None
-    fdi: ca.Function | None = None
 
 
 #: The fault-diagnosis stage of each estimator form, by the id of its step (kept alive here).
