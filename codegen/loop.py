@@ -28,6 +28,7 @@ import ctypes
 import os
 import re
 import shlex
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -305,10 +306,13 @@ class LoopLibrary:
     reentrant
         Runs on independent records may overlap in threads: every generated function keeps
         its work in the driver's work vectors (its ``checkout`` hands out no static memory).
+    build_seconds
+        Wall time :func:`compile_loop` spent compiling it, s (0.0 when it was found in the
+        cache).
     """
 
-    def __init__(self, library_path: Path, layout: LoopLayout, *, reentrant: bool = False
-                 ) -> None:
+    def __init__(self, library_path: Path, layout: LoopLayout, *, reentrant: bool = False,
+                 build_seconds: float = 0.0) -> None:
         # CDLL releases the GIL during the run: runs on independent records may use threads.
         lib = ctypes.CDLL(os.fspath(library_path))
         lib.rotorftc_loop_sizeof_io.argtypes = []
@@ -323,6 +327,7 @@ class LoopLibrary:
         self.layout = layout
         self.reentrant = reentrant
         self.library_path = Path(library_path)
+        self.build_seconds = float(build_seconds)
 
     def run(self, io: LoopIO) -> int:
         """Run steps ``io.k0 .. io.k1 - 1``; the return code is also ``io.code``."""
@@ -419,8 +424,10 @@ def compile_loop(
             return LoopLibrary(target, layout, reentrant=reentrant)
         except (OSError, LoopBuildError):
             pass  # unusable cache entry: rebuild it
+    start = time.perf_counter()
     try:
         build_library(src, cmd, cflags, target)
-        return LoopLibrary(target, layout, reentrant=reentrant)
+        return LoopLibrary(target, layout, reentrant=reentrant,
+                           build_seconds=time.perf_counter() - start)
     except (OSError, RuntimeError) as exc:
         raise LoopBuildError(f"building the loop failed: {exc}") from exc

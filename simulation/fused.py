@@ -82,7 +82,8 @@ from .loss import GROUND_TOLERANCE, LossCriteria, LossReason
 if TYPE_CHECKING:
     from models.vehicle import Vehicle
 
-__all__ = ["FusedFlight", "FusedParts", "NotFusable", "fdi_function", "fly_fused", "fused_parts"]
+__all__ = ["FusedFlight", "FusedParts", "LoopReady", "NotFusable", "fdi_function", "fly_fused",
+           "fused_parts", "prepare_fused"]
 
 #: Steps per driver call when a progress bar is shown.
 _CHUNK = 2000
@@ -195,6 +196,11 @@ def fused_parts(system: Any) -> FusedParts:
 
 def _library(parts: FusedParts, plant: ca.Function) -> LoopLibrary:
     """The compiled loop of ``parts`` (built once per process and set of functions)."""
+    return _library_and_build(parts, plant)[0]
+
+
+def _library_and_build(parts: FusedParts, plant: ca.Function) -> tuple[LoopLibrary, float]:
+    """The compiled loop of ``parts`` and the seconds this call spent building it."""
     fdi = (fdi_function(parts.estimation, plant.nnz_in(1)) if parts.estimation is not None
            else None)
     health_at = parts.law.health.start if parts.law.health is not None else -1
@@ -204,7 +210,7 @@ def _library(parts: FusedParts, plant: ca.Function) -> LoopLibrary:
     hit = _LIBRARIES.get(key)
     if hit is not None:
         _LIBRARIES.move_to_end(key)
-        return hit[1]
+        return hit[1], 0.0
     try:
         lib = compile_loop(parts.law.step, plant, functions[1], fdi=fdi, health_at=health_at)
     except LoopBuildError as exc:
@@ -213,7 +219,42 @@ def _library(parts: FusedParts, plant: ca.Function) -> LoopLibrary:
     _LIBRARIES[key] = (functions, lib)
     while len(_LIBRARIES) > _MAX_LIBRARIES:
         _LIBRARIES.popitem(last=False)
-    return lib
+    return lib, lib.build_seconds
+
+
+@dataclass(frozen=True)
+class LoopReady:
+    """What :func:`prepare_fused` did: the loop is compiled (``fusable``) and how long its
+    build took (0.0 from the cache), or why the system cannot fly fused."""
+
+    fusable: bool
+    build_seconds: float = 0.0
+    reason: str = ""
+
+
+def prepare_fused(vehicle: Vehicle, system: Any, config: SimulationConfig) -> LoopReady:
+    """Compile (or find in the cache) the loop that ``simulate(vehicle, system, config,
+    engine="fused")`` will run, without flying.
+
+    The library is kept in this process for the flight of the same ``system``, and in the
+    compile cache for any process: a study compiles each design's loop once, before its runs
+    (:func:`studies.runner.run_comparison`), so that workers flying the same design do not
+    build it side by side.
+
+    Returns
+    -------
+    LoopReady
+        ``fusable=False`` with the :class:`~codegen.loop.NotFusable` reason when the system,
+        the configuration or the loop cannot be fused (the flight will then be stepwise).
+    """
+    if not config.compiled:
+        return LoopReady(False, reason="config.compiled is False (CasADi's virtual machine "
+                                       "was asked for)")
+    try:
+        _, seconds = _library_and_build(fused_parts(system), vehicle.step(config.substeps))
+    except NotFusable as exc:
+        return LoopReady(False, reason=str(exc))
+    return LoopReady(True, build_seconds=seconds)
 
 
 @dataclass

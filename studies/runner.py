@@ -9,6 +9,7 @@ one place in ``studies`` that calls the simulator.
 from __future__ import annotations
 
 import json
+import sys
 import tempfile
 import warnings
 from collections.abc import Mapping, Sequence
@@ -26,6 +27,7 @@ from controllers.base import CasadiController
 from models.vehicle import Vehicle
 from simulation.flight import SimulationConfig
 from simulation.flight_control import Controller, FlightControlSystem
+from simulation.fused import LoopReady, prepare_fused
 from simulation.results import SimulationResult
 from simulation.simulator import Engine, simulate
 
@@ -42,8 +44,8 @@ if TYPE_CHECKING:
     from .figures import FigureSet
 
 __all__ = ["PARALLEL_FROM_RUNS", "ROW_FILE", "STUDY_ENGINE", "Comparison", "FlownRun",
-           "ScenarioOutputs", "engine_notes", "fly", "fly_run", "identical_notes", "metrics_row",
-           "readings_line",
+           "ScenarioOutputs", "compile_design", "engine_notes", "fly", "fly_run",
+           "identical_notes", "loop_key", "metrics_row", "readings_line",
            "run_comparison", "run_design", "run_folder", "run_identity", "scenario_outputs",
            "study_figures"]
 
@@ -165,13 +167,11 @@ def run_design(scenario: Scenario, design: Design, *, quick: bool = False,
         Readings of the thesis (:mod:`studies.readings`); the law takes those it has, and the
         run's metadata records them all.
     """
-    vehicle = scenario.vehicle.build()
+    vehicle, controller, allocator, config = _design_parts(scenario, design, quick,
+                                                           control_rate, readings)
     readings = dict(readings or {})
-    controller = CasadiController(design.build_law(vehicle, readings=readings),
-                                  1.0 / control_rate)
     return fly(
-        vehicle, controller, design.build_allocator(vehicle),
-        SimulationConfig(duration=scenario.duration_for(quick), control_rate=control_rate),
+        vehicle, controller, allocator, config,
         reference=scenario.build_reference(), faults=scenario.fault_schedule(vehicle.n_motors),
         information=scenario.information, loss=scenario.loss,
         disturbances=scenario.disturbance_set(), parameters=scenario.parameter_schedule(vehicle),
@@ -179,6 +179,32 @@ def run_design(scenario: Scenario, design: Design, *, quick: bool = False,
                   "readings": readings},
         engine=engine,
     )
+
+
+def _design_parts(scenario: Scenario, design: Design, quick: bool, control_rate: float,
+                  readings: Mapping[str, str] | None
+                  ) -> tuple[Vehicle, Controller, Allocator | None, SimulationConfig]:
+    vehicle = scenario.vehicle.build()
+    controller = CasadiController(design.build_law(vehicle, readings=dict(readings or {})),
+                                  1.0 / control_rate)
+    return (vehicle, controller, design.build_allocator(vehicle),
+            SimulationConfig(duration=scenario.duration_for(quick), control_rate=control_rate))
+
+
+def compile_design(study: Comparison, scenario: str, design: str, quick: bool,
+                   readings: Mapping[str, str]) -> LoopReady:
+    """Compile the fused loop of ``design`` (its label) as flown on ``scenario`` (its name),
+    or find it in the compile cache, without flying (the compile task of a study; see
+    :func:`simulation.fused.prepare_fused`)."""
+    vehicle, controller, allocator, config = _design_parts(
+        *_find(study, scenario, design), quick, study.control_rate, readings)
+    return prepare_fused(vehicle, FlightControlSystem(controller, allocator), config)
+
+
+def loop_key(scenario: Scenario, design: Design) -> str:
+    """What the fused loop of a run depends on: the vehicle (kind and actuator settings) and
+    the design; runs of one key share one compiled loop."""
+    return json.dumps([scenario.describe()["vehicle"], design.label], sort_keys=True)
 
 
 def metrics_row(study: Comparison, scenario: Scenario, design: Design,
@@ -378,6 +404,7 @@ def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
     pending = {s.name: sum(1 for i in todo if jobs[i][0] is s) for s in study.scenarios}
     figures: dict[str, ScenarioOutputs] = {}
     once: dict[str, bytes] = {}
+    loops: list[LoopReady] = []  # the compile tasks' results
 
     def submit_scenario(scenario: Scenario) -> None:
         members = [i for i, (s, _) in enumerate(jobs) if s is scenario]
@@ -390,6 +417,23 @@ def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
     bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc=study.name, unit="run",
                disable=not progress)
     try:
+        # Each design's loop is compiled (or found in the cache) once, the designs side by
+        # side, before any run: workers flying the same design do not build it twice. (Runs
+        # made to wait for their loop would not do: Dask hands a worker the runs of a loop
+        # it compiled before the loops still queued.)
+        keys: dict[str, int] = {}
+        if engine == "fused":
+            for i in todo:
+                key = loop_key(*jobs[i])
+                if key not in keys:
+                    keys[key] = i
+                    executor.submit(f"compile-{i}", compile_design, study, jobs[i][0].name,
+                                    jobs[i][1].label, quick, readings)
+            for _, ready in executor.completed():
+                loops.append(ready)
+                built = sum(1 for done in loops if done.build_seconds > 0)
+                bar.set_postfix_str(f"loops {len(loops)}/{len(keys)}, {built} compiled",
+                                    refresh=True)
         if study.figures is not None:
             executor.submit("study-figures", study_figures, study)
         for i in todo:
@@ -424,6 +468,12 @@ def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
         bar.close()
         if own:
             executor.close()
+    built = [ready.build_seconds for ready in loops if ready.build_seconds > 0]
+    if progress and built:
+        fused = sum(1 for ready in loops if ready.fusable)
+        tqdm.write(f"{study.name}: compiled {len(built)} of {fused} fused loops "
+                   f"({sum(built):.1f} s of compiler time; the others were in the cache)",
+                   file=sys.stderr)
 
     written: list[Path] = []
     for (scenario, design) in jobs:

@@ -121,3 +121,54 @@ def test_with_workers_chosen_a_study_of_a_few_runs_flies_here_without_a_cluster(
         _study().run(tmp_path, quick=True, executor=executor, workers=None)
         assert executor.workers == 0  # never started
     assert (tmp_path / "par" / "metrics.csv").is_file()
+
+
+def test_a_cold_cache_compiles_each_designs_loop_once_before_the_runs(tmp_path, monkeypatch,
+                                                                       capsys):
+    """Two scenarios fly the same vehicle: the fusable design's loop is built once (by the
+    compile task), its runs load it; the design that does not fuse builds nothing."""
+    import codegen.loop
+    from studies import runner
+
+    monkeypatch.setenv("ROTORFTC_CACHE_DIR", str(tmp_path / "cache"))
+    built: list[str] = []
+    real = codegen.loop.build_library
+
+    def counting(src, cmd, cflags, target):
+        built.append(target.name)
+        real(src, cmd, cflags, target)
+
+    monkeypatch.setattr(codegen.loop, "build_library", counting)
+    order: list[str] = []
+    compile_design, fly_run = runner.compile_design, runner.fly_run
+    monkeypatch.setattr(runner, "compile_design",
+                        lambda *a: order.append("compile") or compile_design(*a))
+    monkeypatch.setattr(runner, "fly_run", lambda *a: order.append("run") or fly_run(*a))
+    _study().run(tmp_path / "out", quick=True, workers=1)
+    assert len(built) == 1 and built[0].startswith("loop_")
+    assert order == ["compile", "compile", "run", "run", "run", "run"]
+    assert "compiled 1 of 1 fused loops" in capsys.readouterr().err
+
+
+def test_prepare_fused_reports_the_build_and_why_a_system_does_not_fuse(tmp_path,
+                                                                         monkeypatch):
+    from controllers.base import CasadiController
+    from simulation import FlightControlSystem, SimulationConfig
+    from simulation.fused import prepare_fused
+    from studies.designs import parse_design
+
+    monkeypatch.setenv("ROTORFTC_CACHE_DIR", str(tmp_path))
+    vehicle = Plant("octorotor").build()
+    config = SimulationConfig(duration=0.1, control_rate=1000.0)
+
+    def system(method):
+        design = parse_design(f"ASMCA/{method}")
+        law = CasadiController(design.build_law(vehicle, readings={}), 1e-3)
+        return FlightControlSystem(law, design.build_allocator(vehicle))
+
+    first = prepare_fused(vehicle, system("wpi"), config)
+    again = prepare_fused(vehicle, system("wpi"), config)
+    assert first.fusable and first.build_seconds > 0
+    assert again.fusable and again.build_seconds == 0.0  # from the cache
+    stepwise = prepare_fused(vehicle, system("sls"), config)
+    assert not stepwise.fusable and "sls" in stepwise.reason
