@@ -108,9 +108,13 @@ class FusedAllocation:
     Attributes
     ----------
     function
-        ``alloc(v[k], l_c[m], umin[m], umax[m][, u_prev[m]]) -> (u[m], v_achieved[k],
+        ``alloc(v[k], l_c[m], umin[m], umax[m][, u_prev[m]][, p]) -> (u[m], v_achieved[k],
         iterations, converged)``, the allocator's CasADi form (double precision). The loop's
         library is cached by this object's identity: hand out the same function each time.
+    health_stage
+        ``stage(l_c[m]) -> p`` or None: what the form computes from the health alone (WLS:
+        the normalised gamma), run by the loop once per reported-health segment; ``p`` is then
+        ``function``'s last input (see :meth:`Allocator.casadi_stages`).
     umin, umax, u_pref
         (m,) command limits and preferred command.
     at_limit
@@ -146,6 +150,7 @@ class FusedAllocation:
     fallback: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None], np.ndarray]
     resume: Callable[[np.ndarray, np.ndarray], None]
     notes: tuple[str, ...] = ()
+    health_stage: ca.Function | None = None
 
 
 def iteration_cap(name: str, value: int) -> int:
@@ -216,7 +221,7 @@ class Allocator(ABC):
         self.tol = float(tol)
         self._ones_k, self._ones_m = np.ones(problem.k), np.ones(problem.m)
         self._last_u: np.ndarray | None = None
-        self._fused_function: ca.Function | None = None
+        self._fused_function: tuple[ca.Function | None, ca.Function] | None = None
         self.set_health(problem.health)
 
     @property
@@ -431,18 +436,49 @@ class Allocator(ABC):
         if solver is not None:
             raise NotFusable(f"allocator {method} solves with {solver}, which is not a CasADi "
                              f"function (compiled-{method} is)")
-        fn = self._fused_function
-        if fn is None:
+        if self._fused_function is None:
             try:
-                fn = self.casadi_function()
+                # A form split at the health runs its health stage once per segment.
+                self._fused_function = self.casadi_stages() or (None, self.casadi_function())
             except (NotImplementedError, ValueError) as exc:
                 raise NotFusable(f"allocator {method} has no usable CasADi form: {exc}") from exc
-            self._fused_function = fn
+        stage, fn = self._fused_function
         note = (f"allocator {method} ran as its generated CasADi form, i.e. as compiled-{method} "
                 f"(equal to the Python {method} to round-off, not bit for bit)")
-        return self._fused_allocation(fn, (note,))
+        return self._fused_allocation(fn, (note,), stage)
 
-    def _fused_allocation(self, fn: ca.Function, notes: tuple[str, ...]) -> FusedAllocation:
+    def casadi_stages(self, *, float32: bool = False, name: str | None = None,
+                      **form_options: Any) -> tuple[ca.Function, ca.Function] | None:
+        """The CasADi form split at the health, for callers that see the health change
+        rarely (the fused loop runs the stage once per reported-health segment), or None for
+        a method whose form does not split (the default).
+
+        Returns
+        -------
+        tuple of casadi.Function or None
+            ``(stage, call)``: ``stage(l_c[m]) -> p`` computes what depends on the health
+            only (WLS: the normalised gamma, a Jacobi eigenvalue solve) and
+            ``call(v, l_c, umin, umax[, u_prev], p)`` the rest, guarded as
+            :meth:`casadi_function` is; on finite inputs
+            ``call(v, l_c, umin, umax[, u_prev], stage(l_c))`` equals
+            :meth:`casadi_function`, bit for bit (the same two generated functions).
+        """
+        if not self.has_casadi_form:
+            raise NotImplementedError(f"allocation method {self.method!r} has no CasADi form")
+        name = name or f"alloc_{self.method}"
+        split = self._casadi_split(float32=float32, name=name, **form_options)
+        if split is None:
+            return None
+        stage, core = split
+        return stage, guard_non_finite(core, self.problem, f"{name}_call")
+
+    def _casadi_split(self, *, float32: bool = False, name: str,
+                      **form_options: Any) -> tuple[ca.Function, ca.Function] | None:
+        """``(stage, core)`` of :meth:`casadi_stages` before the guard, or None."""
+        return None
+
+    def _fused_allocation(self, fn: ca.Function, notes: tuple[str, ...],
+                          stage: ca.Function | None = None) -> FusedAllocation:
         """The :class:`FusedAllocation` of ``fn`` with this allocator's data and callbacks."""
         p = self.problem
         return FusedAllocation(
@@ -452,7 +488,7 @@ class Allocator(ABC):
             rate_step=None if p.rate_limit is None else np.asarray(p.rate_limit * p.dt,
                                                                    dtype=float),
             tol=self.tol, exact=bool(self.exact), segment=self._health_segment,
-            fallback=self._fallback, resume=self._resume, notes=notes)
+            fallback=self._fallback, resume=self._resume, notes=notes, health_stage=stage)
 
     def _health_segment(self, l_c: np.ndarray) -> HealthSegment:
         self.set_health(l_c)

@@ -340,11 +340,12 @@ def guard_non_finite(core: ca.Function, problem: AllocationProblem, name: str) -
     ok = {n: finite(value) for n, value in x.items()}
     valid = ca.sum1(ca.vertcat(*[1 - flag for flag in ok.values()])) == 0
     m = problem.m
-    # Any further per-motor state input (e.g. the lag-aware form's lagged commands) gets the
-    # middle of the box like the warm start.
+    # Any further input (the lag-aware form's lagged commands, the warm start, WLS' gamma of
+    # its health stage) gets 0.5: the middle of the box for commands, a positive weight.
     benign = {"v": ca.DM.zeros(problem.k), "l_c": ca.DM.ones(m), "umin": ca.DM.zeros(m),
               "umax": ca.DM.ones(m)}
-    benign.update({n: ca.DM(0.5 * np.ones(m)) for n in names if n not in benign})
+    benign.update({n: ca.DM(0.5 * np.ones(core.nnz_in(i))) for i, n in enumerate(names)
+                   if n not in benign})
     outputs = core(*[ca.if_else(valid, x[n], benign[n]) for n in names])
     u_pref = ca.DM(problem.u_pref)
     limits_ok = ca.logic_and(ok["umin"], ok["umax"])

@@ -19,7 +19,7 @@ from codegen import compile_function
 from codegen.loop import NotFusable
 
 from .base import Allocator, FusedAllocation
-from .methods import ALLOCATORS, CASADI_METHODS, allocation_function
+from .methods import ALLOCATORS, CASADI_METHODS, method_allocator
 from .problem import AllocationProblem
 from .status import AllocationStatus
 
@@ -78,10 +78,14 @@ class CompiledAllocator(Allocator):
         self.float32 = bool(float32)
         if source is None:
             self.options = dict(options)
-            self.function = allocation_function(method, problem, float32=self.float32, **options)
+            source, form_options = method_allocator(method, problem, **options)
         else:
             self.options = {**source.settings(), **options}
-            self.function = source.casadi_function(float32=self.float32, **options)
+            form_options = dict(options)
+        self.function = source.casadi_function(float32=self.float32, **form_options)
+        # For the fused loop: the same form split at the health, built when first asked.
+        self._stages_of = (source, form_options, self.function)
+        self._stages: tuple | None = None
         self.compiled = compile_function(self.function, cache_dir=cache_dir,
                                          float32=self.float32)
         k, m = problem.B.shape
@@ -157,7 +161,10 @@ class CompiledAllocator(Allocator):
                                             else AllocationStatus.SOLVER_FAILED)
 
     def fused_form(self) -> FusedAllocation:
-        """The generated function itself for the fused loop: the same code both engines run.
+        """The generated function itself for the fused loop: the same code both engines run
+        (for a form split at the health, :meth:`~allocation.base.Allocator.casadi_stages`, its
+        two functions, the health stage run once per reported-health segment: the same
+        answer bit for bit).
 
         Raises
         ------
@@ -167,7 +174,13 @@ class CompiledAllocator(Allocator):
         if self.float32:
             raise NotFusable("the generated allocator is single precision; the fused loop is "
                              "double precision")
-        return self._fused_allocation(self.function, ())
+        source, form_options, built = self._stages_of
+        if self.function is not built:  # replaced by the caller: that function it is
+            return self._fused_allocation(self.function, ())
+        if self._stages is None:
+            self._stages = source.casadi_stages(**form_options) or (None, self.function)
+        stage, fn = self._stages
+        return self._fused_allocation(fn, (), stage)
 
     def describe(self) -> dict:
         """JSON-able description for run metadata."""

@@ -161,9 +161,17 @@ def allocation_function(method: str, problem: AllocationProblem, *, float32: boo
     if method not in CASADI_METHODS:
         raise ValueError(f"no CasADi transcription of allocation method {method!r}; choose one "
                          f"of {', '.join(CASADI_METHODS)}")
+    allocator, form_options = method_allocator(method, problem, **options)
+    return allocator.casadi_function(float32=float32, name=name or f"alloc_{method}",
+                                     **form_options)
+
+
+def method_allocator(method: str, problem: AllocationProblem,
+                     **options: Any) -> tuple[Any, dict[str, Any]]:
+    """The Python allocator of ``method`` built with the constructor's part of ``options``,
+    and the rest (the options of its CasADi form), as :func:`allocation_function` splits
+    them."""
     cls = ALLOCATORS[method]
     form = set(inspect.signature(cls._casadi_form).parameters) - {"self", "float32", "name"}
     form_options = {key: options.pop(key) for key in list(options) if key in form}
-    allocator = cls(problem, **options)
-    return allocator.casadi_function(float32=float32, name=name or f"alloc_{method}",
-                                     **form_options)
+    return cls(problem, **options), form_options

@@ -166,23 +166,42 @@ class WLSActiveSet(WeightedObjective, Allocator):
         few cases in 1000). Attainable demands are accurate to ~1e-5 of the range.
         """
         name = name or f"alloc_{self.method}"
+        stage, call = self._casadi_split(float32=float32, name=name, early_exit=early_exit)
+        inputs = [ca.MX.sym(call.name_in(i), call.sparsity_in(i))
+                  for i in range(call.n_in() - 1)]
+        outputs = call(*inputs, stage(inputs[1]))
+        return ca.Function(name, inputs, list(outputs), [call.name_in(i) for i in
+                                                         range(call.n_in() - 1)], list(OUTPUTS))
+
+    def _casadi_split(self, *, float32: bool = False, name: str,
+                      early_exit: bool = True) -> tuple[ca.Function, ca.Function]:
+        """The CasADi form split at the health (:meth:`~allocation.base.Allocator.
+        casadi_stages`): ``{name}_health(l_c) -> gamma_eff``, the error weight of
+        :func:`~allocation.rules.error_weight` (a Jacobi eigenvalue solve, about 40 % of a
+        warm-started call), and ``{name}_solve(v, l_c, umin, umax, u_prev, gamma)``."""
         c = Constants.of(self.problem)
         k, m = c.shape
         tol = tolerances(float32)
         active = SXActiveSet(c, tol, self.max_iter, name)
         x = symbols(k, m, ("u_prev",))
         f = Faulted.build(c, x["v"], x["l_c"], x["umin"], x["umax"])
-        gamma_eff = f.error_weight(self.gamma, self.normalize_gamma, tol.eigen)
+        # The weight depends on the health alone (a free symbol would fail here).
+        stage = ca.Function(f"{name}_health", [x["l_c"]],
+                            [f.error_weight(self.gamma, self.normalize_gamma, tol.eigen)],
+                            ["l_c"], ["gamma"])
+        gamma = ca.SX.sym("gamma")
         start, working = warm_start(x["u_prev"], f.lo, f.hi, CASADI)
-        pre = ca.Function(f"{name}_start", list(x.values()),
-                          [active.initial(f, start, working),
-                           active.parameters(x, f, gamma_eff), gamma_eff])
-        post = active.finish_function(x, f, ca.SX.sym("gamma"))
+        pre = ca.Function(f"{name}_start", [*x.values(), gamma],
+                          [active.initial(f, start, working), active.parameters(x, f, gamma)])
+        post = active.finish_function(x, f, gamma)
         loop = active.loop(early_exit)
         inputs = mx_inputs(x)
-        state0, params, gamma_mx = pre(*inputs)
+        gamma_mx = ca.MX.sym("gamma")
+        state0, params = pre(*inputs, gamma_mx)
         outputs = post(*inputs, loop(state0, params), gamma_mx)
-        return ca.Function(name, inputs, list(outputs), list(x), list(OUTPUTS))
+        solve = ca.Function(f"{name}_solve", [*inputs, gamma_mx], list(outputs),
+                            [*x, "gamma"], list(OUTPUTS))
+        return stage, solve
 
 
 @dataclass(frozen=True)

@@ -161,6 +161,7 @@ class LoopLayout:
     nq: int = 0
     nqd: int = 0
     health_at: int = -1
+    np: int = 0
 
 
 def _check_inputs(fn: casadi.Function, what: str, sizes: Sequence[int | None]) -> None:
@@ -175,15 +176,16 @@ def _check_inputs(fn: casadi.Function, what: str, sizes: Sequence[int | None]) -
 
 def layout_of(controller: casadi.Function, plant: casadi.Function,
               allocator: casadi.Function | None, fdi: casadi.Function | None = None,
-              health_at: int = -1) -> LoopLayout:
+              health_at: int = -1, alloc_stage: casadi.Function | None = None) -> LoopLayout:
     """The sizes of a loop, checked against the signatures the driver calls.
 
     ``controller(t, y[12], r, s, dt) -> (command, s_next, diagnostics)``,
     ``plant(x, u[m], l_c[m], d, theta, dt) -> x_next``,
-    ``allocator(v[k], l_c[m], umin[m], umax[m][, u_prev[m]]) -> (u[m], v_achieved[k],
-    iterations, converged)``, ``fdi(t, y[12], r, u_prev[m], reported[m], q) -> (told[m],
-    q_next, diagnostics)``; ``health_at``: where the controller state holds the health it is
-    told (-1: it is not told).
+    ``allocator(v[k], l_c[m], umin[m], umax[m][, u_prev[m]][, p]) -> (u[m], v_achieved[k],
+    iterations, converged)`` (``p`` with ``alloc_stage(l_c[m]) -> p``, the allocator's
+    health stage, run once per health segment), ``fdi(t, y[12], r, u_prev[m], reported[m],
+    q) -> (told[m], q_next, diagnostics)``; ``health_at``: where the controller state holds
+    the health it is told (-1: it is not told).
     """
     if plant.n_in() != 6 or plant.n_out() != 1:
         raise LoopBuildError(f"plant {plant.name()} must be (x, u, l_c, d, theta, dt) -> x_next")
@@ -200,14 +202,23 @@ def layout_of(controller: casadi.Function, plant: casadi.Function,
         raise LoopBuildError(f"controller {controller.name()} returns {controller.nnz_out(1)} "
                              f"state values, takes {ns}")
     nc = controller.nnz_out(0)
-    k, warm = 0, False
+    k, warm, n_p = 0, False, 0
+    if alloc_stage is not None:
+        if allocator is None:
+            raise LoopBuildError("a health stage of the allocator needs an allocator")
+        if alloc_stage.n_in() != 1 or alloc_stage.n_out() != 1:
+            raise LoopBuildError(f"allocator health stage {alloc_stage.name()} must be "
+                                 "(l_c) -> p")
+        _check_inputs(alloc_stage, "allocator health stage", (m,))
+        n_p = alloc_stage.nnz_out(0)
     if allocator is not None:
-        n_in = allocator.n_in()
+        n_in = allocator.n_in() - (alloc_stage is not None)
         if n_in not in (4, 5) or allocator.n_out() != 4:
             raise LoopBuildError(f"allocator {allocator.name()} must be (v, l_c, umin, umax"
-                                 "[, u_prev]) -> (u, v_achieved, iterations, converged)")
+                                 "[, u_prev][, p]) -> (u, v_achieved, iterations, converged)")
         k, warm = allocator.nnz_in(0), n_in == 5
-        _check_inputs(allocator, "allocator", (k, m, m, m, m)[:n_in])
+        _check_inputs(allocator, "allocator", ((k, m, m, m, m)[:n_in]
+                                               + ((n_p,) if alloc_stage is not None else ())))
         if [allocator.nnz_out(i) for i in range(4)] != [m, k, 1, 1]:
             raise LoopBuildError(f"allocator {allocator.name()} outputs must have sizes "
                                  f"({m}, {k}, 1, 1)")
@@ -237,17 +248,19 @@ def layout_of(controller: casadi.Function, plant: casadi.Function,
     return LoopLayout(nx=nx, m=m, nr=nr, ns=ns, nc=nc,
                       nd=controller.nnz_out(2), ndist=plant.nnz_in(3),
                       ntheta=plant.nnz_in(4), k=k, warm=warm, nq=nq, nqd=nqd,
-                      health_at=health_at)
+                      health_at=health_at, np=n_p)
 
 
 def generate_loop_source(controller: casadi.Function, plant: casadi.Function,
                          allocator: casadi.Function | None = None,
                          fdi: casadi.Function | None = None,
-                         health_at: int = -1) -> tuple[str, LoopLayout]:
+                         health_at: int = -1,
+                         alloc_stage: casadi.Function | None = None) -> tuple[str, LoopLayout]:
     """C source of the loop (the functions and the driver) and its layout."""
-    layout = layout_of(controller, plant, allocator, fdi, health_at)
+    layout = layout_of(controller, plant, allocator, fdi, health_at, alloc_stage)
     functions = [controller, *([allocator] if allocator is not None else []), plant,
-                 *([fdi] if fdi is not None else [])]
+                 *([fdi] if fdi is not None else []),
+                 *([alloc_stage] if alloc_stage is not None else [])]
     names = [fn.name() for fn in functions]
     if len(set(names)) != len(names):
         raise LoopBuildError(f"the loop's functions need distinct names, got {names}")
@@ -288,6 +301,9 @@ def generate_loop_source(controller: casadi.Function, plant: casadi.Function,
         "HEALTH_AT": layout.health_at,
         "FDI": fdi.name() if fdi is not None else "rl_no_fdi",
         "FDI_MEM": mem[fdi.name()] if fdi is not None else "0",
+        "NP": layout.np,
+        "STAGE": alloc_stage.name() if alloc_stage is not None else "rl_no_stage",
+        "STAGE_MEM": mem[alloc_stage.name()] if alloc_stage is not None else "0",
         "MEM_DECL": "\n".join(decl), "MEM_SETUP": "\n".join(setup),
         "MEM_TEARDOWN": "\n".join(teardown),
     })
@@ -379,6 +395,7 @@ def compile_loop(
     *,
     fdi: casadi.Function | None = None,
     health_at: int = -1,
+    alloc_stage: casadi.Function | None = None,
     cache_dir: str | os.PathLike | None = None,
     cflags: Sequence[str] = ("-O2",),
     compiler: str | None = None,
@@ -401,6 +418,10 @@ def compile_loop(
     health_at
         Offset in the controller state of the health it holds (the driver writes the health
         told there, clipped to [0, 1], whenever it changes), or -1.
+    alloc_stage
+        ``stage(l_c) -> p``: the allocator's health stage (what depends on the health only,
+        e.g. the normalised gamma of WLS), run at each change of the reported health, its
+        result the allocator's last input; or None.
     cache_dir, cflags, compiler
         As for :func:`codegen.compile_function` (same cache, same default flags).
 
@@ -415,7 +436,8 @@ def compile_loop(
     if cmd is None:
         raise LoopBuildError(f"C compiler {compiler or os.environ.get('CC') or 'gcc/cc'!r} "
                              "not found")
-    src, layout = generate_loop_source(controller, plant, allocator, fdi, health_at)
+    src, layout = generate_loop_source(controller, plant, allocator, fdi, health_at,
+                                       alloc_stage)
     reentrant = is_reentrant(src)
     stem = "_".join(fn.name() for fn in (controller, allocator, plant, fdi) if fn is not None)
     target = library_path(f"loop_{stem[:80]}", src, cmd, cflags, cache_dir)

@@ -204,15 +204,17 @@ def _library_and_build(parts: FusedParts, plant: ca.Function) -> tuple[LoopLibra
     fdi = (fdi_function(parts.estimation, plant.nnz_in(1)) if parts.estimation is not None
            else None)
     health_at = parts.law.health.start if parts.law.health is not None else -1
-    functions = (parts.law.step, None if parts.allocation is None else parts.allocation.function,
-                 plant, fdi)
+    allocation = parts.allocation
+    functions = (parts.law.step, None if allocation is None else allocation.function,
+                 plant, fdi, None if allocation is None else allocation.health_stage)
     key = (*(id(fn) for fn in functions), health_at)
     hit = _LIBRARIES.get(key)
     if hit is not None:
         _LIBRARIES.move_to_end(key)
         return hit[1], 0.0
     try:
-        lib = compile_loop(parts.law.step, plant, functions[1], fdi=fdi, health_at=health_at)
+        lib = compile_loop(parts.law.step, plant, functions[1], fdi=fdi, health_at=health_at,
+                           alloc_stage=functions[4])
     except LoopBuildError as exc:
         raise NotFusable(str(exc)) from exc
     # The entry keeps the functions alive, so that their ids stay theirs.
