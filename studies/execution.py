@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import os
+import socket
 from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -164,6 +165,44 @@ class Executor:
         self.close()
 
 
+#: How long the scheduler's address may take to accept a connection and greet, s.
+CONNECT_WAIT_S = 5.0
+
+
+def _probe(scheduler: str) -> None:
+    """Fail at once, in one line, when nothing listens at a ``tcp://HOST:PORT`` address or
+    what listens is not a Dask server.
+
+    Dask's client would retry a refused connection for its whole timeout, wait forever on a
+    server that never speaks (an HTTP server waits for a request), and read a stranger's
+    bytes as a frame length (an allocation of exabytes). A Dask server greets first: its
+    handshake, an 8-byte little-endian length and a short message.
+    """
+    address = scheduler.removeprefix("tcp://")
+    host, sep, port = address.rpartition(":")
+    if not (scheduler.startswith("tcp://") and sep and port.isdigit()):
+        return  # another transport (tls://, inproc://, ...): Dask's own checks
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)),
+                                      timeout=CONNECT_WAIT_S) as sock:
+            greeting = b""
+            while len(greeting) < 8:
+                chunk = sock.recv(8 - len(greeting))
+                if not chunk:
+                    break
+                greeting += chunk
+    except TimeoutError:
+        raise ValueError(f"the server at {scheduler} does not answer as a Dask scheduler "
+                         f"(no handshake within {CONNECT_WAIT_S:g} s)") from None
+    except OSError as exc:
+        reason = (exc.strerror or type(exc).__name__).lower()
+        raise ValueError(f"cannot reach the Dask scheduler at {scheduler}: {reason}") from None
+    length = int.from_bytes(greeting, "little") if len(greeting) == 8 else 0
+    if not 0 < length <= 1 << 20:
+        raise ValueError(f"the server at {scheduler} is not a Dask scheduler (its first bytes "
+                         "are not a Dask handshake)")
+
+
 def open_executor(workers: int = 1, scheduler: str | None = None, *, dashboard: bool = False,
                   tag: str = "") -> Executor:
     """Where to run tasks: this process (``workers=1``), a local cluster of ``workers``
@@ -211,12 +250,16 @@ def open_executor(workers: int = 1, scheduler: str | None = None, *, dashboard: 
         if dashboard:
             description += ", dashboard on 127.0.0.1:8787"
         return Executor(description=description, workers=0, _start=start, _tag=tag)
+    _probe(scheduler)
     from distributed import Client
 
     try:
         client = Client(scheduler, timeout="20s")
     except (OSError, TimeoutError) as exc:
         raise ValueError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+    except Exception as exc:  # e.g. a MemoryError from a stranger's bytes read as a length
+        raise ValueError(f"cannot connect to the Dask scheduler at {scheduler}: "
+                         f"{type(exc).__name__}: {exc}") from None
     description = f"dask scheduler {scheduler}"
     try:
         client.wait_for_workers(1, timeout=WORKER_WAIT_S)

@@ -1,0 +1,74 @@
+"""Where tasks run (:mod:`studies.execution`): a scheduler address that is not a Dask scheduler
+is refused in one line and within seconds, never a hang or a traceback."""
+
+from __future__ import annotations
+
+import socket
+import threading
+from collections.abc import Iterator
+
+import pytest
+
+from studies import execution
+from studies.execution import open_executor
+
+
+def _server(greeting: bytes | None) -> Iterator[str]:
+    """A loopback TCP server that accepts and sends ``greeting`` (None: says nothing, as an
+    HTTP server waiting for a request)."""
+    listener = socket.create_server(("127.0.0.1", 0))
+    port = listener.getsockname()[1]
+    stop = threading.Event()
+    held = []
+
+    def serve() -> None:
+        listener.settimeout(0.1)
+        while not stop.is_set():
+            try:
+                conn, _ = listener.accept()
+            except TimeoutError:
+                continue
+            held.append(conn)
+            if greeting is not None:
+                conn.sendall(greeting)
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    try:
+        yield f"tcp://127.0.0.1:{port}"
+    finally:
+        stop.set()
+        thread.join()
+        for conn in held:
+            conn.close()
+        listener.close()
+
+
+@pytest.fixture
+def silent_server(monkeypatch):
+    monkeypatch.setattr(execution, "CONNECT_WAIT_S", 0.5)
+    yield from _server(None)
+
+
+@pytest.fixture
+def garbage_server():
+    yield from _server(b"HTTP/1.0 400 Bad request\r\n\r\n")
+
+
+def test_a_refused_address_is_refused_at_once():
+    # Before the probe, Dask's client retried the refused connection for its 20 s timeout.
+    with pytest.raises(ValueError, match=r"cannot reach the Dask scheduler at tcp://127\.0\.0"
+                                         r"\.1:9: connection refused"):
+        open_executor(1, "tcp://127.0.0.1:9")
+
+
+def test_a_server_that_never_speaks_is_not_waited_for(silent_server):
+    # Dask's client waits for the handshake forever; the probe for CONNECT_WAIT_S.
+    with pytest.raises(ValueError, match=r"does not answer as a Dask scheduler \(no handshake "
+                                         r"within 0\.5 s\)"):
+        open_executor(1, silent_server)
+
+
+def test_a_server_that_greets_with_other_bytes_is_not_a_scheduler(garbage_server):
+    with pytest.raises(ValueError, match="is not a Dask scheduler"):
+        open_executor(1, garbage_server)
