@@ -18,11 +18,13 @@ import numpy as np
 
 __all__ = [
     "VIRTUAL_AXES",
+    "WRENCH_AXES",
     "RotorGeometry",
     "coaxial_octorotor",
     "effectiveness_matrix",
     "flat_multirotor",
     "qball_x4_cross",
+    "wrench_effectiveness",
 ]
 
 #: Rows of the effectiveness matrix, in the thesis' order (2-18).
@@ -46,12 +48,22 @@ class RotorGeometry:
         (6-2) assumes 1 for all eight rotors.
     name
         Human-readable layout name.
+    axes
+        (m, 3) unit thrust directions in the body frame (normalised here); None: straight up,
+        ``(0, 0, 1)``, for every rotor. A tilted rotor enters the 6-row
+        :func:`wrench_effectiveness`; the 4-row :func:`effectiveness_matrix` of the allocators
+        and the plant needs upright rotors (it says so otherwise).
+    torque_scale
+        (m,) multiplies the reaction-torque coefficient of each rotor (a rotor whose moment
+        ratio differs from the vehicle's); None: 1 for every rotor.
     """
 
     positions: np.ndarray
     spin: np.ndarray
     thrust_scale: np.ndarray
     name: str = "custom"
+    axes: np.ndarray | None = None
+    torque_scale: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         positions = np.atleast_2d(np.asarray(self.positions, dtype=float))
@@ -72,7 +84,25 @@ class RotorGeometry:
             raise ValueError(f"spin values must be +1 (clockwise) or -1, got {spin.tolist()}")
         if not np.all(np.isfinite(scale)) or np.any(scale <= 0):
             raise ValueError(f"thrust_scale must be positive, got {scale.tolist()}")
-        for attr, value in (("positions", positions), ("spin", spin), ("thrust_scale", scale)):
+        axes = np.tile([0.0, 0.0, 1.0], (m, 1)) if self.axes is None else \
+            np.atleast_2d(np.asarray(self.axes, dtype=float))
+        if axes.shape != (m, 3):
+            raise ValueError(f"axes must have shape ({m}, 3) (one per rotor), got {axes.shape}")
+        norms = np.linalg.norm(axes, axis=1)
+        if not np.all(np.isfinite(norms)):
+            raise ValueError("axes must be finite")
+        for i, norm in enumerate(norms):
+            if norm <= 1e-9:
+                raise ValueError(f"rotor {i + 1}: axis is a zero vector")
+        axes = axes / norms[:, None]
+        torque = np.ones(m) if self.torque_scale is None else \
+            np.asarray(self.torque_scale, dtype=float).reshape(-1)
+        if torque.shape != (m,):
+            raise ValueError(f"torque_scale needs {m} values (one per rotor), got {torque.size}")
+        if not np.all(np.isfinite(torque)) or np.any(torque < 0):
+            raise ValueError(f"torque_scale must be non-negative, got {torque.tolist()}")
+        for attr, value in (("positions", positions), ("spin", spin), ("thrust_scale", scale),
+                            ("axes", axes), ("torque_scale", torque)):
             value.setflags(write=False)
             object.__setattr__(self, attr, value)
 
@@ -80,6 +110,12 @@ class RotorGeometry:
     def n_rotors(self) -> int:
         """Number of rotors m."""
         return int(self.positions.shape[0])
+
+    @property
+    def tilted(self) -> tuple[int, ...]:
+        """1-based numbers of the rotors whose axis is not straight up (beyond 1e-9)."""
+        off = np.abs(self.axes - np.array([0.0, 0.0, 1.0])).max(axis=1) > 1e-9
+        return tuple(int(i) + 1 for i in np.flatnonzero(off))
 
 
 def effectiveness_matrix(
@@ -107,13 +143,54 @@ def effectiveness_matrix(
     numpy.ndarray
         (4, m) effectiveness matrix.
     """
+    _check_coefficients(thrust_coefficient, torque_coefficient)
+    if geometry.tilted:
+        raise ValueError(f"rotors {list(geometry.tilted)} of layout {geometry.name!r} are "
+                         "tilted: their lateral force needs force allocation, which the 4-row "
+                         "model (U_z, U_phi, U_theta, U_psi) of the allocators and the plant "
+                         "does not do (see wrench_effectiveness for the 6-row matrix)")
+    thrust = thrust_coefficient * geometry.thrust_scale
+    x, y = geometry.positions[:, 0], geometry.positions[:, 1]
+    torque = torque_coefficient * geometry.spin
+    if not np.all(geometry.torque_scale == 1.0):
+        torque = torque * geometry.torque_scale
+    return np.vstack([thrust, y * thrust, -x * thrust, torque])
+
+
+#: Rows of :func:`wrench_effectiveness`: body-frame force (N) and moment (N m).
+WRENCH_AXES: tuple[str, ...] = ("F_x", "F_y", "F_z", "M_x", "M_y", "M_z")
+
+
+def wrench_effectiveness(
+    geometry: RotorGeometry, thrust_coefficient: float, torque_coefficient: float
+) -> np.ndarray:
+    """The 6-row force and moment effectiveness of any layout, tilted rotors included.
+
+    Rotor i pushes along its unit axis ``a_i`` with ``T_i = thrust_coefficient thrust_scale_i
+    u_i`` and its reaction torque acts along the axis, ``s_i tau_i a_i`` with
+    ``tau_i = torque_coefficient torque_scale_i u_i`` (``s_i = +1`` clockwise seen from above
+    the rotor): force ``T_i a_i``, moment ``T_i (p_i x a_i) + s_i tau_i a_i``. For upright
+    rotors rows ``F_z, M_x, M_y, M_z`` are :func:`effectiveness_matrix` ((2-14) to (2-17)).
+
+    Returns
+    -------
+    numpy.ndarray
+        (6, m), rows :data:`WRENCH_AXES`.
+    """
+    _check_coefficients(thrust_coefficient, torque_coefficient)
+    thrust = thrust_coefficient * geometry.thrust_scale
+    torque = torque_coefficient * geometry.torque_scale * geometry.spin
+    a, p = geometry.axes, geometry.positions
+    force = thrust[:, None] * a
+    moment = thrust[:, None] * np.cross(p, a) + torque[:, None] * a
+    return np.vstack([force.T, moment.T])
+
+
+def _check_coefficients(thrust_coefficient: float, torque_coefficient: float) -> None:
     for name, value in (("thrust_coefficient", thrust_coefficient),
                         ("torque_coefficient", torque_coefficient)):
         if not math.isfinite(value) or value <= 0:
             raise ValueError(f"{name} must be positive and finite, got {value!r}")
-    thrust = thrust_coefficient * geometry.thrust_scale
-    x, y = geometry.positions[:, 0], geometry.positions[:, 1]
-    return np.vstack([thrust, y * thrust, -x * thrust, torque_coefficient * geometry.spin])
 
 
 def qball_x4_cross(arm_length: float = 0.2) -> RotorGeometry:

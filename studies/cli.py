@@ -25,6 +25,7 @@ from .fdd_commands import add_fdd_parser, run_fdd
 from .readings import READINGS, parse_readings
 from .registry import STUDIES, get_study
 from .runner import STUDY_ENGINE
+from .vehicle_commands import add_vehicle_parser, run_vehicle
 
 __all__ = ["main"]
 
@@ -241,6 +242,7 @@ def _parser() -> argparse.ArgumentParser:
     crun.add_argument("--dashboard", action="store_true",
                       help="start the local cluster's dashboard on 127.0.0.1:8787")
     add_fdd_parser(sub)
+    add_vehicle_parser(sub)
     return parser
 
 
@@ -280,6 +282,8 @@ def _campaign(request: dict) -> int:
 def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "fdd":
         return run_fdd(args)
+    if args.command == "vehicle":
+        return run_vehicle(args)
     if args.command == "campaign":
         return _campaign(_campaign_request(args))
     if args.command == "analyse":

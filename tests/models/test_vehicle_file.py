@@ -1,0 +1,109 @@
+"""Vehicle files: the thesis vehicles shipped as files build today's vehicles bit for bit,
+every key is checked with a one-line error naming it, tilted rotors enter the 6-row matrix."""
+
+from __future__ import annotations
+
+import tomllib
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from models.geometry import RotorGeometry, effectiveness_matrix, wrench_effectiveness
+from models.vehicle import coaxial_octorotor_vehicle, qball_x4
+from models.vehicle_file import (
+    THESIS_VEHICLES,
+    load_vehicle,
+    spec_of,
+    vehicle_spec_from_mapping,
+)
+
+
+@pytest.mark.parametrize(("name", "make"), [("qball_x4", qball_x4),
+                                            ("octorotor", coaxial_octorotor_vehicle)])
+def test_the_shipped_thesis_files_build_todays_vehicles_bit_for_bit(name, make):
+    ours, ref = load_vehicle(THESIS_VEHICLES[name]), make()
+    assert ours.describe() == ref.describe()
+    assert ours.body == ref.body and ours.actuators == ref.actuators
+    assert np.array_equal(ours.effectiveness, ref.effectiveness)
+    rng = np.random.default_rng(0)
+    f, g = ours.step(1), ref.step(1)
+    for _ in range(5):
+        args = [rng.uniform(-1, 1, f.size_in(i)) for i in range(f.n_in() - 1)] + [1e-3]
+        assert np.array_equal(np.asarray(f(*args)), np.asarray(g(*args)))
+    assert ca.Function.name(f) == ca.Function.name(g)
+
+
+def test_spec_of_a_vehicle_reads_back_from_its_text():
+    spec = spec_of(coaxial_octorotor_vehicle())
+    again = vehicle_spec_from_mapping(tomllib.loads(spec.to_toml()))
+    assert again == spec
+
+
+BASE = {"name": "v", "body": {"mass": 1.0, "inertia": [0.01, 0.01, 0.02]},
+        "motors": {"max_thrust": 5.0, "moment_ratio": 0.02, "bandwidth": 30.0},
+        "rotors": [{"position": [0.2, 0.0, 0.0], "spin": "cw"},
+                   {"position": [-0.2, 0.0, 0.0], "spin": "cw"},
+                   {"position": [0.0, 0.2, 0.0], "spin": "ccw"},
+                   {"position": [0.0, -0.2, 0.0], "spin": "ccw"}]}
+
+
+def _with(path: str, value):
+    import copy
+
+    data = copy.deepcopy(BASE)
+    target = data
+    keys = path.split(".")
+    for key in keys[:-1]:
+        target = target[int(key)] if key.isdigit() else target[key]
+    if value is None:
+        del target[keys[-1]]
+    else:
+        target[keys[-1]] = value
+    return data
+
+
+@pytest.mark.parametrize(("path", "value", "message"), [
+    ("body.mass", -1.0, r"f: body\.mass: must be positive"),
+    ("body.mass", None, r"f: body\.mass: missing"),
+    ("body.inertia", [0.01, -0.01, 0.02], r"body\.inertia: I_yy must be positive"),
+    ("body.inertia", [[0.01, 0.02, 0], [0.02, 0.01, 0], [0, 0, 0.02]],
+     r"body\.inertia: the inertia matrix is not positive definite"),
+    ("rotors.1.axis", [0, 0, 0], r"rotors\[2\]\.axis: a zero vector"),
+    ("rotors.0.spin", "left", r"rotors\[1\]\.spin: must be 'cw' or 'ccw'"),
+    ("rotors.0.position", [0.1, "a", 0.0], r"rotors\[1\]\.position\[1\]: expected a number"),
+    ("motors.bandwidth", None, r"motors\.bandwidth: missing"),
+    ("motors.colour", "red", r"motors\.colour: unknown key"),
+    ("name", "my vehicle", r"name: must be an identifier"),
+])
+def test_a_bad_key_is_one_line_naming_it(path, value, message):
+    with pytest.raises(ValueError, match=message) as info:
+        vehicle_spec_from_mapping(_with(path, value), "f")
+    assert "\n" not in str(info.value)
+
+
+def test_per_rotor_thrust_and_moment_ratio_scale_the_effectiveness():
+    data = _with("rotors.0.max_thrust", 4.0)
+    data["rotors"][0]["moment_ratio"] = 0.05
+    B = vehicle_spec_from_mapping(data).build().effectiveness
+    assert B[0].tolist() == pytest.approx([4.0, 5.0, 5.0, 5.0])
+    assert B[3].tolist() == pytest.approx([0.2, 0.1, -0.1, -0.1])  # ratio * thrust, cw +
+
+
+def test_a_tilted_rotor_enters_the_6_row_matrix_and_the_4_row_model_says_why_not():
+    data = _with("rotors.0.axis", [0.0, 0.1736, 0.9848])
+    spec = vehicle_spec_from_mapping(data, "tilted.toml")
+    with pytest.raises(ValueError, match=r"tilted\.toml: rotors \[1\] .* are tilted: their "
+                                         "lateral force needs force allocation"):
+        spec.build()
+    W = wrench_effectiveness(spec.geometry(), 5.0, 0.1)
+    a = np.array([0.0, 0.1736, 0.9848]) / np.linalg.norm([0.0, 0.1736, 0.9848])
+    np.testing.assert_allclose(W[:3, 0], 5.0 * a)  # force along the axis
+    np.testing.assert_allclose(W[3:, 0], 5.0 * np.cross([0.2, 0.0, 0.0], a) + 0.1 * a)
+
+
+def test_wrench_rows_of_upright_rotors_are_the_4_row_matrix():
+    g = RotorGeometry(positions=[(0.3, 0.1), (-0.2, 0.25), (0.0, -0.3), (-0.1, -0.1)],
+                      spin=[1, -1, 1, -1], thrust_scale=[1.0, 0.9, 1.0, 0.8])
+    W = wrench_effectiveness(g, 6.0, 0.2)
+    assert np.array_equal(W[[2, 3, 4, 5]], effectiveness_matrix(g, 6.0, 0.2))
