@@ -31,6 +31,7 @@ import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +42,7 @@ from codegen.files import atomic_write_text
 from codegen.provenance import package_versions
 from controllers.registry import LAWS
 from models.faults import FaultSchedule
+from models.vehicle_file import read_vehicle_file
 
 from .campaign import run_campaign
 from .campaign_spec import CampaignSpec, parse_spec
@@ -49,7 +51,8 @@ from .output import format_markdown_table, write_table
 from .study import Study
 
 __all__ = ["ATLAS_OCTOROTOR", "ATLAS_QBALL", "ATLAS_STUDIES", "ATTITUDE_TRACKED",
-           "HEIGHT_TRACKED", "MARGIN", "agreement_rows", "run_atlas", "tracked"]
+           "HEIGHT_TRACKED", "MARGIN", "VEHICLE_DESIGNS", "agreement_rows", "run_atlas",
+           "tracked", "vehicle_atlas"]
 
 #: A completed flight "tracked" if its roll, pitch and yaw RMSEs stay below this, rad (3 deg) ...
 ATTITUDE_TRACKED = math.radians(3.0)
@@ -208,7 +211,8 @@ def _design_summary(spec: CampaignSpec, rows: Sequence[Mapping[str, str]]
 
 def run_atlas(study: Study, out_dir: Path, quick: bool = False, *,
               readings: Mapping[str, str] | None = None,
-              executor: Executor | None = None, engine: str = "fused") -> list[Path]:
+              executor: Executor | None = None, engine: str = "fused",
+              parts: Sequence[AtlasPart] | None = None) -> list[Path]:
     """Run every part of an atlas (a campaign each), then the agreement tables.
 
     Writes ``<part>/results.csv``, ``<part>/campaign.json``, ``<part>/figures/`` and
@@ -219,7 +223,7 @@ def run_atlas(study: Study, out_dir: Path, quick: bool = False, *,
     cores), or in this process for ``quick``.
     """
     out = Path(out_dir) / study.name
-    parts = ATLAS_PARTS[study.name]
+    parts = ATLAS_PARTS[study.name] if parts is None else tuple(parts)
     workers = 1 if quick else usable_cores()
     written: list[Path] = []
     agreement: list[tuple[str, list[dict[str, Any]]]] = []
@@ -270,6 +274,45 @@ def run_atlas(study: Study, out_dir: Path, quick: bool = False, *,
             "margin_Nm": MARGIN, "versions": package_versions()}
     written.append(atomic_write_text(out / "run.json", json.dumps(meta, indent=2) + "\n"))
     return written
+
+
+#: Designs of a vehicle file's atlas (:func:`vehicle_atlas`), and of its quick run.
+VEHICLE_DESIGNS = ("ASMCA/wpi", "ASMCA/rpi", "ASMCA/wls", "NSMCA/wls")
+VEHICLE_QUICK_DESIGNS = ("ASMCA/wls", "NSMCA/wpi")
+
+
+def vehicle_atlas(path: str | Path) -> Study:
+    """The atlas of a vehicle file (an imported PX4 airframe, say), from the file alone:
+    every single and double motor failure at 14 s (each pair once) on the fault-free flight
+    of ``ch6-case1`` (lift to 0.5 m, pitch steps (6-39), full fault information) with the
+    file's own motors, for :data:`VEHICLE_DESIGNS`, checked against the attainability
+    analysis as the thesis atlases are. Quick: motors 1, 2 and the last, two designs, 16 s.
+
+    Raises
+    ------
+    ValueError
+        For a bad vehicle file (one line).
+    """
+    path = str(Path(path))
+    spec = read_vehicle_file(path)
+    m = spec.n_rotors
+    base = {"base": "ch6-case1/step-0", "chunk_size": 12, "plant": {"vehicle": path}}
+    pairs = {**base, "designs": list(VEHICLE_DESIGNS),
+             "faults": ["fail:motor={motor_a},start=14", "fail:motor={motor_b},start=14"],
+             "axes": {"motor_a": list(range(1, m + 1)), "motor_b": list(range(1, m + 1))},
+             "unordered": [["motor_a", "motor_b"]]}
+    few = sorted({1, 2, m})
+    quick = {**pairs, "designs": list(VEHICLE_QUICK_DESIGNS), "duration": 16.0,
+             "chunk_size": 4, "axes": {"motor_a": few, "motor_b": few}}
+    part = AtlasPart("failures", pairs, quick)
+    part.spec(True)  # every design and fault string checked against this vehicle now
+    return Study(
+        f"atlas-{spec.name}",
+        f"{spec.name} ({m} motors, from {Path(path).name}): every single and double motor "
+        f"failure at 14 s on ch6-case1's fault-free flight, for {', '.join(VEHICLE_DESIGNS)}; "
+        "checked against the attainability analysis",
+        runner=partial(run_atlas, parts=(part,)),
+    )
 
 
 ATLAS_PARTS: Mapping[str, tuple[AtlasPart, ...]] = {

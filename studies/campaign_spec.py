@@ -31,7 +31,9 @@ Two optional keys go beyond faults:
   failure);
 - ``[plant]``: the base scenario's plant with ``bandwidth``, ``u_max``, ``max_thrust`` or
   ``calibration`` changed, each a value or an ``"{axis}"`` placeholder (``max_thrust =
-  "{thrust}"``: the per-motor thrust limit as an axis).
+  "{thrust}"``: the per-motor thrust limit as an axis); ``vehicle = "my.toml"`` flies a
+  vehicle file (:mod:`models.vehicle_file`) with its own motors instead of the base's
+  vehicle.
 
 :func:`load_spec` checks everything a campaign could trip over later (the base, every design,
 every axis, every placeholder, and every fault string of every point, parsed against the
@@ -71,7 +73,7 @@ MAX_POINTS = 1_000_000
 _KEYS = frozenset({"base", "designs", "faults", "duration", "chunk_size", "axes", "random",
                    "unordered", "plant"})
 #: The plant settings a spec may change (fields of :class:`studies.scenario.Plant`).
-PLANT_KEYS: tuple[str, ...] = ("bandwidth", "u_max", "max_thrust", "calibration")
+PLANT_KEYS: tuple[str, ...] = ("vehicle", "bandwidth", "u_max", "max_thrust", "calibration")
 _RANDOM_KINDS = ("uniform", "integers", "choice")
 
 
@@ -162,6 +164,11 @@ class CampaignSpec:
         changes = dict(changes)
         if not changes:
             return base
+        if "vehicle" in changes:
+            # Another vehicle brings its own motors: the base's settings do not carry over.
+            changes["kind"] = changes.pop("vehicle")
+            for key in ("bandwidth", "u_max", "max_thrust", "calibration"):
+                changes.setdefault(key, None)
         if "max_thrust" in changes:
             changes.setdefault("calibration", None)
         elif "calibration" in changes:
@@ -420,18 +427,19 @@ def parse_spec(source: Mapping[str, Any]) -> CampaignSpec:
                         unordered=unordered, plant=plant)
     if spec.n_points > MAX_POINTS:
         raise ValueError(f"the spec asks for {spec.n_points} points, more than {MAX_POINTS}")
-    n_motors = scenario.vehicle.build().n_motors
     points = spec.points()
     if not points:
         raise ValueError("the spec has no point (unordered leaves none)")
     plants = {tuple(sorted(p.plant.items())): p for p in points}
-    for point in plants.values():
+    motors: dict[tuple, int] = {}  # each plant's motor count (a vehicle file has its own)
+    for key, point in plants.items():
         try:
-            spec.plant_for(point.plant).build()
+            motors[key] = spec.plant_for(point.plant).build().n_motors
         except (TypeError, ValueError) as exc:
             shown = ", ".join(f"{k}={format_value(v)}" for k, v in point.plant.items())
             raise ValueError(f"plant {shown}: {exc}") from None
     for point in points:
+        n_motors = motors[tuple(sorted(point.plant.items()))]
         for text in point.faults:
             try:
                 FaultSchedule.from_text((text,), n_motors)

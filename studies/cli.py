@@ -106,9 +106,11 @@ def _add_execution(parser: argparse.ArgumentParser, what: str) -> None:
 def _codegen_allocation(vehicle: str, method: str, out: Path, float32: bool) -> int:
     from allocation.codegen import generate_allocation_code
     from models.vehicle import coaxial_octorotor_vehicle, qball_x4
+    from models.vehicle_file import load_vehicle
 
     builders = {"octorotor": coaxial_octorotor_vehicle, "qball_x4": qball_x4}
-    written = generate_allocation_code(builders[vehicle](), method, out, float32=float32)
+    built = builders[vehicle]() if vehicle in builders else load_vehicle(vehicle)
+    written = generate_allocation_code(built, method, out, float32=float32)
     for path in written:
         print(path)
     return 0
@@ -204,7 +206,9 @@ def _parser() -> argparse.ArgumentParser:
     codegen_sub = codegen.add_subparsers(dest="target", required=True)
     alloc = codegen_sub.add_parser(
         "allocation", help="a generated allocator: C source, header, README, example build")
-    alloc.add_argument("--vehicle", choices=CODEGEN_VEHICLES, default="octorotor")
+    alloc.add_argument("--vehicle", default="octorotor",
+                       help=f"{' or '.join(CODEGEN_VEHICLES)}, or a vehicle file (.toml; "
+                       "default octorotor)")
     alloc.add_argument("--method", choices=CASADI_METHODS, default="rpi")
     alloc.add_argument("--out", required=True, help="output directory")
     alloc.add_argument("--float32", action="store_true", help="single-precision code")
@@ -295,6 +299,13 @@ def _dispatch(args: argparse.Namespace) -> int:
                         workers=workers, scheduler=scheduler, auto=args.workers is None)
         return 0
     if args.command == "codegen":
+        if args.vehicle not in CODEGEN_VEHICLES and not args.vehicle.endswith(".toml"):
+            raise CommandError(f"--vehicle must be {' or '.join(CODEGEN_VEHICLES)} or a "
+                               f"vehicle file (.toml), got {args.vehicle!r}")
+        if args.vehicle.endswith(".toml"):
+            from models.vehicle_file import read_vehicle_file
+
+            read_vehicle_file(args.vehicle).build()  # a bad file fails before any output
         return _codegen_allocation(args.vehicle, args.method,
                                    output_directory(args.out, "generated code"), args.float32)
     if args.action == "list":

@@ -10,8 +10,10 @@ comprehension over one base scenario.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
@@ -29,6 +31,7 @@ from models.parameters import ActuatorParams, qball_x4_max_thrust
 from models.references import CHANNELS, Reference
 from models.validation import positive
 from models.vehicle import Vehicle, coaxial_octorotor_vehicle, qball_x4
+from models.vehicle_file import read_vehicle_file
 from simulation.loss import LossCriteria
 
 from .timelines import REFERENCES, reference_named
@@ -49,7 +52,8 @@ class Plant:
     Parameters
     ----------
     kind
-        A key of :data:`VEHICLES`.
+        A key of :data:`VEHICLES`, or the path of a vehicle file (``.toml``,
+        :mod:`models.vehicle_file`), whose motors the settings below then change.
     bandwidth
         Motor bandwidth, rad/s; ``None`` keeps :class:`models.parameters.ActuatorParams`'s.
     u_max
@@ -69,8 +73,11 @@ class Plant:
     calibration: str | None = None
 
     def __post_init__(self) -> None:
-        if self.kind not in VEHICLES:
-            raise ValueError(f"unknown vehicle {self.kind!r}; known: {', '.join(VEHICLES)}")
+        if self.is_file:
+            read_vehicle_file(self.kind)  # a bad file fails at declaration, in one line
+        elif self.kind not in VEHICLES:
+            raise ValueError(f"unknown vehicle {self.kind!r}; known: {', '.join(VEHICLES)} "
+                             "or a vehicle file (.toml)")
         if self.max_thrust is not None and self.calibration is not None:
             raise ValueError("give a plant max_thrust or a calibration, not both")
         if self.calibration is not None:
@@ -85,11 +92,30 @@ class Plant:
             return qball_x4_max_thrust(self.calibration)
         return self.max_thrust
 
+    @property
+    def is_file(self) -> bool:
+        """Whether ``kind`` is a vehicle file."""
+        return self.kind.endswith(".toml")
+
+    def file_digest(self) -> str | None:
+        """SHA-256 of the vehicle file (None for a built-in kind): what a stored run was
+        flown with, beyond the file's name."""
+        if not self.is_file:
+            return None
+        return hashlib.sha256(Path(self.kind).read_bytes()).hexdigest()
+
     def build(self) -> Vehicle:
-        """The vehicle, with the given actuator settings over the defaults."""
+        """The vehicle, with the given actuator settings over the defaults (a vehicle
+        file's motors for a file)."""
         settings = {key: value for key, value in
                     (("bandwidth", self.bandwidth), ("u_max", self.u_max)) if value is not None}
         limit = self.thrust_limit
+        if self.is_file:
+            vehicle = read_vehicle_file(self.kind).build()
+            actuators = replace(vehicle.actuators, **settings)
+            if limit is not None:  # the same PWM gains, a span giving this thrust
+                actuators = replace(actuators, pwm_span=limit / actuators.thrust_gain)
+            return replace(vehicle, actuators=actuators)
         actuators = ActuatorParams(**settings) if limit is None \
             else ActuatorParams.from_max_thrust(limit, **settings)
         return VEHICLES[self.kind](actuators=actuators)
@@ -218,9 +244,11 @@ class Scenario:
         """JSON-able summary, for run metadata."""
         reference = self.reference if isinstance(self.reference, str) \
             else getattr(self.reference, "__name__", repr(self.reference))
-        return {"name": self.name, "vehicle": {"kind": self.vehicle.kind,
-                                               "bandwidth": self.vehicle.bandwidth,
-                                               "u_max": self.vehicle.u_max},
+        vehicle = {"kind": self.vehicle.kind, "bandwidth": self.vehicle.bandwidth,
+                   "u_max": self.vehicle.u_max}
+        if self.vehicle.is_file:
+            vehicle["file_sha256"] = self.vehicle.file_digest()
+        return {"name": self.name, "vehicle": vehicle,
                 "reference": reference, "faults": list(self.faults),
                 "information": _describe_information(self.information),
                 "fault_time": self.fault_time, "description": self.description,

@@ -35,7 +35,7 @@ from models.px4 import (
 )
 from models.vehicle_file import VehicleSpec, read_vehicle_file
 
-from .command_line import CommandError
+from .command_line import CommandError, output_directory
 
 __all__ = ["NEAR_SINGULAR_CONDITION", "add_vehicle_parser", "run_vehicle", "vehicle_report"]
 
@@ -66,6 +66,13 @@ def add_vehicle_parser(sub: Any) -> None:
     exp = actions.add_parser("export-px4", help="the CA_ROTOR parameters of a vehicle file")
     exp.add_argument("file", help="vehicle file (.toml)")
     exp.add_argument("--out", default=None, help="file to write (default: standard output)")
+    atlas = actions.add_parser("atlas", help="fly every single and double motor failure of "
+                               "a vehicle file and check the attainability analysis against "
+                               "the flights (studies.atlas.vehicle_atlas)")
+    atlas.add_argument("file", help="vehicle file (.toml)")
+    atlas.add_argument("--out", default="results", help="results directory")
+    atlas.add_argument("--quick", action="store_true",
+                       help="a few fault sets, two designs, 16 s flights (a check)")
     show = actions.add_parser("show", help="effectiveness, hover margin, condition number and "
                               "every single and double failure of a vehicle file")
     show.add_argument("file", help="vehicle file (.toml)")
@@ -102,6 +109,14 @@ def run_vehicle(args: argparse.Namespace) -> int:
         else:
             print(atomic_write_text(Path(args.out), text))
         return 0
+    if args.vehicle_action == "atlas":
+        from .atlas import vehicle_atlas
+
+        study = vehicle_atlas(args.file)  # the file, its designs and faults checked first
+        out = output_directory(args.out)
+        written = study.run(out, quick=args.quick)
+        print(out / study.name / "metrics.md")
+        return 0 if written else 1
     if args.format not in ("text", "json"):
         raise CommandError(f"--format must be text or json, got {args.format!r}")
     figure = Path(args.figure) if args.figure is not None else None

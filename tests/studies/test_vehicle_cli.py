@@ -131,3 +131,51 @@ def test_every_allocator_is_bounded_and_sane_on_the_near_singular_set(method):
     # Hover with zero moments may be out of reach on this set: then the status says so.
     missed = np.abs(hover.v - np.array([weight, 0.0, 0.0, 0.0])).max() > 1e-4 * weight
     assert not (missed and hover.status.value == "optimal"), (method, hover.status)
+
+
+def _hexa_file(tmp_path, capsys) -> Path:
+    out = tmp_path / "hexa.toml"
+    code, _, _ = _run(["vehicle", "import-px4", str(DATA / "11001_hexa_cox"), "--mass", "1.7",
+                       "--inertia", "0.035,0.035,0.05", "--bandwidth", "100", "--out",
+                       str(out)], capsys)
+    assert code == 0
+    return out
+
+
+def test_a_plant_and_a_campaign_spec_take_a_vehicle_file(tmp_path, capsys):
+    from studies import Plant
+    from studies.campaign_spec import parse_spec
+
+    path = str(_hexa_file(tmp_path, capsys))
+    assert Plant(path).build().n_motors == 6
+    faster = Plant(path, bandwidth=50.0, max_thrust=8.0).build()
+    assert faster.actuators.bandwidth == 50.0 and faster.actuators.max_thrust == \
+        pytest.approx(8.0)
+    spec = parse_spec({"base": "ch6-case1/step-0", "designs": ["ASMCA/wls"],
+                       "faults": ["fail:motor={m},start=14"], "axes": {"m": [6]},
+                       "plant": {"vehicle": path}})
+    plant = spec.plant_for(spec.points()[0].plant)
+    assert plant.kind == path and plant.bandwidth is None  # the file's own motors
+    with pytest.raises(ValueError, match="motor 7"):
+        parse_spec({"base": "ch6-case1/step-0", "designs": ["ASMCA/wls"],
+                    "faults": ["fail:motor=7,start=14"], "plant": {"vehicle": path}})
+
+
+def test_the_atlas_of_an_imported_airframe_runs_from_its_file_alone(tmp_path, capsys):
+    path = _hexa_file(tmp_path, capsys)
+    code, stdout, _ = _run(["vehicle", "atlas", str(path), "--quick", "--out",
+                            str(tmp_path / "r")], capsys)
+    assert code == 0
+    metrics = (tmp_path / "r" / "atlas-hexa" / "metrics.md").read_text()
+    assert "Analysis against simulation" in metrics and "| 2 | 6 |" in metrics
+    assert (tmp_path / "r" / "atlas-hexa" / "failures" / "results.csv").is_file()
+
+
+def test_generated_allocator_c_for_a_vehicle_file(tmp_path, capsys):
+    path = _hexa_file(tmp_path, capsys)
+    code, stdout, _ = _run(["codegen", "allocation", "--vehicle", str(path), "--method", "wls",
+                            "--out", str(tmp_path / "c")], capsys)
+    assert code == 0 and (tmp_path / "c" / "hexa_alloc_wls.c").is_file()
+    code, _, err = _run(["codegen", "allocation", "--vehicle", "hexa", "--out",
+                         str(tmp_path / "d")], capsys)
+    assert code == 2 and "--vehicle must be" in err and not (tmp_path / "d").exists()
