@@ -12,7 +12,14 @@ from typing import Protocol
 
 import numpy as np
 
-__all__ = ["HealthInformation", "NoInformation", "PartialInformation", "PerfectInformation"]
+__all__ = ["FAILURE_POLICIES", "HealthInformation", "NoInformation", "PartialInformation",
+           "PerfectInformation", "StopOpposite", "opposite_motors"]
+
+#: PX4's ``CA_FAILURE_MODE`` choices for a failed motor: "remove" takes it out of the
+#: allocation (what the fault information tells the allocator anyway); "remove-opposite" also
+#: stops the motor opposite it (:class:`StopOpposite`), which keeps a symmetric yaw balance on
+#: a hexa or octo at the cost of one more motor.
+FAILURE_POLICIES: tuple[str, ...] = ("remove", "remove-opposite")
 
 
 class HealthInformation(Protocol):
@@ -95,3 +102,64 @@ class NoInformation:
     def to_dict(self) -> dict:
         """JSON-able description."""
         return {"type": "none"}
+
+
+def opposite_motors(positions: np.ndarray) -> tuple[int, ...]:
+    """For each rotor, the 1-based number of the rotor opposite it: the one nearest to its
+    position mirrored through the vertical axis, ``(-x, -y, z)`` (a coaxial partner, above or
+    below, is not opposite).
+
+    Raises
+    ------
+    ValueError
+        If some rotor has no distinct opposite (an odd layout): name it.
+    """
+    p = np.asarray(positions, dtype=float)
+    out = []
+    for i, (x, y, z) in enumerate(p):
+        distance = np.linalg.norm(p - np.array([-x, -y, z]), axis=1)
+        distance[i] = np.inf
+        j = int(np.argmin(distance))
+        if not np.isfinite(distance[j]) or distance[j] > 0.25 * max(np.hypot(x, y), 1e-9):
+            raise ValueError(f"motor {i + 1} has no motor opposite it (none within 25 % of its "
+                             "arm of the mirrored position)")
+        out.append(j + 1)
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class StopOpposite:
+    """PX4's "remove-opposite" failure policy on top of another fault information: when a
+    motor is reported failed, the motor opposite it is reported failed too, so the allocator
+    pins it at its preferred command (stopped, for ``u_pref = 0``).
+
+    Parameters
+    ----------
+    inner
+        The fault information this policy acts on.
+    opposite
+        1-based opposite of each motor (:func:`opposite_motors`).
+    failed_below
+        Reported health below which a motor counts as failed (the allocators' threshold,
+        :data:`allocation.rules.FAILED_BELOW`).
+    """
+
+    inner: HealthInformation
+    opposite: tuple[int, ...]
+    failed_below: float
+
+    def report(self, t: np.ndarray, health: np.ndarray) -> np.ndarray:
+        """The inner report with each failed motor's opposite set to 0."""
+        reported = np.array(self.inner.report(t, health), dtype=float)
+        if len(self.opposite) != reported.shape[1]:
+            raise ValueError(f"opposite names {len(self.opposite)} motors, the vehicle has "
+                             f"{reported.shape[1]}")
+        failed = reported < self.failed_below
+        for j, partner in enumerate(self.opposite):
+            reported[failed[:, j], partner - 1] = 0.0
+        return reported
+
+    def to_dict(self) -> dict:
+        """JSON-able description."""
+        return {"type": "stop-opposite", "inner": self.inner.to_dict(),
+                "opposite": list(self.opposite)}

@@ -41,6 +41,7 @@ from allocation.attainability import check_vehicle_hover
 from codegen.files import atomic_write_text
 from codegen.provenance import package_versions
 from controllers.registry import LAWS
+from models.fault_information import opposite_motors
 from models.faults import FaultSchedule
 from models.vehicle_file import read_vehicle_file
 
@@ -131,7 +132,12 @@ def agreement_rows(spec: CampaignSpec, rows: Sequence[Mapping[str, str]]
         point = points[index]
         vehicle = spec.plant_for(point.plant).build()
         faults = FaultSchedule.from_text(point.faults, vehicle.n_motors)
-        health = faults.health(np.array([1e9]))[0]
+        t = np.array([1e9])
+        health = faults.health(t)[0]
+        if spec.failure_policy != "remove":
+            # The policy stops motors: the analysis sees them as the flight does, at zero.
+            told = spec.information_for(vehicle).report(t, health[None, :])[0]
+            health = np.where(told < health, told, health)
         check = check_vehicle_hover(vehicle, health=health, margin=MARGIN)
         bare = check_vehicle_hover(vehicle, health=health, margin=0.0)
         done = [r for r in members if r["completed"] == "True"]
@@ -304,14 +310,26 @@ def vehicle_atlas(path: str | Path) -> Study:
     few = sorted({1, 2, m})
     quick = {**pairs, "designs": list(VEHICLE_QUICK_DESIGNS), "duration": 16.0,
              "chunk_size": 4, "axes": {"motor_a": few, "motor_b": few}}
-    part = AtlasPart("failures", pairs, quick)
-    part.spec(True)  # every design and fault string checked against this vehicle now
+    parts = [AtlasPart("failures", pairs, quick)]
+    try:
+        opposite_motors(spec.geometry().positions)
+    except ValueError:
+        pass  # no motor opposite each one: PX4's second policy does not apply
+    else:
+        # PX4's CA_FAILURE_MODE "also stop the opposite motor", over the same fault sets:
+        # which policy keeps more of them flying.
+        policy = {"failure_policy": "remove-opposite"}
+        parts.append(AtlasPart("failures-stop-opposite", {**pairs, **policy},
+                               {**quick, **policy}))
+    for part in parts:
+        part.spec(True)  # every design and fault string checked against this vehicle now
     return Study(
         f"atlas-{spec.name}",
         f"{spec.name} ({m} motors, from {Path(path).name}): every single and double motor "
-        f"failure at 14 s on ch6-case1's fault-free flight, for {', '.join(VEHICLE_DESIGNS)}; "
-        "checked against the attainability analysis",
-        runner=partial(run_atlas, parts=(part,)),
+        f"failure at 14 s on ch6-case1's fault-free flight, for {', '.join(VEHICLE_DESIGNS)}, "
+        "with the failed motor removed and (PX4's other CA_FAILURE_MODE) with its opposite "
+        "stopped too; checked against the attainability analysis",
+        runner=partial(run_atlas, parts=tuple(parts)),
     )
 
 

@@ -141,16 +141,17 @@ def run_chunk(source: Mapping[str, Any], design: str, indices: Sequence[int], en
         groups.setdefault(tuple(sorted(points[i].plant.items())), []).append(i)
     rows: dict[int, dict[str, Any]] = {}
     for plant, members in groups.items():
-        _, _, scenario, vehicle, system, config = _context(text, design, plant)
+        spec, _, scenario, vehicle, system, config = _context(text, design, plant)
         reference = scenario.build_reference()
         chosen = [points[i] for i in members]
         # Everything of the base scenario but its faults: disturbances, payload events and
         # parametric uncertainty fly in every flight of the campaign.
         disturbances = scenario.disturbance_set()
         parameters = scenario.parameter_schedule(vehicle)
+        information = spec.information_for(vehicle)
         flights = [{"reference": reference,
                     "faults": FaultSchedule.from_text(point.faults, vehicle.n_motors),
-                    "information": scenario.information, "loss": scenario.loss,
+                    "information": information, "loss": scenario.loss,
                     "disturbances": disturbances, "parameters": parameters}
                    for point in chosen]
         batch = simulate_batch(vehicle, system, config, flights, reduce=flight_row,

@@ -33,7 +33,9 @@ Two optional keys go beyond faults:
   ``calibration`` changed, each a value or an ``"{axis}"`` placeholder (``max_thrust =
   "{thrust}"``: the per-motor thrust limit as an axis); ``vehicle = "my.toml"`` flies a
   vehicle file (:mod:`models.vehicle_file`) with its own motors instead of the base's
-  vehicle.
+  vehicle;
+- ``failure_policy = "remove-opposite"``: PX4's ``CA_FAILURE_MODE`` choice that also stops the
+  motor opposite a failed one (default ``"remove"``: the failed motor only).
 
 :func:`load_spec` checks everything a campaign could trip over later (the base, every design,
 every axis, every placeholder, and every fault string of every point, parsed against the
@@ -55,6 +57,8 @@ from typing import Any
 
 import numpy as np
 
+from allocation.rules import FAILED_BELOW
+from models.fault_information import FAILURE_POLICIES, StopOpposite, opposite_motors
 from models.faults import FaultSchedule
 
 from .catalog import base_study
@@ -71,7 +75,7 @@ DEFAULT_CHUNK_SIZE = 16
 MAX_POINTS = 1_000_000
 
 _KEYS = frozenset({"base", "designs", "faults", "duration", "chunk_size", "axes", "random",
-                   "unordered", "plant"})
+                   "unordered", "plant", "failure_policy"})
 #: The plant settings a spec may change (fields of :class:`studies.scenario.Plant`).
 PLANT_KEYS: tuple[str, ...] = ("vehicle", "bandwidth", "u_max", "max_thrust", "calibration")
 _RANDOM_KINDS = ("uniform", "integers", "choice")
@@ -114,6 +118,10 @@ class CampaignSpec:
         Groups of grid axes flown only in non-decreasing order.
     plant
         Plant changes: key -> value or ``"{axis}"`` placeholder.
+    failure_policy
+        What is done with a failed motor (:data:`models.fault_information.FAILURE_POLICIES`,
+        PX4's ``CA_FAILURE_MODE``): ``"remove"`` (the default) or ``"remove-opposite"`` (its
+        opposite motor is stopped too, :class:`models.fault_information.StopOpposite`).
     source
         The spec as read (a plain dict), kept for ``campaign.json`` and the workers.
     """
@@ -130,6 +138,16 @@ class CampaignSpec:
     source: Mapping[str, Any]
     unordered: tuple[tuple[str, ...], ...] = ()
     plant: Mapping[str, Any] = field(default_factory=dict)
+    failure_policy: str = "remove"
+
+    def information_for(self, vehicle: Any) -> Any:
+        """The base scenario's fault information under the failure policy, for ``vehicle``
+        (whose layout says which motor is opposite which)."""
+        information = self.scenario().information
+        if self.failure_policy == "remove":
+            return information
+        return StopOpposite(information, opposite_motors(vehicle.geometry.positions),
+                            FAILED_BELOW)
 
     @property
     def axis_names(self) -> tuple[str, ...]:
@@ -407,6 +425,10 @@ def parse_spec(source: Mapping[str, Any]) -> CampaignSpec:
 
     unordered = _unordered(source.get("unordered", []), axes)
     plant = _plant_table(source.get("plant", {}))
+    policy = source.get("failure_policy", "remove")
+    if policy not in FAILURE_POLICIES:
+        raise ValueError(f"failure_policy must be one of {', '.join(FAILURE_POLICIES)}, got "
+                         f"{policy!r}")
 
     templates = tuple(faults) if faults is not None else scenario.faults
     used = {name for t in templates for name in placeholders(t)}
@@ -424,7 +446,7 @@ def parse_spec(source: Mapping[str, Any]) -> CampaignSpec:
                         faults=tuple(faults) if faults is not None else None,
                         duration=duration, chunk_size=chunk_size, axes=axes, random=random,
                         n_random=n_random, seed=seed, source=_plain(source),
-                        unordered=unordered, plant=plant)
+                        unordered=unordered, plant=plant, failure_policy=policy)
     if spec.n_points > MAX_POINTS:
         raise ValueError(f"the spec asks for {spec.n_points} points, more than {MAX_POINTS}")
     points = spec.points()
@@ -434,7 +456,10 @@ def parse_spec(source: Mapping[str, Any]) -> CampaignSpec:
     motors: dict[tuple, int] = {}  # each plant's motor count (a vehicle file has its own)
     for key, point in plants.items():
         try:
-            motors[key] = spec.plant_for(point.plant).build().n_motors
+            built = spec.plant_for(point.plant).build()
+            motors[key] = built.n_motors
+            if policy != "remove":
+                spec.information_for(built)  # every motor has an opposite, or one line why
         except (TypeError, ValueError) as exc:
             shown = ", ".join(f"{k}={format_value(v)}" for k, v in point.plant.items())
             raise ValueError(f"plant {shown}: {exc}") from None

@@ -163,7 +163,7 @@ def test_a_plant_and_a_campaign_spec_take_a_vehicle_file(tmp_path, capsys):
 
 def test_the_atlas_of_an_imported_airframe_runs_from_its_file_alone(tmp_path, capsys):
     path = _hexa_file(tmp_path, capsys)
-    code, stdout, _ = _run(["vehicle", "atlas", str(path), "--quick", "--out",
+    code, _, _ = _run(["vehicle", "atlas", str(path), "--quick", "--out",
                             str(tmp_path / "r")], capsys)
     assert code == 0
     metrics = (tmp_path / "r" / "atlas-hexa" / "metrics.md").read_text()
@@ -173,9 +173,49 @@ def test_the_atlas_of_an_imported_airframe_runs_from_its_file_alone(tmp_path, ca
 
 def test_generated_allocator_c_for_a_vehicle_file(tmp_path, capsys):
     path = _hexa_file(tmp_path, capsys)
-    code, stdout, _ = _run(["codegen", "allocation", "--vehicle", str(path), "--method", "wls",
+    code, _, _ = _run(["codegen", "allocation", "--vehicle", str(path), "--method", "wls",
                             "--out", str(tmp_path / "c")], capsys)
     assert code == 0 and (tmp_path / "c" / "hexa_alloc_wls.c").is_file()
     code, _, err = _run(["codegen", "allocation", "--vehicle", "hexa", "--out",
                          str(tmp_path / "d")], capsys)
     assert code == 2 and "--vehicle must be" in err and not (tmp_path / "d").exists()
+
+
+def test_opposite_motors_and_the_stop_opposite_policy():
+    from models.fault_information import PerfectInformation, StopOpposite, opposite_motors
+    from models.geometry import flat_multirotor
+
+    hexa = flat_multirotor(6, 0.25)
+    assert opposite_motors(hexa.positions) == (4, 5, 6, 1, 2, 3)
+    coaxial_y6 = read_vehicle_file_from_px4("11001_hexa_cox").geometry()
+    with pytest.raises(ValueError, match="motor 1 has no motor opposite it"):
+        opposite_motors(coaxial_y6.positions)
+    policy = StopOpposite(PerfectInformation(), (4, 5, 6, 1, 2, 3), 1e-6)
+    health = np.array([[1.0] * 6, [0.0, 1.0, 1.0, 1.0, 0.5, 1.0]])
+    told = policy.report(np.array([0.0, 1.0]), health)
+    assert told[0].tolist() == [1.0] * 6
+    assert told[1].tolist() == [0.0, 1.0, 1.0, 0.0, 0.5, 1.0]  # motor 4 stopped, 5 kept at 0.5
+
+
+def read_vehicle_file_from_px4(name: str):
+    from models.px4 import read_px4_file, vehicle_spec_from_px4
+
+    return vehicle_spec_from_px4(read_px4_file(DATA / name), name="v", mass=1.7,
+                                 inertia=(0.035, 0.035, 0.05)).spec
+
+
+def test_a_flat_hexa_atlas_flies_both_failure_policies(tmp_path, capsys):
+    from studies.atlas import vehicle_atlas
+    from studies.campaign_spec import parse_spec
+
+    path = tmp_path / "hexx.toml"
+    path.write_text(read_vehicle_file_from_px4("1105_rc_hexa_x_sih.hil").to_toml())
+    study = vehicle_atlas(path)
+    files = study.run(tmp_path / "r", quick=True)
+    assert files
+    metrics = (tmp_path / "r" / study.name / "metrics.md").read_text()
+    assert "## failures: " in metrics and "## failures-stop-opposite: " in metrics
+    with pytest.raises(ValueError, match="failure_policy must be one of remove, "
+                                         "remove-opposite"):
+        parse_spec({"base": "ch6-case1/step-0", "designs": ["ASMCA/wls"],
+                    "failure_policy": "stop-all"})
