@@ -102,16 +102,23 @@ def translational_acceleration(
     mass: Symbolic,
     force: Symbolic,
     body: RigidBodyParams,
+    lateral: Symbolic | None = None,
 ) -> Symbolic:
     """Acceleration in the navigation frame, (2-7) and (2-8).
 
     ``X'' = [0, 0, -g] + (R e_3 U_z - K v + F_d) / m`` with ``K = diag(K1, K2, K3)`` and an
-    external force ``F_d`` (navigation frame) that carries wind and other disturbances.
+    external force ``F_d`` (navigation frame) that carries wind and other disturbances. With
+    ``lateral`` (the body-frame ``(F_x, F_y)`` of tilted rotors) the rotors' force is
+    ``R (F_x, F_y, U_z)``.
     """
     drag = ca.vertcat(*body.translational_drag)
-    thrust_dir = rotation_matrix(euler)[:, 2]
     gravity = ca.vertcat(0.0, 0.0, -body.gravity)
-    return gravity + (thrust_dir * thrust - drag * velocity + force) / mass
+    if lateral is None:
+        thrust_force = rotation_matrix(euler)[:, 2] * thrust
+    else:
+        thrust_force = ca.mtimes(rotation_matrix(euler), ca.vertcat(lateral[0], lateral[1],
+                                                                    thrust))
+    return gravity + (thrust_force - drag * velocity + force) / mass
 
 
 def gyroscopic_torque(rates: Symbolic, residual_speed: Symbolic, body: RigidBodyParams) -> Symbolic:
@@ -171,8 +178,10 @@ def rigid_body_rhs(
     uncertain: Symbolic,
     body: RigidBodyParams,
     form: ModelForm = "full",
+    lateral: Symbolic | None = None,
 ) -> Symbolic:
-    """Time derivative of the 12 rigid-body states for a virtual control nu.
+    """Time derivative of the 12 rigid-body states for a virtual control nu (and, for tilted
+    rotors, the body-frame lateral force ``lateral = (F_x, F_y)`` they add).
 
     Parameters
     ----------
@@ -198,7 +207,8 @@ def rigid_body_rhs(
     rates = state[9:12]
     mass, inertia = uncertain[0], uncertain[1:4]
     euler_rate = euler_rates(euler, rates, form)
-    accel = translational_acceleration(euler, nu[0], velocity, mass, disturbance[0:3], body)
+    accel = translational_acceleration(euler, nu[0], velocity, mass, disturbance[0:3], body,
+                                       lateral)
     torque = (
         nu[1:4]
         + gyroscopic_torque(rates, residual_speed, body)

@@ -26,7 +26,13 @@ import numpy as np
 from codegen import CompiledFunction, VirtualMachineFunction, compile_function
 
 from .dynamics import ModelForm, motor_lag, rigid_body_rhs, rotor_speed_residual, virtual_control
-from .geometry import RotorGeometry, coaxial_octorotor, effectiveness_matrix, qball_x4_cross
+from .geometry import (
+    RotorGeometry,
+    coaxial_octorotor,
+    effectiveness_matrix,
+    qball_x4_cross,
+    wrench_effectiveness,
+)
 from .parameters import (
     ActuatorParams,
     RigidBodyParams,
@@ -117,9 +123,33 @@ class Vehicle:
 
     @property
     def effectiveness(self) -> np.ndarray:
-        """(4, m) effectiveness B per unit normalised command (N, N m)."""
+        """(4, m) effectiveness B per unit normalised command (N, N m): (2-18), (6-2); for
+        tilted rotors the rows ``F_z, M_x, M_y, M_z`` of :attr:`wrench_effectiveness` (the
+        lateral force is not allocated: :attr:`lateral_force_note`)."""
         a = self.actuators
+        if self.geometry.tilted:
+            return self.wrench_effectiveness[[2, 3, 4, 5]]
         return effectiveness_matrix(self.geometry, a.max_thrust, a.max_torque)
+
+    @property
+    def wrench_effectiveness(self) -> np.ndarray:
+        """(6, m) body-frame force and moment per unit command, rows
+        :data:`models.geometry.WRENCH_AXES` (tilted rotors included)."""
+        a = self.actuators
+        return wrench_effectiveness(self.geometry, a.max_thrust, a.max_torque)
+
+    @property
+    def lateral_force_note(self) -> str | None:
+        """One line when tilted rotors push sideways: the allocators' 4-row model does not
+        allocate that force (the plant applies it); None for upright rotors."""
+        tilted = self.geometry.tilted
+        if not tilted:
+            return None
+        lateral = np.abs(self.wrench_effectiveness[:2]).sum(axis=1)
+        return (f"rotors {', '.join(map(str, tilted))} are tilted: their lateral force (up to "
+                f"{lateral[0]:.2f} N along x, {lateral[1]:.2f} N along y at full command) is "
+                "not allocated (the allocators use thrust, roll, pitch and yaw); the plant "
+                "applies it")
 
     @property
     def effectiveness_pwm(self) -> np.ndarray:
@@ -164,7 +194,15 @@ class Vehicle:
             nu = virtual_control(ca.DM(self.effectiveness), s["l_c"], lagged)
             omega = rotor_speed_residual(lagged, s["l_c"], ca.DM(self.geometry.spin),
                                          self.actuators)
-            rigid = self.rigid_body(s["x"][:12], nu, omega, s["d"], s["theta"])
+            if self.geometry.tilted:
+                # Tilted rotors: the full body force (the gyroscopic term keeps the upright
+                # approximation, docs/theory.md).
+                lateral = virtual_control(ca.DM(self.wrench_effectiveness[:2]), s["l_c"],
+                                          lagged)
+                rigid = rigid_body_rhs(s["x"][:12], nu, omega, s["d"], s["theta"], self.body,
+                                       self.form, lateral)
+            else:
+                rigid = self.rigid_body(s["x"][:12], nu, omega, s["d"], s["theta"])
             xdot = ca.vertcat(rigid, motor_lag(s["u"], lagged, self.actuators))
             self._cache["dynamics"] = ca.Function(
                 f"{self.name}_dynamics", list(s.values()), [xdot], list(s), ["xdot"]

@@ -167,20 +167,10 @@ class VehicleSpec:
         return RigidBodyParams(**body)
 
     def build(self) -> Vehicle:
-        """The :class:`~models.vehicle.Vehicle` of this file.
-
-        Raises
-        ------
-        ValueError
-            For a layout the 4-row model cannot fly (tilted rotors), naming them.
-        """
-        vehicle = Vehicle(name=self.name, body=self.rigid_body(), actuators=self.actuators(),
-                          geometry=self.geometry(), form=self.form)  # type: ignore[arg-type]
-        try:
-            vehicle.effectiveness  # noqa: B018  (refuses tilted rotors, with the reason)
-        except ValueError as exc:
-            raise ValueError(f"{self.source}: {exc}") from None
-        return vehicle
+        """The :class:`~models.vehicle.Vehicle` of this file (tilted rotors: see
+        :attr:`~models.vehicle.Vehicle.lateral_force_note`)."""
+        return Vehicle(name=self.name, body=self.rigid_body(), actuators=self.actuators(),
+                       geometry=self.geometry(), form=self.form)  # type: ignore[arg-type]
 
     def to_toml(self) -> str:
         """The file's text (read back by :func:`vehicle_spec_from_mapping` to this spec)."""

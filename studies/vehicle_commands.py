@@ -151,7 +151,7 @@ def _import(args: argparse.Namespace) -> int:
     params = read_px4_file(args.file)
     imported = vehicle_spec_from_px4(params, name=name, mass=mass, inertia=inertia,
                                      bandwidth=bandwidth, source=args.file)
-    imported.spec.build()  # a vehicle the models can fly, or the one-line reason
+    note = imported.spec.build().lateral_force_note  # built: the models can fly it
     header = (f"# Imported by rotorftc vehicle import-px4 from {Path(args.file).name}: PX4 "
               f"rotors {', '.join(str(i) for i in imported.px4_index)} (0-based) are motors "
               f"1..{imported.spec.n_rotors}; body frame x forward, y left, z up.\n")
@@ -160,6 +160,8 @@ def _import(args: argparse.Namespace) -> int:
     print(atomic_write_text(out, header + imported.spec.to_toml()))
     for index, reason in imported.left_out:
         print(f"PX4 rotor {index} left out: {reason}", file=sys.stderr)
+    if note:
+        print(note, file=sys.stderr)
     return 0
 
 
@@ -212,6 +214,7 @@ def vehicle_report(spec: VehicleSpec) -> dict[str, Any]:
         "hover_command": hover.tolist(),
         "hover_margin": float(min(a.u_max - hover.max(), hover.min() - a.u_min)),
         "condition": _condition(B),
+        "lateral_force_note": vehicle.lateral_force_note,
         "near_singular_condition": NEAR_SINGULAR_CONDITION,
         "hover_moment_margin": HOVER_MARGIN,
         "cases": cases,
@@ -237,7 +240,8 @@ def report_text(report: dict[str, Any]) -> str:
              "", "hover command (minimum norm): "
              + ", ".join(f"{u:.3f}" for u in report["hover_command"])
              + f"; margin to the limits {report['hover_margin']:.3f}",
-             f"condition number of B: {report['condition']:.2f}", "",
+             f"condition number of B: {report['condition']:.2f}",
+             *([report["lateral_force_note"]] if report["lateral_force_note"] else []), "",
              f"failures (hover with {report['hover_moment_margin']:g} N m of moment margin; "
              f"near-singular: condition number above {report['near_singular_condition']:g}):",
              f"  {'failed':<10} {'hover':<6} {'condition':>10}  authority roll/pitch/yaw N m"]

@@ -90,16 +90,27 @@ def test_per_rotor_thrust_and_moment_ratio_scale_the_effectiveness():
     assert B[3].tolist() == pytest.approx([0.2, 0.1, -0.1, -0.1])  # ratio * thrust, cw +
 
 
-def test_a_tilted_rotor_enters_the_6_row_matrix_and_the_4_row_model_says_why_not():
-    data = _with("rotors.0.axis", [0.0, 0.1736, 0.9848])
-    spec = vehicle_spec_from_mapping(data, "tilted.toml")
-    with pytest.raises(ValueError, match=r"tilted\.toml: rotors \[1\] .* are tilted: their "
-                                         "lateral force needs force allocation"):
-        spec.build()
-    W = wrench_effectiveness(spec.geometry(), 5.0, 0.1)
-    a = np.array([0.0, 0.1736, 0.9848]) / np.linalg.norm([0.0, 0.1736, 0.9848])
+def test_a_tilted_rotor_enters_the_6_row_matrix_and_the_plant_applies_its_lateral_force():
+    axis = np.array([0.0, 0.1736, 0.9848])
+    spec = vehicle_spec_from_mapping(_with("rotors.0.axis", axis.tolist()), "tilted.toml")
+    vehicle = spec.build()
+    a = axis / np.linalg.norm(axis)
+    W = vehicle.wrench_effectiveness
     np.testing.assert_allclose(W[:3, 0], 5.0 * a)  # force along the axis
     np.testing.assert_allclose(W[3:, 0], 5.0 * np.cross([0.2, 0.0, 0.0], a) + 0.1 * a)
+    assert np.array_equal(vehicle.effectiveness, W[[2, 3, 4, 5]])
+    assert vehicle.lateral_force_note.startswith("rotors 1 are tilted: their lateral force")
+    # Level, at rest, the motors' lag states at 0.5: the body force R (F_x, F_y, U_z) / m.
+    x = np.zeros(16)
+    x[12:] = 0.5
+    xdot = np.asarray(vehicle.dynamics(x, 0.5 * np.ones(4), np.ones(4), np.zeros(6),
+                                       vehicle.nominal_uncertain)).ravel()
+    force = W[:3] @ (0.5 * np.ones(4))
+    drag = 0.0  # at rest
+    np.testing.assert_allclose(xdot[3:6], force / 1.0 + np.array([0, 0, -9.8]) - drag,
+                               rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match="tilted: their lateral force needs force allocation"):
+        effectiveness_matrix(vehicle.geometry, 5.0, 0.1)
 
 
 def test_wrench_rows_of_upright_rotors_are_the_4_row_matrix():
