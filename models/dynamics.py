@@ -139,9 +139,18 @@ def rotational_drag_torque(euler_rates: Symbolic, body: RigidBodyParams) -> Symb
     return -scale * euler_rates
 
 
-def body_angular_acceleration(rates: Symbolic, torque: Symbolic, inertia: Symbolic) -> Symbolic:
-    """Euler's rotation equation omega' = I^-1 (tau - omega x I omega), (2-5) and (2-10)."""
-    return (torque - ca.cross(rates, inertia * rates)) / inertia
+def body_angular_acceleration(rates: Symbolic, torque: Symbolic, inertia: Symbolic,
+                              products: tuple[float, float, float] | None = None) -> Symbolic:
+    """Euler's rotation equation omega' = I^-1 (tau - omega x I omega), (2-5) and (2-10).
+
+    ``inertia`` is the diagonal; ``products`` (J_xy, J_xz, J_yz), if any is nonzero, the
+    off-diagonal entries of the tensor (a vehicle without principal body axes)."""
+    if products is None or not any(products):
+        return (torque - ca.cross(rates, inertia * rates)) / inertia
+    jxy, jxz, jyz = products
+    J = ca.vertcat(ca.horzcat(inertia[0], jxy, jxz), ca.horzcat(jxy, inertia[1], jyz),
+                   ca.horzcat(jxz, jyz, inertia[2]))
+    return ca.solve(J, torque - ca.cross(rates, ca.mtimes(J, rates)))
 
 
 def virtual_control(effectiveness: Symbolic, health: Symbolic, lagged: Symbolic) -> Symbolic:
@@ -215,5 +224,5 @@ def rigid_body_rhs(
         + rotational_drag_torque(euler_rate, body)
         + disturbance[3:6]
     )
-    rate_dot = body_angular_acceleration(rates, torque, inertia)
+    rate_dot = body_angular_acceleration(rates, torque, inertia, body.products_of_inertia)
     return ca.vertcat(velocity, accel, euler_rate, rate_dot)

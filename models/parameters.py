@@ -68,6 +68,10 @@ class RigidBodyParams:
         the thesis; 3.0e-5 kg m^2 is assumed for a 10-inch propeller with its rotor bell.
     gravity
         g in m/s^2 (Table 3.1: 9.8).
+    products_of_inertia
+        Off-diagonal entries (J_xy, J_xz, J_yz) of the inertia tensor in the body frame,
+        kg m^2; the thesis' vehicles have principal axes (zeros). ``inertia`` then holds the
+        diagonal, and the whole tensor must be positive definite.
     """
 
     mass: float = 1.4
@@ -77,6 +81,7 @@ class RigidBodyParams:
     rotational_drag: tuple[float, float, float] = (0.012, 0.012, 0.012)
     rotor_inertia: float = 3.0e-5
     gravity: float = 9.8
+    products_of_inertia: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         require_positive("mass", self.mass)
@@ -93,6 +98,20 @@ class RigidBodyParams:
             check = require_positive if name == "inertia" else require_non_negative
             for axis, value in zip("xyz", values, strict=True):
                 check(f"{name}[{axis}]", float(value))
+        if len(self.products_of_inertia) != 3:
+            raise ValueError("products_of_inertia needs 3 values (J_xy, J_xz, J_yz)")
+        if any(p != 0.0 for p in self.products_of_inertia):
+            if not all(math.isfinite(float(p)) for p in self.products_of_inertia):
+                raise ValueError("products_of_inertia must be finite")
+            if np.linalg.eigvalsh(self.inertia_tensor).min() <= 0.0:
+                raise ValueError("the inertia tensor (inertia and products_of_inertia) is not "
+                                 "positive definite")
+
+    @property
+    def inertia_tensor(self) -> np.ndarray:
+        """The 3x3 inertia tensor in the body frame, kg m^2."""
+        (jxx, jyy, jzz), (jxy, jxz, jyz) = self.inertia, self.products_of_inertia
+        return np.array([[jxx, jxy, jxz], [jxy, jyy, jyz], [jxz, jyz, jzz]], dtype=float)
 
     @property
     def inertia_vector(self) -> np.ndarray:
@@ -114,6 +133,7 @@ class RigidBodyParams:
             rotational_drag=(0.0, 0.0, 0.0),
             rotor_inertia=self.rotor_inertia,
             gravity=self.gravity,
+            products_of_inertia=self.products_of_inertia,
         )
 
 

@@ -128,10 +128,10 @@ def vehicle_spec_from_px4(params: Mapping[str, float], *, name: str,
     """The vehicle file of a PX4 airframe's multicopter rotors.
 
     Mass and inertia are the given ones, else PX4's simulator parameters ``SIH_MASS``,
-    ``SIH_IXX``, ``SIH_IYY``, ``SIH_IZZ`` when the airframe sets them (products of inertia,
-    ``SIH_IXY`` ..., must be zero). A rotor counts as the multicopter's when PX4's
-    ``getUpwardsMotors`` would (``|ax|, |ay| < 0.1``, ``az < -0.5``); the others are left out
-    with the reason.
+    ``SIH_IXX``, ``SIH_IYY``, ``SIH_IZZ`` (and the products ``SIH_IXY``, ``SIH_IXZ``,
+    ``SIH_IYZ``, turned to this frame) when the airframe sets them. A rotor counts as the
+    multicopter's when PX4's ``getUpwardsMotors`` would (``|ax|, |ay| < 0.1``,
+    ``az < -0.5``); the others are left out with the reason.
 
     Raises
     ------
@@ -149,11 +149,13 @@ def vehicle_spec_from_px4(params: Mapping[str, float], *, name: str,
         if any(m is None for m in moments):
             raise ValueError(f"{source}: no inertia: give --inertia IXX,IYY,IZZ (the airframe "
                              "sets no SIH_IXX, SIH_IYY, SIH_IZZ)")
-        for product in ("SIH_IXY", "SIH_IXZ", "SIH_IYZ"):
-            if params.get(product, 0.0) != 0.0:
-                raise ValueError(f"{source}: {product} = {params[product]:g}: products of "
-                                 "inertia are not modelled (give principal moments)")
-        inertia = tuple(float(m) for m in moments)  # type: ignore[arg-type]
+        jxy, jxz, jyz = (params.get(k, 0.0) for k in ("SIH_IXY", "SIH_IXZ", "SIH_IYZ"))
+        if jxy or jxz or jyz:
+            # The tensor in FRD, turned to x forward, y left, z up: J_xy, J_xz change sign.
+            inertia = [[moments[0], _neg(jxy), _neg(jxz)], [_neg(jxy), moments[1], jyz],
+                       [_neg(jxz), jyz, moments[2]]]
+        else:
+            inertia = tuple(float(m) for m in moments)  # type: ignore[arg-type]
     rotors, index, left_out = [], [], []
     for i, r in enumerate(rotors_frd):
         axis = np.array([r["AX"], r["AY"], r["AZ"]])
@@ -182,7 +184,8 @@ def vehicle_spec_from_px4(params: Mapping[str, float], *, name: str,
         if rotor["axis"] == [0.0, 0.0, 1.0]:
             del rotor["axis"]
     data = {"name": name, "layout": f"px4-{name}",
-            "body": {"mass": mass, "inertia": list(inertia)},
+            "body": {"mass": mass, "inertia": [list(r) if isinstance(r, list) else r
+                                               for r in inertia]},
             "motors": {"bandwidth": bandwidth}, "rotors": rotors}
     spec = vehicle_spec_from_mapping(data, source)
     return Px4Import(spec=spec, px4_index=tuple(index), left_out=tuple(left_out))

@@ -248,7 +248,10 @@ class Vehicle:
             "form": self.form,
             "layout": self.geometry.name,
             "n_motors": self.n_motors,
-            "body": {k: getattr(self.body, k) for k in self.body.__dataclass_fields__},
+            # Products of inertia only when the body has them (records of principal-axis
+            # vehicles stay as they were).
+            "body": {k: getattr(self.body, k) for k in self.body.__dataclass_fields__
+                     if k != "products_of_inertia" or any(self.body.products_of_inertia)},
             "actuators": {k: getattr(self.actuators, k)
                           for k in self.actuators.__dataclass_fields__},
         }

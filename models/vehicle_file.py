@@ -8,8 +8,8 @@ A file holds what the models need and nothing they would ignore::
 
     [body]
     mass = 1.5                     # kg
-    inertia = [0.03, 0.03, 0.05]   # principal moments, kg m^2 (or a symmetric 3x3 matrix
-                                   # with zero products of inertia)
+    inertia = [0.03, 0.03, 0.05]   # principal moments, kg m^2, or the symmetric positive
+                                   # definite 3x3 tensor (products of inertia included)
     # arm_length, translational_drag, rotational_drag, rotor_inertia, gravity: optional,
     # the defaults of models.parameters.RigidBodyParams; arm_length defaults to the largest
     # horizontal rotor distance.
@@ -158,6 +158,9 @@ class VehicleSpec:
         inertia = np.asarray(body.pop("inertia"), dtype=float)
         body["inertia"] = tuple(float(x) for x in (np.diag(inertia) if inertia.ndim == 2
                                                    else inertia))
+        if inertia.ndim == 2 and np.any(inertia != np.diag(np.diag(inertia))):
+            body["products_of_inertia"] = (float(inertia[0, 1]), float(inertia[0, 2]),
+                                           float(inertia[1, 2]))
         if "arm_length" not in body:
             body["arm_length"] = max(math.hypot(r.position[0], r.position[1])
                                      for r in self.rotors)
@@ -248,10 +251,6 @@ def _inertia(where: str, value: Any) -> list[float] | list[list[float]]:
             raise ValueError(f"{where}: the inertia matrix is not symmetric")
         if np.linalg.eigvalsh(matrix).min() <= 0:
             raise ValueError(f"{where}: the inertia matrix is not positive definite")
-        off = matrix - np.diag(np.diag(matrix))
-        if np.any(off != 0.0):
-            raise ValueError(f"{where}: products of inertia are not modelled (the rigid body "
-                             "of (2-8) uses principal axes); give the principal moments")
         return [list(map(float, row)) for row in matrix]
     moments = _vector(where, value)
     for axis, moment in zip("xyz", moments, strict=True):

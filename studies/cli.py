@@ -20,7 +20,7 @@ from uuid import uuid4
 from allocation.registry import CASADI_METHODS
 from controllers.readings import BOUNDARY_LAYER
 
-from .command_line import CommandError, output_directory, positive_int
+from .command_line import CommandError, OneLineParser, output_directory, positive_int
 from .fdd_commands import add_fdd_parser, run_fdd
 from .readings import READINGS, parse_readings
 from .registry import STUDIES, get_study
@@ -176,7 +176,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="rotorftc", description=__doc__)
+    parser = OneLineParser(prog="rotorftc", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="run the headline study and print its tables")
     demo.add_argument("--out", default="results", help="results directory")

@@ -4,10 +4,20 @@ output directory."""
 
 from __future__ import annotations
 
+import argparse
 import tempfile
 from pathlib import Path
+from typing import NoReturn
 
-__all__ = ["CommandError", "output_directory", "positive_int"]
+__all__ = ["CommandError", "OneLineParser", "output_directory", "positive_int"]
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line on stderr (exit status 2), as every other
+    error of the command line, with a pointer to ``--help`` instead of the usage block."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 class CommandError(Exception):

@@ -247,3 +247,15 @@ def test_heuristics_report_saturated_when_the_demand_is_out_of_reach(method):
     health = np.array([0, 1, 1, 1, 0, 1, 1, 1.0])
     result = build(method, OCTO, health).allocate(HOVER_OCTO + np.array([0, 0, 0.2, 0]))
     assert result.status == "saturated"
+
+
+@pytest.mark.xfail(strict=True, reason="known: at gamma = 1e6 WLS trades 1.7e-6 of allocation "
+                   "error for effort with 25 % motors and then reports infeasible_demand for an "
+                   "attainable demand (found by the property above on 2026-12-24; open finding "
+                   "for the hostile-input issue)")
+def test_wls_meets_an_attainable_demand_with_motors_at_25_percent():
+    health = np.array([1.0, 0.25, 0.25, 1.0, 1.0, 0.25, 0.25, 1.0])
+    v = (OCTO * health) @ np.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    result = build("wls", OCTO, health).allocate(v)
+    assert np.max(np.abs(result.v_error)) <= 1e-6 * max(1.0, np.max(np.abs(v)))
+    assert result.status == "optimal"

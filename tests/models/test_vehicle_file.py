@@ -118,3 +118,28 @@ def test_wrench_rows_of_upright_rotors_are_the_4_row_matrix():
                       spin=[1, -1, 1, -1], thrust_scale=[1.0, 0.9, 1.0, 0.8])
     W = wrench_effectiveness(g, 6.0, 0.2)
     assert np.array_equal(W[[2, 3, 4, 5]], effectiveness_matrix(g, 6.0, 0.2))
+
+
+def test_a_full_inertia_tensor_enters_eulers_equation():
+    J = [[0.03, 0.002, -0.001], [0.002, 0.035, 0.0005], [-0.001, 0.0005, 0.05]]
+    vehicle = vehicle_spec_from_mapping(_with("body.inertia", J)).build()
+    assert vehicle.body.products_of_inertia == (0.002, -0.001, 0.0005)
+    rng = np.random.default_rng(1)
+    x = np.concatenate([np.zeros(9), rng.normal(size=3), np.full(4, 0.5)])
+    u = np.array([0.6, 0.4, 0.5, 0.5])
+    xdot = np.asarray(vehicle.dynamics(x, u, np.ones(4), np.zeros(6),
+                                       vehicle.nominal_uncertain)).ravel()
+    # omega' = J^-1 (tau - omega x J omega): compare with the principal-axis vehicle's torque
+    # (the same rotors, drag and gyroscopic terms), which gives tau = I_diag omega'_diag +
+    # omega x I_diag omega.
+    principal = vehicle_spec_from_mapping(_with("body.inertia", [0.03, 0.035, 0.05])).build()
+    xdot_p = np.asarray(principal.dynamics(x, u, np.ones(4), np.zeros(6),
+                                           principal.nominal_uncertain)).ravel()
+    w, diag = x[9:12], np.array([0.03, 0.035, 0.05])
+    tau = diag * xdot_p[9:12] + np.cross(w, diag * w)
+    Jm = np.array(J)
+    np.testing.assert_allclose(xdot[9:12], np.linalg.solve(Jm, tau - np.cross(w, Jm @ w)),
+                               rtol=1e-9, atol=1e-12)
+    with pytest.raises(ValueError, match="not positive definite"):
+        vehicle_spec_from_mapping(_with("body.inertia", [[0.03, 0.04, 0], [0.04, 0.03, 0],
+                                                         [0, 0, 0.05]])).build()

@@ -233,3 +233,11 @@ def test_an_unreachable_scheduler_is_one_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in err
     assert err.count("\n") == 1
+
+
+def test_an_argument_error_is_one_line_with_a_pointer_to_help(capsys):
+    for argv in (["vehicle", "import-px4"], ["nonsense"], ["study", "run", "--workers"]):
+        with pytest.raises(SystemExit) as info:
+            main(argv)
+        err = capsys.readouterr().err
+        assert info.value.code == 2 and err.count("\n") == 1 and "--help)" in err, err
