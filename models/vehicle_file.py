@@ -47,6 +47,7 @@ import numpy as np
 
 from .geometry import RotorGeometry
 from .parameters import ActuatorParams, RigidBodyParams
+from .validation import finite
 from .vehicle import Vehicle
 
 __all__ = ["THESIS_VEHICLES", "RotorSpec", "VehicleSpec", "load_vehicle", "read_vehicle_file",
@@ -213,12 +214,10 @@ def _toml(value: Any) -> str:
 # ---- Checking -------------------------------------------------------------------------------
 
 def _number(where: str, value: Any) -> float:
+    # A TOML number only (models.validation.finite would also take the text "1.5").
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ValueError(f"{where}: expected a number, got {value!r}")
-    number = float(value)
-    if not math.isfinite(number):
-        raise ValueError(f"{where}: {number} is not finite")
-    return number
+    return finite(where, value)
 
 
 def _positive(where: str, value: Any) -> float:
