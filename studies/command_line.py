@@ -17,6 +17,7 @@ class OneLineParser(argparse.ArgumentParser):
     error of the command line, with a pointer to ``--help`` instead of the usage block."""
 
     def error(self, message: str) -> NoReturn:
+        """Print ``<prog>: error: <message> (see <prog> --help)`` on stderr; exit with 2."""
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
