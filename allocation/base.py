@@ -291,22 +291,22 @@ class Allocator(ABC):
         Raises
         ------
         ValueError
-            If ``v_d`` or ``u_prev`` has the wrong shape (a programming error, not a flight-time
-            value). Column vectors, ``(k, 1)`` as ``numpy.array(casadi.DM)`` gives, are
-            accepted.
+            If ``v_d`` or ``u_prev`` has the wrong shape or is complex (a programming error,
+            not a flight-time value: an imaginary part would be dropped silently). Column
+            vectors, ``(k, 1)`` as ``numpy.array(casadi.DM)`` gives, are accepted.
         TypeError, AttributeError, IndexError, NameError
             From a bug in the method's ``_solve`` (:data:`PROGRAMMING_ERRORS`), which is not a
             solver failure and so is not hidden behind the fallback.
         """
         start = time.perf_counter()
         p = self.problem
-        v = np.asarray(v_d, dtype=float)
+        v = _real("v_d", v_d)
         if v.shape != (p.k,):
             v = _vector_of("v_d", v, p.k)
         if u_prev is None:
             prev = None
         else:
-            prev = np.asarray(u_prev, dtype=float)
+            prev = _real("u_prev", u_prev)
             if prev.shape != (p.m,):
                 prev = _vector_of("u_prev", prev, p.m)
             prev = _usable(prev, self._ones_m)
@@ -505,6 +505,15 @@ class Allocator(ABC):
     def _casadi_form(self, *, float32: bool = False, name: str | None = None) -> ca.Function:
         """The method's CasADi form for finite inputs (methods with ``has_casadi_form``)."""
         raise NotImplementedError(f"allocation method {self.method!r} has no CasADi form")
+
+
+def _real(name: str, value: Any) -> np.ndarray:
+    """``value`` as a float array; ValueError for complex input (numpy would drop the
+    imaginary part with only a warning)."""
+    array = np.asarray(value)
+    if array.dtype.kind == "c":
+        raise ValueError(f"{name} must be real, got complex values")
+    return array if array.dtype == np.float64 else array.astype(float)
 
 
 def _vector_of(name: str, value: np.ndarray, n: int) -> np.ndarray:

@@ -65,6 +65,9 @@ class SimulationConfig:
             raise ValueError(f"duration must be positive and finite, got {self.duration}")
         if not math.isfinite(self.control_rate) or self.control_rate <= 0:
             raise ValueError(f"control_rate must be positive, got {self.control_rate}")
+        if round(self.duration * self.control_rate) < 1:
+            raise ValueError(f"duration {self.duration:g} s is shorter than one control period "
+                             f"({1.0 / self.control_rate:g} s at {self.control_rate:g} Hz)")
         if self.substeps < 1:
             raise ValueError(f"substeps must be >= 1, got {self.substeps}")
 

@@ -48,7 +48,7 @@ from simulation.flight_control import FlightControlSystem
 from simulation.results import SimulationResult
 from simulation.simulator import ENGINES
 
-from .campaign_spec import CampaignSpec, chunks, parse_spec
+from .campaign_spec import CONTROL_RATE, CampaignSpec, chunks, parse_spec
 from .execution import Executor, open_executor
 from .metrics import loss_columns, run_metrics
 
@@ -59,8 +59,6 @@ METRIC_COLUMNS: tuple[str, ...] = (
     "completed", "lost_control_reason", "lost_control_at", "rmse_z", "rmse_phi", "rmse_theta",
     "rmse_psi", "max_u", "virtual_error_rms",
 )
-#: Controller rate of campaign flights, Hz (that of the studies).
-CONTROL_RATE = 1000.0
 _DIGEST_FILE = "DIGEST"
 
 

@@ -60,14 +60,14 @@ import numpy as np
 from allocation.rules import FAILED_BELOW
 from models.fault_information import FAILURE_POLICIES, StopOpposite, opposite_motors
 from models.faults import FaultSchedule
+from simulation.flight import SimulationConfig
 
 from .catalog import base_study
 from .designs import Design, parse_design
 from .scenario import Scenario
 
-__all__ = ["DEFAULT_CHUNK_SIZE", "MAX_POINTS", "CampaignSpec", "Point", "chunks", "fill",
-           "format_value",
-           "load_spec", "parse_spec", "placeholders", "resolve_base"]
+__all__ = ["CONTROL_RATE", "DEFAULT_CHUNK_SIZE", "MAX_POINTS", "CampaignSpec", "Point", "chunks",
+           "fill", "format_value", "load_spec", "parse_spec", "placeholders", "resolve_base"]
 
 #: Flights per task when the spec does not say (a few seconds of compiled work per task).
 DEFAULT_CHUNK_SIZE = 16
@@ -76,6 +76,8 @@ MAX_POINTS = 1_000_000
 
 _KEYS = frozenset({"base", "designs", "faults", "duration", "chunk_size", "axes", "random",
                    "unordered", "plant", "failure_policy"})
+#: Controller rate of campaign flights, Hz (that of the studies).
+CONTROL_RATE = 1000.0
 #: The plant settings a spec may change (fields of :class:`studies.scenario.Plant`).
 PLANT_KEYS: tuple[str, ...] = ("vehicle", "bandwidth", "u_max", "max_thrust", "calibration")
 _RANDOM_KINDS = ("uniform", "integers", "choice")
@@ -398,6 +400,7 @@ def parse_spec(source: Mapping[str, Any]) -> CampaignSpec:
                 not math.isfinite(duration) or duration <= 0:
             raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
         duration = float(duration)
+        SimulationConfig(duration=duration, control_rate=CONTROL_RATE)  # >= one period
     chunk_size = _positive_int("chunk_size", source.get("chunk_size", DEFAULT_CHUNK_SIZE))
 
     axes_table = source.get("axes", {})
@@ -504,6 +507,14 @@ def _plant_table(value: Any) -> dict[str, Any]:
         if isinstance(item, str) and placeholders(item) and item != f"{{{placeholders(item)[0]}}}":
             raise ValueError(f"[plant] {key}: a placeholder must be the whole value, got "
                              f"{item!r}")
+        if isinstance(item, str) and placeholders(item):
+            continue
+        if key == "vehicle" or key == "calibration":
+            if not isinstance(item, str):
+                raise ValueError(f"[plant] {key}: expected text, got {item!r}")
+        elif isinstance(item, bool) or not isinstance(item, int | float) or \
+                not math.isfinite(item) or item <= 0:
+            raise ValueError(f"[plant] {key}: must be a positive finite number, got {item!r}")
     return dict(value)
 
 

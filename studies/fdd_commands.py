@@ -26,7 +26,7 @@ fault estimator.
     :data:`SEED_CRITERION`. ``--ship DIR2`` copies the median seed's model there with the
     comparison recorded in its ``model.json`` (``seed_selection``).
 
-``rotorftc fdd evaluate --fault SPEC [--fault SPEC ...] --out DIR [OPTIONS]``
+``rotorftc fdd evaluate [--fault SPEC ...] --out DIR [OPTIONS]``
     (options ``--model MODEL_DIR``, ``--duration T``, ``--estimator
     rnn|kalman-oracle|kalman-fair``, ``--loop active|passive``, ``--actuator-noise
     thesis|none``). Flies the Qball-X4 of the Chapter 5 studies (8 N, 15 rad/s motors, sensor
@@ -62,6 +62,7 @@ import numpy as np
 
 from codegen import atomic_write_text
 from models.faults import FaultSchedule
+from simulation.flight import SimulationConfig
 
 from .command_line import output_directory, positive_int
 
@@ -86,6 +87,8 @@ def add_fdd_parser(sub: Any) -> None:
         "train", help="fly the training data (or reuse it), train the four networks, write "
         "weights.npz and model.json")
     train_.add_argument("--out", required=True, help="model directory")
+    train_.add_argument("--force", action="store_true",
+                        help="replace a model already in --out")
     train_.add_argument("--quick", action="store_true",
                         help="small data and short training (for checks)")
     train_.add_argument("--seed", default="0",
@@ -112,8 +115,10 @@ def add_fdd_parser(sub: Any) -> None:
         "metrics.json, estimates.png")
     ev.add_argument("--model", default=None, help="model directory (default: the shipped one)")
     ev.add_argument("--fault", action="append", default=[], metavar="SPEC",
-                    help="a fault, e.g. loe:motor=1,loss=0.25,start=5,end=20 (repeatable)")
-    ev.add_argument("--duration", default="30", help="flight length, s (default 30)")
+                    help="a fault, e.g. loe:motor=1,loss=0.25,start=5,end=20 (repeatable; "
+                    "none: a fault-free flight, the false-alarm check)")
+    ev.add_argument("--duration", default="30",
+                    help=f"flight length, s (default 30, at most {MAX_DURATION:g})")
     ev.add_argument("--estimator", default="rnn",
                     help="rnn (default), kalman-oracle or kalman-fair")
     ev.add_argument("--loop", default="active",
@@ -252,6 +257,11 @@ def _train_request(args: argparse.Namespace) -> dict[str, Any]:
     seed = _seed(args.seed)
     data_changes, training_changes = _training_changes(args)
     training_settings(seed, bool(args.quick), data_changes, training_changes)  # checked now
+    existing = [name for name in ("model.json", "weights.npz")
+                if (Path(args.out).expanduser() / name).exists()]
+    if existing and not args.force:
+        raise FddError(f"{args.out} holds a model ({', '.join(existing)}): give --force to "
+                       "replace it")
     out = output_directory(args.out, "the model")
     cache = None if args.data_cache is None else output_directory(args.data_cache,
                                                                   "the training data")
@@ -532,14 +542,17 @@ def _duration(text: str) -> float:
     if not (math.isfinite(value) and 0.0 < value <= MAX_DURATION):
         raise FddError(f"--duration must be a number of seconds in (0, {MAX_DURATION:g}], got "
                        f"{text!r}")
+    try:
+        SimulationConfig(duration=value)  # at least one control period
+    except ValueError as exc:
+        raise FddError(f"--duration: {exc}") from None
     return value
 
 
 def _evaluate_request(args: argparse.Namespace) -> dict[str, Any]:
     from .ch5 import ESTIMATORS, load_rnn
 
-    if not args.fault:
-        raise FddError("give at least one --fault, e.g. --fault loe:motor=1,loss=0.25,start=5")
+    # No --fault: a fault-free flight, the false-alarm check.
     try:
         FaultSchedule.from_text(args.fault, 4)
     except ValueError as exc:

@@ -259,3 +259,12 @@ def test_wls_meets_an_attainable_demand_with_motors_at_25_percent():
     result = build("wls", OCTO, health).allocate(v)
     assert np.max(np.abs(result.v_error)) <= 1e-6 * max(1.0, np.max(np.abs(v)))
     assert result.status == "optimal"
+
+
+@pytest.mark.parametrize("method", [*METHODS, "yawlast-wls"])
+def test_a_complex_demand_is_refused_not_truncated(method):
+    allocator = build(method, OCTO, np.ones(8))
+    with pytest.raises(ValueError, match="v_d must be real, got complex values"):
+        allocator.allocate(HOVER_OCTO + 1j)
+    with pytest.raises(ValueError, match="u_prev must be real"):
+        allocator.allocate(HOVER_OCTO, np.full(8, 0.5) + 0j)

@@ -13,3 +13,10 @@ from simulation.flight import SimulationConfig
 def test_bad_simulation_config_raises(kwargs, message):
     with pytest.raises(ValueError, match=message):
         SimulationConfig(**kwargs)
+
+
+def test_a_duration_shorter_than_one_control_period_is_one_line():
+    with pytest.raises(ValueError, match=r"duration 0\.0005 s is shorter than one control "
+                                         r"period \(0\.001 s at 1000 Hz\)"):
+        SimulationConfig(duration=5e-4)
+    assert SimulationConfig(duration=1e-3).n_steps == 1

@@ -78,3 +78,15 @@ def test_a_spec_file_that_is_missing_or_not_toml_is_named(tmp_path):
     bad.write_text("base = [\n")
     with pytest.raises(ValueError, match="is not valid TOML"):
         load_spec(bad)
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    ({"duration": 1e-9}, "shorter than one control period"),
+    ({"plant": {"u_max": float("nan")}}, r"\[plant\] u_max: must be a positive finite number, "
+                                         "got nan"),
+    ({"plant": {"bandwidth": -3.0}}, r"\[plant\] bandwidth: must be a positive"),
+    ({"plant": {"vehicle": 3}}, r"\[plant\] vehicle: expected text"),
+])
+def test_hostile_durations_and_plant_values_name_the_key(change, message):
+    with pytest.raises(ValueError, match=message):
+        parse_spec({"base": "ch6-case2/info", "designs": ["ASMCA/wls"], **change})

@@ -97,11 +97,11 @@ def test_a_bad_model_is_one_line_before_any_work(problem, tmp_path, capsys, monk
     (["--fault", "loe:motor=9,loss=0.3,start=1"], "bad --fault"),
     (["--fault", "loe:motor=1,loss=1.3,start=1"], "bad --fault"),
     (["--fault", "nonsense"], "bad --fault"),
-    ([], "at least one --fault"),
     (["--fault", FAULT, "--duration", "0"], "--duration"),
     (["--fault", FAULT, "--duration", "nan"], "--duration"),
     (["--fault", FAULT, "--duration", "abc"], "--duration"),
     (["--fault", FAULT, "--duration", "1e6"], "--duration"),
+    (["--fault", FAULT, "--duration", "0.0005"], "shorter than one control period"),
     (["--fault", FAULT, "--estimator", "lstm"], "--estimator"),
     (["--fault", FAULT, "--estimator", "kalman"], "rnn, kalman-oracle, kalman-fair"),
     (["--fault", FAULT, "--loop", "open"], "--loop"),
@@ -225,7 +225,12 @@ def test_quick_training_writes_a_loadable_model_and_reuses_its_data(tmp_path, ca
     assert meta["data"]["seed"] == 3 and meta["training"]["seed"] == 3
     assert meta["training"]["epochs"] == 12
     weights = hashlib.sha256((out / "weights.npz").read_bytes()).hexdigest()
-    assert main(argv) == 0
+    # A model in --out is not replaced without --force (one line, nothing touched).
+    before = (out / "model.json").stat().st_mtime_ns
+    assert main(argv) == 2
+    _one_line_error(capsys, "holds a model (model.json, weights.npz): give --force")
+    assert (out / "model.json").stat().st_mtime_ns == before
+    assert main([*argv, "--force"]) == 0
     assert "reused from the cache" in capsys.readouterr().out
     # The same seed gives the same weights (deterministic data and training).
     assert hashlib.sha256((out / "weights.npz").read_bytes()).hexdigest() == weights
@@ -248,3 +253,10 @@ def test_training_with_the_shipped_seed_reproduces_the_shipped_model(tmp_path):
     fresh = json.loads((out / "model.json").read_text())
     assert fresh["training_error"] == meta["training_error"]
     assert fresh["data"]["digest"] == meta["data"]["digest"]
+
+
+def test_evaluate_without_a_fault_flies_the_false_alarm_check(tmp_path, capsys):
+    assert main(["fdd", "evaluate", "--duration", "2", "--out", str(tmp_path / "ev")]) == 0
+    metrics = json.loads((tmp_path / "ev" / "metrics.json").read_text())
+    assert "false_alarm" in json.dumps(metrics)
+    assert (tmp_path / "ev" / "estimates.csv").is_file()
