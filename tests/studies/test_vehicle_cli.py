@@ -204,9 +204,9 @@ def read_vehicle_file_from_px4(name: str):
                                  inertia=(0.035, 0.035, 0.05)).spec
 
 
+@pytest.mark.slow
 def test_a_flat_hexa_atlas_flies_both_failure_policies(tmp_path, capsys):
     from studies.atlas import vehicle_atlas
-    from studies.campaign_spec import parse_spec
 
     path = tmp_path / "hexx.toml"
     path.write_text(read_vehicle_file_from_px4("1105_rc_hexa_x_sih.hil").to_toml())
@@ -215,6 +215,11 @@ def test_a_flat_hexa_atlas_flies_both_failure_policies(tmp_path, capsys):
     assert files
     metrics = (tmp_path / "r" / study.name / "metrics.md").read_text()
     assert "## failures: " in metrics and "## failures-stop-opposite: " in metrics
+
+
+def test_an_unknown_failure_policy_is_one_line():
+    from studies.campaign_spec import parse_spec
+
     with pytest.raises(ValueError, match="failure_policy must be one of remove, "
                                          "remove-opposite"):
         parse_spec({"base": "ch6-case1/step-0", "designs": ["ASMCA/wls"],
