@@ -29,6 +29,7 @@ import csv
 import functools
 import io
 import json
+import sys
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -267,6 +268,13 @@ def run_campaign(spec: CampaignSpec, out_dir: str | Path, *, workers: int = 1,
     elif executor is None:  # connect (or start the cluster) first: an unreachable scheduler
         # fails at once. Keys name the campaign (spec digest and engine) and the chunk: a
         # chunk resubmitted to a shared cluster is the same task.
+        if workers > len(todo) and scheduler is None:
+            # More workers than chunks would idle (and each costs a process start-up); one
+            # chunk flies in this process.
+            if progress:
+                tqdm.write(f"campaign: {workers} workers capped at the {len(todo)} chunk(s) to "
+                           "fly", file=sys.stderr)
+            workers = len(todo)
         executor = open_executor(workers, scheduler, dashboard=dashboard, tag=tag)
     bar = tqdm(total=total, initial=done_before, disable=not progress, desc="campaign",
                unit="flight", mininterval=0.5)

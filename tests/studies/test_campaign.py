@@ -142,3 +142,13 @@ def test_a_real_scheduler_and_worker_on_loopback_give_the_same_table(tmp_path):
                     proc.wait(timeout=20)
                 except subprocess.TimeoutExpired:
                     proc.kill()
+
+
+def test_workers_beyond_the_chunks_to_fly_are_not_started(tmp_path, capsys):
+    """One chunk: four workers would idle (and cost a cluster start-up); it flies here, and
+    the cap is said in one line."""
+    spec = parse_spec({**SPEC, "designs": ["ASMCA/wls"], "chunk_size": 1000})
+    result = run_campaign(spec, tmp_path, workers=4, figures=False)
+    summary = json.loads(result.summary.read_text())
+    assert summary["where"] == "in-process"
+    assert "campaign: 4 workers capped at the 1 chunk(s) to fly" in capsys.readouterr().err
