@@ -189,8 +189,16 @@ def _read_csv(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(handle))
 
 
-def _chunk_done(path: Path, columns: Sequence[str], expected: int) -> bool:
-    """A chunk file that is whole: the campaign's header and one row per flight."""
+def _chunk_done(path: Path, columns: Sequence[str], expected: int,
+                identity: Mapping[str, Any]) -> bool:
+    """A chunk file that is whole (the campaign's header and one row per flight) and was
+    flown as ``identity`` says (its ``.json`` beside it: spec digest, engine, versions), so a
+    chunk of another spec or toolkit is never taken for this campaign's."""
+    try:
+        if json.loads(path.with_suffix(".json").read_text()) != identity:
+            return False
+    except (OSError, ValueError):
+        return False
     try:
         with path.open(newline="") as handle:
             reader = csv.reader(handle)
@@ -257,8 +265,10 @@ def run_campaign(spec: CampaignSpec, out_dir: str | Path, *, workers: int = 1,
     points = spec.points()
     columns = _columns(spec)
     tasks = chunks(spec, points)
+    identity = json.loads(json.dumps({"spec": spec.digest(), "engine": engine,
+                                      "versions": package_versions()}))
     todo = [(cid, design, idx) for cid, design, idx in tasks
-            if not _chunk_done(chunk_dir / f"{cid}.csv", columns, len(idx))]
+            if not _chunk_done(chunk_dir / f"{cid}.csv", columns, len(idx), identity)]
     total = spec.n_flights
     done_before = total - sum(len(idx) for _, _, idx in todo)
     own = executor is None
@@ -287,6 +297,8 @@ def run_campaign(spec: CampaignSpec, out_dir: str | Path, *, workers: int = 1,
             for key, rows in executor.completed():
                 cid = key.removeprefix(f"{tag}-")
                 atomic_write_text(chunk_dir / f"{cid}.csv", _csv_text(rows, columns))
+                # Written last: a chunk counts as flown only with its identity beside it.
+                atomic_write_text(chunk_dir / f"{cid}.json", json.dumps(identity) + "\n")
                 flown += len(rows)
                 bar.update(len(rows))
     finally:

@@ -152,3 +152,16 @@ def test_workers_beyond_the_chunks_to_fly_are_not_started(tmp_path, capsys):
     summary = json.loads(result.summary.read_text())
     assert summary["where"] == "in-process"
     assert "campaign: 4 workers capped at the 1 chunk(s) to fly" in capsys.readouterr().err
+
+
+def test_chunks_of_another_spec_are_flown_again_even_without_the_digest_file(tmp_path):
+    """With chunks/DIGEST deleted, a different spec into the same folder must not take the
+    first spec's chunks for its own: each chunk carries the identity it was flown with."""
+    first = parse_spec(SPEC)
+    run_campaign(first, tmp_path, progress=False, figures=False)
+    (tmp_path / "chunks" / "DIGEST").unlink()
+    other = parse_spec({**SPEC, "duration": 2.5})
+    result = run_campaign(other, tmp_path, progress=False, figures=False)
+    assert result.flown == other.n_flights  # none "found finished"
+    fresh = run_campaign(other, tmp_path / "fresh", progress=False, figures=False)
+    assert result.results.read_text() == fresh.results.read_text()
