@@ -315,27 +315,54 @@ def run_campaign(spec: CampaignSpec, out_dir: str | Path, *, workers: int = 1,
 
         written = atlas_figures(spec, rows, out / "figures")
     engines = sorted({row["engine"] for row in rows})
+    run = {"where": executor.description if executor is not None else "nothing to run",
+           "workers": executor.workers if executor is not None else 0,
+           "flown_this_run": flown, "resumed_flights": done_before,
+           "wall_time_s": round(wall, 3),
+           "flights_per_s": round(flown / wall, 3) if flown and wall > 0 else None,
+           "versions": package_versions()}
+    runs = [*_earlier_runs(out / "campaign.json", spec.digest(), engine), run]
+    # The record is that of the last run that flew something (a rerun that found everything
+    # finished keeps it, and is listed under "runs").
+    flying = next((r for r in reversed(runs) if r["flown_this_run"]), run)
     summary = {
         "spec": spec.source,
         "spec_sha256": spec.digest(),
         "engine": engine,
         "engines_used": engines,
-        "where": executor.description if executor is not None else "nothing to run",
-        "workers": executor.workers if executor is not None else 0,
+        **{key: flying[key] for key in ("where", "workers", "flown_this_run",
+                                        "resumed_flights")},
         "flights": total,
-        "flown_this_run": flown,
-        "resumed_flights": done_before,
         "chunks": len(tasks),
         "chunk_size": spec.chunk_size,
-        "wall_time_s": round(wall, 3),
-        "flights_per_s": round(flown / wall, 3) if flown and wall > 0 else None,
+        "wall_time_s": flying["wall_time_s"],
+        "flights_per_s": flying["flights_per_s"],
         "completed_fraction": (sum(r["completed"] == "True" for r in rows) / len(rows)
                                if rows else None),
-        "versions": package_versions(),
+        "versions": flying["versions"],
+        "runs": runs,
     }
     path = atomic_write_text(out / "campaign.json", json.dumps(summary, indent=2) + "\n")
     return CampaignResult(results=results, summary=path, figures=written, flights=total,
                           flown=flown, wall_s=wall)
+
+
+def _earlier_runs(path: Path, digest: str, engine: str) -> list[dict[str, Any]]:
+    """The runs recorded in an earlier ``campaign.json`` of the same spec and engine (a
+    record without ``runs``, from before they were listed, counts as one run)."""
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return []
+    if not isinstance(record, dict) or record.get("spec_sha256") != digest or \
+            record.get("engine") != engine:
+        return []
+    runs = record.get("runs")
+    if isinstance(runs, list):
+        return [r for r in runs if isinstance(r, dict) and "flown_this_run" in r]
+    keys = ("where", "workers", "flown_this_run", "resumed_flights", "wall_time_s",
+            "flights_per_s", "versions")
+    return [{k: record.get(k) for k in keys}] if "flown_this_run" in record else []
 
 
 def _assemble(spec: CampaignSpec, tasks: Sequence[Task],

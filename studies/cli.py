@@ -277,7 +277,8 @@ def _campaign(request: dict) -> int:
     rate = summary["flights_per_s"]
     print(f"{result.flights} flights ({result.flown} flown now, "
           f"{result.flights - result.flown} found finished) in {result.wall_s:.1f} s"
-          + (f", {rate:g} flights/s" if rate else "") + f" on {summary['where']}")
+          + (f", {rate:g} flights/s" if rate and result.flown else "")
+          + f" on {summary['runs'][-1]['where']}")
     for path in (result.results, result.summary, *result.figures):
         print(path)
     return 0

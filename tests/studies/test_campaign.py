@@ -165,3 +165,15 @@ def test_chunks_of_another_spec_are_flown_again_even_without_the_digest_file(tmp
     assert result.flown == other.n_flights  # none "found finished"
     fresh = run_campaign(other, tmp_path / "fresh", progress=False, figures=False)
     assert result.results.read_text() == fresh.results.read_text()
+
+
+def test_a_rerun_that_finds_everything_finished_keeps_the_record_of_the_run_that_flew(tmp_path):
+    spec = parse_spec(SPEC)
+    first = json.loads(run_campaign(spec, tmp_path, progress=False,
+                                    figures=False).summary.read_text())
+    again = json.loads(run_campaign(spec, tmp_path, progress=False,
+                                    figures=False).summary.read_text())
+    for key in ("where", "workers", "flown_this_run", "wall_time_s", "flights_per_s"):
+        assert again[key] == first[key], key
+    assert [r["flown_this_run"] for r in again["runs"]] == [spec.n_flights, 0]
+    assert again["runs"][1]["where"] == "nothing to run"
