@@ -35,10 +35,16 @@ def allocate(
     ``"seqdesat"`` PX4's sequential desaturation; ``"sls"``, ``"mls"``, ``"ip"``, ``"fxp"``,
     ``"dir"``, ``"dyn"`` QCAT's ``sls_alloc``, ``mls_alloc``, ``ip_alloc``, ``fxp_alloc``,
     ``dir_alloc``, ``dyn_alloc``; ``"l1"`` the 1-norm LP. For the methods with an error weight,
-    ``gamma`` is used literally (``normalize_gamma=False``) unless ``options`` say otherwise.
+    ``gamma`` is used literally (``normalize_gamma=False``) unless ``options`` say otherwise;
+    direct allocation measures from ``u = 0`` (``origin="zero"``, QCAT's ``dir_alloc``) unless
+    ``options`` give another origin (the :class:`~allocation.direct.DirectAllocation` class
+    defaults to the middle of the box).
     """
     problem = AllocationProblem(B, umin, umax, Wv=Wv, Wu=Wu, u_pref=ud)
     name, _ = parse_label(method)
-    if "gamma" in inspect.signature(allocator_class(name)).parameters:
+    parameters = inspect.signature(allocator_class(name)).parameters
+    if "gamma" in parameters:
         options = {"gamma": gamma, "normalize_gamma": False, **options}
+    if "origin" in parameters:
+        options = {"origin": "zero", **options}
     return make_allocator(method, problem, **options).allocate(v)

@@ -261,3 +261,19 @@ def test_facet_form_matches_linprog_on_1000_octorotor_demands(case):
         if i % 10 == 0:
             assert facet.last_scale == pytest.approx(
                 reference_scale(OCTO * health, lo, hi, u_ref, v), rel=1e-7)
+
+
+def test_the_one_shot_call_measures_from_zero_as_qcat_dir_alloc():
+    """allocate("dir", ...) is QCAT's dir_alloc: the direction from u = 0 (origin "zero"),
+    also when the limits are not symmetric about 0 (where the class default, the middle of
+    the box, differs)."""
+    B = OCTO
+    problem = AllocationProblem(B, 0.0, 1.0)
+    differs = 0
+    for v in demands(10, 30.0, seed=7):
+        one_shot = allocate("dir", B, v, 0.0, 1.0)
+        zero = DirectAllocation(problem, origin="zero").allocate(v)
+        centre = DirectAllocation(problem).allocate(v)
+        np.testing.assert_array_equal(one_shot.u, zero.u)
+        differs += not np.allclose(centre.v, zero.v, atol=1e-9)
+    assert differs  # the two origins are different answers for some of these demands
