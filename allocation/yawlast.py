@@ -71,9 +71,12 @@ class YawLast(Allocator):
         self._inner = make_method(method, problem, tol=tol, **options)
         soft = np.ones(problem.k)
         soft[YAW] = _SOFT_YAW_WEIGHT
+        # gamma used as given: normalised by the smallest singular value of the yaw-deweighted
+        # matrix (~1e-4 of the others) it would grow by ~1e8 and the normal equations would
+        # not factor (LinAlgError, then the fallback and "solver_failed").
         self._soft = make_method("wls", AllocationProblem(
             problem.B, problem.umin, problem.umax, Wv=np.diag(soft) @ problem.Wv,
-            Wu=problem.Wu, u_pref=problem.u_pref), tol=tol)
+            Wu=problem.Wu, u_pref=problem.u_pref), tol=tol, normalize_gamma=False)
         self.exact = self._inner.exact
         super().__init__(problem, tol=tol)
 

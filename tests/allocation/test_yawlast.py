@@ -77,3 +77,17 @@ def test_yaw_last_rejects_bad_construction():
         make_allocator("yawlast-compiled", problem)
     with pytest.raises(ValueError, match="4 virtual axes"):
         YawLast(AllocationProblem(np.ones((3, 4)), 0.0, 1.0))
+
+
+def test_an_unattainable_thrust_is_infeasible_not_a_solver_failure():
+    """Thrust beyond the motors: the soft solve (yaw weighted 1e-4) answers as plain WLS
+    does, "infeasible_demand" with the most thrust attainable (it failed to factor before and
+    reported "solver_failed")."""
+    from allocation import allocate
+    from models.vehicle import coaxial_octorotor_vehicle
+
+    B = coaxial_octorotor_vehicle().effectiveness
+    yaw_last = allocate("yawlast-wls", B, [60.0, 0.0, 0.0, 0.0], 0.0, 1.0)
+    plain = allocate("wls", B, [60.0, 0.0, 0.0, 0.0], 0.0, 1.0)
+    assert yaw_last.status == plain.status == "infeasible_demand"
+    np.testing.assert_allclose(yaw_last.v, plain.v, atol=1e-6)
