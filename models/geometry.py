@@ -151,9 +151,8 @@ def effectiveness_matrix(
                          "does not do (see wrench_effectiveness for the 6-row matrix)")
     thrust = thrust_coefficient * geometry.thrust_scale
     x, y = geometry.positions[:, 0], geometry.positions[:, 1]
-    torque = torque_coefficient * geometry.spin
-    if not np.all(geometry.torque_scale == 1.0):
-        torque = torque * geometry.torque_scale
+    # torque_scale is 1 unless a rotor says otherwise, and x * 1.0 is x exactly: (2-17).
+    torque = torque_coefficient * geometry.spin * geometry.torque_scale
     return np.vstack([thrust, y * thrust, -x * thrust, torque])
 
 
@@ -179,7 +178,7 @@ def wrench_effectiveness(
     """
     _check_coefficients(thrust_coefficient, torque_coefficient)
     thrust = thrust_coefficient * geometry.thrust_scale
-    torque = torque_coefficient * geometry.torque_scale * geometry.spin
+    torque = torque_coefficient * geometry.spin * geometry.torque_scale  # as the 4 rows
     a, p = geometry.axes, geometry.positions
     force = thrust[:, None] * a
     moment = thrust[:, None] * np.cross(p, a) + torque[:, None] * a

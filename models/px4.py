@@ -201,14 +201,10 @@ def _frd(v: tuple[float, float, float]) -> tuple[float, float, float]:
 
 
 def _rotor_coefficients(spec: VehicleSpec, r: RotorSpec) -> tuple[float, float]:
-    """``(CT, KM)`` of a rotor in PX4's terms (thrust at full command, signed ratio)."""
-    a = spec.actuators()
-    thrust = r.max_thrust if r.max_thrust is not None else a.max_thrust * r.thrust_scale
-    if r.moment_ratio is not None:
-        ratio = r.moment_ratio
-    else:
-        ratio = a.max_torque / thrust if r.max_thrust is None else a.max_torque / a.max_thrust
-    return float(thrust), float(-r.spin * ratio)
+    """``(CT, KM)`` of a rotor in PX4's terms: :meth:`VehicleSpec.rotor_coefficients` with
+    PX4's sign (``KM > 0`` counter-clockwise)."""
+    thrust, ratio = spec.rotor_coefficients(r)
+    return thrust, -r.spin * ratio
 
 
 def px4_parameter_lines(spec: VehicleSpec) -> str:

@@ -127,30 +127,40 @@ class VehicleSpec:
             return float(self.motors["moment_ratio"])
         return max(float(r.moment_ratio) for r in self.rotors if r.moment_ratio is not None)
 
+    def rotor_coefficients(self, rotor: RotorSpec,
+                           actuators: ActuatorParams | None = None) -> tuple[float, float]:
+        """``(thrust, moment_ratio)`` of a rotor: its thrust at full command (N, its own
+        ``max_thrust`` or the motors', times ``thrust_scale``) and its reaction torque per
+        newton of thrust (m: its own ratio, else the motors' torque over this thrust for a
+        rotor that gives neither, else the motors' ratio)."""
+        a = self.actuators() if actuators is None else actuators
+        thrust = (a.max_thrust if rotor.max_thrust is None else rotor.max_thrust) \
+            * rotor.thrust_scale
+        if rotor.moment_ratio is not None:
+            return float(thrust), float(rotor.moment_ratio)
+        if rotor.max_thrust is None:
+            return float(thrust), float(a.max_torque / thrust)  # the motors' torque
+        return float(thrust), float(a.max_torque / a.max_thrust)
+
     def geometry(self) -> RotorGeometry:
-        """The rotor layout; per-rotor thrusts and moment ratios become thrust and torque
-        scales against :meth:`actuators`."""
+        """The rotor layout; per-rotor thrusts and moment ratios
+        (:meth:`rotor_coefficients`) become thrust and torque scales against
+        :meth:`actuators`."""
         a = self.actuators()
-        thrust_ref, torque_ref = a.max_thrust, a.max_torque
         thrust_scale, torque_scale = [], []
         for r in self.rotors:
-            thrust = thrust_ref if r.max_thrust is None else r.max_thrust
-            scale = r.thrust_scale if r.max_thrust is None else \
-                r.thrust_scale * r.max_thrust / thrust_ref
-            thrust_scale.append(scale)
-            if r.max_thrust is None and r.moment_ratio is None:
-                torque_scale.append(1.0)
-            else:
-                ratio = r.moment_ratio if r.moment_ratio is not None else \
-                    torque_ref / thrust_ref
-                torque_scale.append(ratio * thrust / torque_ref)
-        uniform = all(s == 1.0 for s in torque_scale)
+            thrust, ratio = self.rotor_coefficients(r, a)
+            thrust_scale.append(r.thrust_scale if r.max_thrust is None
+                                else thrust / a.max_thrust)
+            # A rotor that gives neither has the motors' torque exactly (no round trip).
+            torque_scale.append(1.0 if r.max_thrust is None and r.moment_ratio is None
+                                else ratio * thrust / a.max_torque)
         return RotorGeometry(
             positions=np.array([r.position for r in self.rotors], dtype=float),
             spin=np.array([r.spin for r in self.rotors]),
             thrust_scale=np.array(thrust_scale), name=self.layout,
             axes=np.array([r.axis for r in self.rotors], dtype=float),
-            torque_scale=None if uniform else np.array(torque_scale))
+            torque_scale=np.array(torque_scale))
 
     def rigid_body(self) -> RigidBodyParams:
         """The airframe's parameters (arm length: the file's, else the largest horizontal

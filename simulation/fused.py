@@ -194,13 +194,9 @@ def fused_parts(system: Any) -> FusedParts:
                       estimation=estimation)
 
 
-def _library(parts: FusedParts, plant: ca.Function) -> LoopLibrary:
-    """The compiled loop of ``parts`` (built once per process and set of functions)."""
-    return _library_and_build(parts, plant)[0]
-
-
-def _library_and_build(parts: FusedParts, plant: ca.Function) -> tuple[LoopLibrary, float]:
-    """The compiled loop of ``parts`` and the seconds this call spent building it."""
+def _library(parts: FusedParts, plant: ca.Function) -> tuple[LoopLibrary, float]:
+    """The compiled loop of ``parts`` (built once per process and set of functions) and the
+    seconds this call spent building it (0.0 when it was built or cached before)."""
     fdi = (fdi_function(parts.estimation, plant.nnz_in(1)) if parts.estimation is not None
            else None)
     health_at = parts.law.health.start if parts.law.health is not None else -1
@@ -253,7 +249,7 @@ def prepare_fused(vehicle: Vehicle, system: Any, config: SimulationConfig) -> Lo
         return LoopReady(False, reason="config.compiled is False (CasADi's virtual machine "
                                        "was asked for)")
     try:
-        _, seconds = _library_and_build(fused_parts(system), vehicle.step(config.substeps))
+        _, seconds = _library(fused_parts(system), vehicle.step(config.substeps))
     except NotFusable as exc:
         return LoopReady(False, reason=str(exc))
     return LoopReady(True, build_seconds=seconds)
@@ -339,7 +335,7 @@ class FusedFlight:
                 parts.allocator is not getattr(system, "allocator", None):
             raise ValueError("parts are not those of this system")
         plant_fn = vehicle.step(config.substeps)
-        lib = _library(parts, plant_fn)
+        lib, _ = _library(parts, plant_fn)
         layout = lib.layout
         n, m, nx = run.n, vehicle.n_motors, vehicle.n_states
         if (layout.nx, layout.m, layout.nr) != (nx, m, run.ref[0].size):

@@ -137,7 +137,7 @@ def agreement_rows(spec: CampaignSpec, rows: Sequence[Mapping[str, str]]
         if spec.failure_policy != "remove":
             # The policy stops motors: the analysis sees them as the flight does, at zero.
             told = spec.information_for(vehicle).report(t, health[None, :])[0]
-            health = np.where(told < health, told, health)
+            health = np.minimum(told, health)
         check = check_vehicle_hover(vehicle, health=health, margin=MARGIN)
         bare = check_vehicle_hover(vehicle, health=health, margin=0.0)
         done = [r for r in members if r["completed"] == "True"]

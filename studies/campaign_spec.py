@@ -509,7 +509,7 @@ def _plant_table(value: Any) -> dict[str, Any]:
                              f"{item!r}")
         if isinstance(item, str) and placeholders(item):
             continue
-        if key == "vehicle" or key == "calibration":
+        if key in ("vehicle", "calibration"):
             if not isinstance(item, str):
                 raise ValueError(f"[plant] {key}: expected text, got {item!r}")
         elif isinstance(item, bool) or not isinstance(item, int | float) or \

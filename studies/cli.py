@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import signal
 import sys
 import time
@@ -20,7 +19,7 @@ from uuid import uuid4
 from allocation.registry import CASADI_METHODS
 from controllers.readings import BOUNDARY_LAYER
 
-from .command_line import CommandError, OneLineParser, output_directory, positive_int
+from .command_line import CommandError, OneLineParser, number, output_directory, positive_int
 from .fdd_commands import add_fdd_parser, run_fdd
 from .readings import READINGS, parse_readings
 from .registry import STUDIES, get_study
@@ -116,17 +115,6 @@ def _codegen_allocation(vehicle: str, method: str, out: Path, float32: bool) -> 
     return 0
 
 
-def _positive_number(text: str, option: str, unit: str) -> float:
-    """``text`` as a positive finite float, else a :class:`CommandError` naming ``option``."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value > 0.0):
-        raise CommandError(f"{option} must be a positive finite number ({unit}), got {text!r}")
-    return value
-
-
 def _boundary_layer_request(args: argparse.Namespace) -> dict:
     """The checked arguments of ``analyse boundary-layer``, before any work."""
     from controllers.analysis import ANALYSIS_VEHICLES, boundary_layer_law
@@ -135,8 +123,8 @@ def _boundary_layer_request(args: argparse.Namespace) -> dict:
         spec = boundary_layer_law(args.controller)
     except ValueError as exc:
         raise CommandError(str(exc)) from None
-    bandwidth = _positive_number(args.bandwidth, "--bandwidth", "rad/s")
-    rate = _positive_number(args.control_rate, "--control-rate", "Hz")
+    bandwidth = number("--bandwidth", args.bandwidth, unit="rad/s")
+    rate = number("--control-rate", args.control_rate, unit="Hz")
     vehicle = args.vehicle if args.vehicle is not None else spec.vehicle
     if vehicle not in ANALYSIS_VEHICLES:
         raise CommandError(f"unknown vehicle {vehicle!r}; known: {', '.join(ANALYSIS_VEHICLES)}")

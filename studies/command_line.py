@@ -5,11 +5,12 @@ output directory."""
 from __future__ import annotations
 
 import argparse
+import math
 import tempfile
 from pathlib import Path
 from typing import NoReturn
 
-__all__ = ["CommandError", "OneLineParser", "output_directory", "positive_int"]
+__all__ = ["CommandError", "OneLineParser", "number", "output_directory", "positive_int"]
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -33,6 +34,20 @@ def positive_int(option: str, text: str) -> int:
         value = 0
     if value < 1:
         raise CommandError(f"{option} must be a positive integer, got {text!r}")
+    return value
+
+
+def number(option: str, text: str, *, positive: bool = True, unit: str | None = None) -> float:
+    """``text`` as a finite float, > 0 (``positive``) or >= 0, else a :class:`CommandError`
+    naming ``option`` (and the ``unit``, if given)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and (value > 0 if positive else value >= 0)):
+        kind = "positive" if positive else "non-negative"
+        shown = f"finite number ({unit})" if unit else "number"
+        raise CommandError(f"{option} must be a {kind} {shown}, got {text!r}")
     return value
 
 

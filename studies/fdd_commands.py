@@ -64,7 +64,7 @@ from codegen import atomic_write_text
 from models.faults import FaultSchedule
 from simulation.flight import SimulationConfig
 
-from .command_line import output_directory, positive_int
+from .command_line import number, output_directory, positive_int
 
 __all__ = ["MAX_DURATION", "SEED_CRITERION", "SEED_METRICS", "TRAIN_OPTIONS", "add_fdd_parser",
            "evaluate", "median_seed", "parse_seeds", "run_fdd", "seed_summary", "seed_table",
@@ -173,17 +173,6 @@ def _seed(text: str) -> int:
     return seed
 
 
-def _number(option: str, text: str, *, positive: bool) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and (value > 0 if positive else value >= 0)):
-        kind = "positive" if positive else "non-negative"
-        raise FddError(f"{option} must be a {kind} number, got {text!r}")
-    return value
-
-
 def _choice(option: str, text: str, valid: Sequence[str]) -> str:
     if text not in valid:
         raise FddError(f"{option} must be one of {', '.join(valid)}, got {text!r}")
@@ -201,12 +190,12 @@ def _training_changes(args: argparse.Namespace) -> tuple[dict[str, Any], dict[st
     if args.flights is not None:
         data["episodes"] = positive_int("--flights", args.flights)
     if args.flight_duration is not None:
-        data["duration"] = _number("--flight-duration", args.flight_duration, positive=True)
+        data["duration"] = number("--flight-duration", args.flight_duration)
     if args.actuator_noise is not None:
         noise = _choice("--actuator-noise", args.actuator_noise, tuple(ACTUATOR_NOISE.values))
         data["actuator_noise_std"] = ACTUATOR_NOISE_STD if noise == "thesis" else 0.0
     if args.dead_zone is not None:
-        training["alpha_threshold"] = _number("--dead-zone", args.dead_zone, positive=False)
+        training["alpha_threshold"] = number("--dead-zone", args.dead_zone, positive=False)
     if args.schedule is not None:
         training["annealing"] = _choice("--schedule", args.schedule, tuple(SCHEDULES))
     if args.epochs is not None:

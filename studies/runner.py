@@ -421,12 +421,12 @@ def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
         # side, before any run: workers flying the same design do not build it twice. (Runs
         # made to wait for their loop would not do: Dask hands a worker the runs of a loop
         # it compiled before the loops still queued.)
-        keys: dict[str, int] = {}
+        keys: set[str] = set()
         if engine == "fused":
             for i in todo:
                 key = loop_key(*jobs[i])
                 if key not in keys:
-                    keys[key] = i
+                    keys.add(key)
                     executor.submit(f"compile-{i}", compile_design, study, jobs[i][0].name,
                                     jobs[i][1].label, quick, readings)
             for _, ready in executor.completed():

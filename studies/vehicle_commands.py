@@ -35,7 +35,7 @@ from models.px4 import (
 )
 from models.vehicle_file import VehicleSpec, read_vehicle_file
 
-from .command_line import CommandError, output_directory
+from .command_line import CommandError, number, output_directory
 
 __all__ = ["NEAR_SINGULAR_CONDITION", "add_vehicle_parser", "run_vehicle", "vehicle_report"]
 
@@ -80,21 +80,11 @@ def add_vehicle_parser(sub: Any) -> None:
     show.add_argument("--figure", default=None, help="also draw the failure table (PNG)")
 
 
-def _float(option: str, text: str, *, positive: bool = True) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise CommandError(f"{option} must be a number, got {text!r}") from None
-    if not np.isfinite(value) or (positive and value <= 0):
-        raise CommandError(f"{option} must be a positive number, got {text!r}")
-    return value
-
-
 def _inertia(text: str) -> tuple[float, float, float]:
     parts = text.split(",")
     if len(parts) != 3:
         raise CommandError(f"--inertia needs three values IXX,IYY,IZZ, got {text!r}")
-    values = tuple(_float("--inertia", p.strip()) for p in parts)
+    values = tuple(number("--inertia", p.strip()) for p in parts)
     return values  # type: ignore[return-value]
 
 
@@ -142,9 +132,9 @@ def _import(args: argparse.Namespace) -> int:
         raise CommandError(f"{args.out} exists (give --force to replace it)")
     if not out.parent.exists():
         raise CommandError(f"cannot write {args.out!r}: its directory does not exist")
-    mass = None if args.mass is None else _float("--mass", args.mass)
+    mass = None if args.mass is None else number("--mass", args.mass)
     inertia = None if args.inertia is None else _inertia(args.inertia)
-    bandwidth = _float("--bandwidth", args.bandwidth)
+    bandwidth = number("--bandwidth", args.bandwidth)
     name = args.name if args.name is not None else out.stem.replace("-", "_")
     if not name.isidentifier():
         raise CommandError(f"--name must be an identifier (it names generated C), got {name!r}")
