@@ -38,19 +38,25 @@ Two optional keys go beyond faults:
   motor opposite a failed one (default ``"remove"``: the failed motor only).
 
 :func:`load_spec` checks everything a campaign could trip over later (the base, every design,
-every axis, every placeholder, and every fault string of every point, parsed against the
-vehicle's motor count) and raises one ``ValueError`` naming the problem, before anything runs.
+every axis, every placeholder, every plant and every fault string a point can fly, parsed
+against the vehicles' motor count) and raises one ``ValueError`` naming the problem, before
+anything runs. Counts come first (at most :data:`MAX_POINTS` points, counted without listing
+them), and the checks try value combinations, not points
+(:meth:`CampaignSpec.check_combinations`: a uniform draw at its two ends, each value against the
+other axes' extremes beyond :data:`FULL_CHECK` combinations), so a 1,000,000-point spec is
+checked in a fraction of a second. An axis belongs to at most one ``unordered`` group.
 """
 
 from __future__ import annotations
 
+import bisect
 import hashlib
 import itertools
 import json
 import math
 import string
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -66,13 +72,16 @@ from .catalog import base_study
 from .designs import Design, parse_design
 from .scenario import Scenario
 
-__all__ = ["CONTROL_RATE", "DEFAULT_CHUNK_SIZE", "MAX_POINTS", "CampaignSpec", "Point", "chunks",
-           "fill", "format_value", "load_spec", "parse_spec", "placeholders", "resolve_base"]
+__all__ = ["CONTROL_RATE", "DEFAULT_CHUNK_SIZE", "FULL_CHECK", "MAX_POINTS", "CampaignSpec",
+           "Point", "chunks", "fill", "format_value", "load_spec", "parse_spec", "placeholders",
+           "resolve_base"]
 
 #: Flights per task when the spec does not say (a few seconds of compiled work per task).
 DEFAULT_CHUNK_SIZE = 16
 #: Largest number of points (grid x draws) a spec may ask for.
 MAX_POINTS = 1_000_000
+#: Value combinations a check tries one by one; beyond, each value against the extremes.
+FULL_CHECK = 10_000
 
 _KEYS = frozenset({"base", "designs", "faults", "duration", "chunk_size", "axes", "random",
                    "unordered", "plant", "failure_policy"})
@@ -158,11 +167,12 @@ class CampaignSpec:
 
     @property
     def n_points(self) -> int:
-        """Grid points (in order where ``unordered`` says) times draws."""
-        if self.unordered:
-            grid = sum(1 for _ in self._grid())
-        else:
-            grid = math.prod(len(v) for v in self.axes.values())
+        """Grid points (in order where ``unordered`` says) times draws, counted without
+        listing them."""
+        grouped = {name for group in self.unordered for name in group}
+        grid = math.prod(len(v) for name, v in self.axes.items() if name not in grouped)
+        for group in self.unordered:
+            grid *= _ordered_count([self.axes[name] for name in group])
         return grid * (self.n_random if self.random else 1)
 
     @property
@@ -170,12 +180,51 @@ class CampaignSpec:
         """Points times designs."""
         return self.n_points * len(self.designs)
 
-    def _grid(self) -> list[tuple[Any, ...]]:
+    def _grid(self) -> Iterator[tuple[Any, ...]]:
         names = list(self.axes)
         groups = [[names.index(a) for a in group] for group in self.unordered]
-        return [values for values in itertools.product(*(self.axes[n] for n in names))
-                if all(all(values[g[i]] <= values[g[i + 1]] for i in range(len(g) - 1))
-                       for g in groups)]
+        return (values for values in itertools.product(*(self.axes[n] for n in names))
+                if _in_order(values, groups))
+
+    def check_values(self, name: str) -> tuple[Any, ...]:
+        """The values of axis ``name`` a check must try: a grid axis's values, a choice's
+        options, a uniform draw's two ends (every rule of a fault or plant value is an
+        interval or an ordering, which a range meets everywhere if it meets them at its
+        ends), an integer draw's values (its ends beyond :data:`FULL_CHECK`)."""
+        if name in self.axes:
+            return tuple(self.axes[name])
+        (kind, args), = self.random[name].items()
+        if kind == "uniform" or (kind == "integers" and args[1] - args[0] >= FULL_CHECK):
+            return tuple(dict.fromkeys(args))
+        if kind == "integers":
+            return tuple(range(args[0], args[1] + 1))
+        return tuple(dict.fromkeys(args))
+
+    def check_combinations(self, names: Sequence[str]) -> Iterator[dict[str, Any]]:
+        """Value combinations of the axes ``names`` that a check of something using them
+        must try (unordered groups respected among them).
+
+        Up to :data:`FULL_CHECK` combinations, every one; beyond, each value of each axis
+        with every combination of the others' extremes (smallest and largest number, every
+        text): exact for interval and ordering rules, and a 1,000,000-point spec is checked
+        in well under a second.
+        """
+        names = list(names)
+        groups = [[names.index(a) for a in group if a in names] for group in self.unordered]
+        groups = [g for g in groups if len(g) > 1]
+        values = [self.check_values(name) for name in names]
+        if math.prod(len(v) for v in values) <= FULL_CHECK:
+            combinations: Iterator[tuple[Any, ...]] = itertools.product(*values)
+        else:
+            extremes = [_extremes(v) for v in values]
+            combinations = itertools.chain.from_iterable(
+                itertools.product(*extremes[:i], values[i], *extremes[i + 1:])
+                for i in range(len(names)))
+        seen = set()
+        for combination in combinations:
+            if combination not in seen and _in_order(combination, groups):
+                seen.add(combination)
+                yield dict(zip(names, combination, strict=True))
 
     def plant_for(self, changes: Mapping[str, Any]) -> Any:
         """The base scenario's :class:`~studies.scenario.Plant` with a point's ``plant``
@@ -243,6 +292,31 @@ class CampaignSpec:
                 picks = rng.integers(0, len(args), self.n_random)
                 columns[name] = [args[int(i)] for i in picks]
         return [{name: columns[name][i] for name in self.random} for i in range(self.n_random)]
+
+
+def _in_order(values: Sequence[Any], groups: Sequence[Sequence[int]]) -> bool:
+    return all(all(values[g[i]] <= values[g[i + 1]] for i in range(len(g) - 1))
+               for g in groups)
+
+
+def _ordered_count(axes: Sequence[Sequence[Any]]) -> int:
+    """How many tuples of ``axes`` (one value from each) are non-decreasing: counted from
+    the last axis back, each value's count the sum over the next axis's values not below it
+    (so a 1000 x 1000 group is counted in milliseconds, not listed)."""
+    following = sorted(axes[-1])
+    ways = [1] * len(following)
+    for axis in reversed(axes[:-1]):
+        suffix = [*reversed([*itertools.accumulate(reversed(ways))]), 0]
+        counts = [suffix[bisect.bisect_left(following, v)] for v in axis]
+        order = sorted(range(len(axis)), key=lambda i: axis[i])
+        following, ways = [axis[i] for i in order], [counts[i] for i in order]
+    return sum(ways)
+
+
+def _extremes(values: Sequence[Any]) -> tuple[Any, ...]:
+    numbers = [v for v in values if not isinstance(v, str)]
+    texts = [v for v in values if isinstance(v, str)]
+    return tuple(dict.fromkeys([*([min(numbers), max(numbers)] if numbers else []), *texts]))
 
 
 def format_value(value: Any) -> str:
@@ -314,6 +388,9 @@ def _grid_axis(name: str, value: Any) -> tuple[Any, ...]:
         num = value["num"]
         if not isinstance(num, int) or isinstance(num, bool) or num < 1:
             raise ValueError(f"axis {name}: num must be a positive integer, got {num!r}")
+        if num > MAX_POINTS:  # refused before numpy allocates the range
+            raise ValueError(f"axis {name}: num = {num} is more than the {MAX_POINTS} points "
+                             f"a campaign may have")
         start, stop = (_number(name, value[k]) for k in ("start", "stop"))
         return tuple(float(v) for v in np.linspace(start, stop, num))
     if not isinstance(value, list):
@@ -416,6 +493,9 @@ def parse_spec(source: Mapping[str, Any]) -> CampaignSpec:
         if "n" not in random_table or "seed" not in random_table:
             raise ValueError("[random] needs n (draws) and seed")
         n_random = _positive_int("random.n", random_table.pop("n"))
+        if n_random > MAX_POINTS:
+            raise ValueError(f"random.n = {n_random} is more than the {MAX_POINTS} points a "
+                             f"campaign may have")
         seed = random_table.pop("seed")
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ValueError(f"random.seed must be a non-negative integer, got {seed!r}")
@@ -450,43 +530,58 @@ def parse_spec(source: Mapping[str, Any]) -> CampaignSpec:
                         duration=duration, chunk_size=chunk_size, axes=axes, random=random,
                         n_random=n_random, seed=seed, source=_plain(source),
                         unordered=unordered, plant=plant, failure_policy=policy)
-    if spec.n_points > MAX_POINTS:
-        raise ValueError(f"the spec asks for {spec.n_points} points, more than {MAX_POINTS}")
-    points = spec.points()
-    if not points:
+    n_points = spec.n_points
+    if n_points > MAX_POINTS:
+        raise ValueError(f"the spec asks for {n_points} points, more than {MAX_POINTS}")
+    if not n_points:
         raise ValueError("the spec has no point (unordered leaves none)")
-    plants = {tuple(sorted(p.plant.items())): p for p in points}
-    motors: dict[tuple, int] = {}  # each plant's motor count (a vehicle file has its own)
-    for key, point in plants.items():
+    _check_plants_and_faults(spec, templates)
+    return spec
+
+
+def _check_plants_and_faults(spec: CampaignSpec, templates: Sequence[str]) -> None:
+    """Build every plant a point may fly and parse every fault string a point may fly against
+    the smallest motor count among them (the axes of a grid vary independently, so each
+    fault meets each plant), trying :meth:`CampaignSpec.check_combinations`, never the
+    points themselves."""
+    plant_axes = [placeholders(v)[0] for v in spec.plant.values()
+                  if isinstance(v, str) and placeholders(v)]
+    n_motors = None
+    for values in spec.check_combinations(list(dict.fromkeys(plant_axes))):
+        changes = {key: (values[placeholders(v)[0]] if isinstance(v, str) and placeholders(v)
+                         else v) for key, v in spec.plant.items()}
         try:
-            built = spec.plant_for(point.plant).build()
-            motors[key] = built.n_motors
-            if policy != "remove":
+            built = spec.plant_for(changes).build()
+            if spec.failure_policy != "remove":
                 spec.information_for(built)  # every motor has an opposite, or one line why
         except (TypeError, ValueError) as exc:
-            shown = ", ".join(f"{k}={format_value(v)}" for k, v in point.plant.items())
+            shown = ", ".join(f"{k}={format_value(v)}" for k, v in changes.items())
             raise ValueError(f"plant {shown}: {exc}") from None
-    for point in points:
-        n_motors = motors[tuple(sorted(point.plant.items()))]
-        for text in point.faults:
+        n_motors = built.n_motors if n_motors is None else min(n_motors, built.n_motors)
+    for template in templates:
+        for values in spec.check_combinations(list(dict.fromkeys(placeholders(template)))):
+            text = fill(template, values)
             try:
                 FaultSchedule.from_text((text,), n_motors)
             except ValueError as exc:
-                shown = ", ".join(f"{k}={format_value(v)}" for k, v in point.values.items())
-                raise ValueError(f"fault {text!r} (point {shown or point.index}): {exc}") from None
-    return spec
+                shown = ", ".join(f"{k}={format_value(v)}" for k, v in values.items())
+                where = f" ({shown})" if shown else ""
+                raise ValueError(f"fault {text!r}{where}: {exc}") from None
 
 
 def _unordered(value: Any, axes: Mapping[str, tuple[Any, ...]]) -> tuple[tuple[str, ...], ...]:
     if not isinstance(value, list) or not all(isinstance(g, list) for g in value):
         raise ValueError(f"unordered must be a list of lists of grid axes, got {value!r}")
-    groups = []
+    groups: list[tuple[str, ...]] = []
     for group in value:
         if len(group) < 2:
             raise ValueError(f"unordered group {group!r} needs at least two axes")
         for name in group:
             if name not in axes:
                 raise ValueError(f"unordered names {name!r}, which is not a grid axis")
+            if any(name in g for g in groups) or group.count(name) > 1:
+                raise ValueError(f"unordered names {name!r} twice: an axis belongs to one "
+                                 f"group (a <= b <= c is one group [a, b, c])")
         kinds = {type(v) for name in group for v in axes[name]}
         if not (kinds <= {int, float} or kinds == {str}):
             raise ValueError(f"unordered group {group!r} mixes numbers and strings")

@@ -4,10 +4,14 @@ or spec file named before anything flies."""
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from studies.campaign_spec import load_spec, parse_spec
+from studies.campaign_spec import CampaignSpec, load_spec, parse_spec
 from studies.ch6 import CASE2
 from tests.studies.campaign_inputs import SPEC
 
@@ -90,3 +94,61 @@ def test_a_spec_file_that_is_missing_or_not_toml_is_named(tmp_path):
 def test_hostile_durations_and_plant_values_name_the_key(change, message):
     with pytest.raises(ValueError, match=message):
         parse_spec({"base": "ch6-case2/info", "designs": ["ASMCA/wls"], **change})
+
+
+def test_a_range_beyond_the_point_cap_is_refused_before_it_is_built(monkeypatch):
+    # Issue 22 item 1: num = 1e9 built the whole linspace (19.8 GB) before the cap was checked.
+    monkeypatch.setattr(np, "linspace", lambda *a, **k: pytest.fail("linspace was built"))
+    with pytest.raises(ValueError, match="num = 1000000000 is more than the 1000000 points"):
+        parse_spec({**SPEC, "axes": {"loss5": {"start": 0.0, "stop": 1.0, "num": 10**9},
+                                     "t5": [1.0]}})
+    with pytest.raises(ValueError, match=r"random\.n = 2000000 is more than"):
+        parse_spec({**SPEC, "axes": {"t5": [1.0]},
+                    "random": {"n": 2 * 10**6, "seed": 1, "loss5": {"uniform": [0.0, 1.0]}}})
+
+
+def test_a_million_point_spec_is_checked_without_listing_its_points(monkeypatch):
+    # Checking a 1000 x 1000 grid listed and parsed every point (about 30 s); the check now
+    # tries each value against the other axis's extremes.
+    monkeypatch.setattr(CampaignSpec, "points", lambda self: pytest.fail("points listed"))
+    grid = {"loss5": {"start": 0.0, "stop": 1.0, "num": 1000},
+            "t5": {"start": 1.0, "stop": 20.0, "num": 1000}}
+    assert parse_spec({**SPEC, "axes": grid}).n_points == 10**6
+    with pytest.raises(ValueError, match=r"\(loss5=1\.0015\d*, t5=1\): loss 1\.0015 outside"):
+        parse_spec({**SPEC, "axes": {**grid, "loss5": {"start": 0.0, "stop": 1.5,
+                                                       "num": 1000}}})
+
+
+def test_an_ordering_rule_is_checked_at_the_ends_of_a_random_range():
+    spec = {**SPEC, "faults": ["loe:motor=5,loss=0.5,start={t5},end=4"], "axes": {},
+            "random": {"n": 10**6, "seed": 1, "t5": {"uniform": [1.0, 5.0]}}}
+    with pytest.raises(ValueError, match=r"\(t5=5\)"):
+        parse_spec(spec)
+    assert parse_spec({**spec, "random": {**spec["random"], "t5": {"uniform": [1.0, 3.0]}}}
+                      ).n_points == 10**6
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.lists(st.integers(0, 6), min_size=1, max_size=5, unique=True),
+                min_size=2, max_size=3))
+def test_unordered_points_are_counted_as_they_are_listed(axes):
+    names = [f"m{i}" for i in range(len(axes))]
+    spec = parse_spec({"base": "ch6-case1/step-0", "designs": ["ASMCA/wpi"],
+                       "faults": [f"loe:motor=1,loss=0.1,start={{{n}}}" for n in names],
+                       "axes": dict(zip(names, axes, strict=True)), "unordered": [names]}) \
+        if _has_ordered_point(axes) else None
+    if spec is not None:
+        assert spec.n_points == len(CampaignSpec.points(spec))
+
+
+def _has_ordered_point(axes):
+    return any(all(v[i] <= v[i + 1] for i in range(len(v) - 1)) for v in itertools.product(*axes))
+
+
+def test_an_axis_in_two_unordered_groups_is_refused():
+    with pytest.raises(ValueError, match="unordered names 'b' twice"):
+        parse_spec({"base": "ch6-case1/step-0", "designs": ["ASMCA/wpi"],
+                    "faults": ["fail:motor={a},start=1", "fail:motor={b},start=1",
+                               "fail:motor={c},start=1"],
+                    "axes": {"a": [1, 2], "b": [1, 2], "c": [1, 2]},
+                    "unordered": [["a", "b"], ["b", "c"]]})
