@@ -38,9 +38,9 @@ Two optional keys go beyond faults:
   motor opposite a failed one (default ``"remove"``: the failed motor only).
 
 :func:`load_spec` checks everything a campaign could trip over later (the base, every design,
-every axis, every placeholder, every plant and every fault string a point can fly, parsed
-against the vehicles' motor count) and raises one ``ValueError`` naming the problem, before
-anything runs. Counts come first (at most :data:`MAX_POINTS` points, counted without listing
+every axis, every placeholder, every plant, every design against each vehicle and every fault
+string a point can fly, parsed against the vehicles' motor count) and raises one
+``ValueError`` naming the problem, before anything runs. Counts come first (at most :data:`MAX_POINTS` points, counted without listing
 them), and the checks try value combinations, not points
 (:meth:`CampaignSpec.check_combinations`: a uniform draw at its two ends, each value against the
 other axes' extremes beyond :data:`FULL_CHECK` combinations), so a 1,000,000-point spec is
@@ -540,13 +540,15 @@ def parse_spec(source: Mapping[str, Any]) -> CampaignSpec:
 
 
 def _check_plants_and_faults(spec: CampaignSpec, templates: Sequence[str]) -> None:
-    """Build every plant a point may fly and parse every fault string a point may fly against
-    the smallest motor count among them (the axes of a grid vary independently, so each
-    fault meets each plant), trying :meth:`CampaignSpec.check_combinations`, never the
-    points themselves."""
+    """Build every plant a point may fly, build every design's law and allocator for each
+    vehicle structure among them (name, motor count, rank of the effectiveness), and parse
+    every fault string a point may fly against the smallest motor count among them (the
+    axes of a grid vary independently, so each fault meets each plant), trying
+    :meth:`CampaignSpec.check_combinations`, never the points themselves."""
     plant_axes = [placeholders(v)[0] for v in spec.plant.values()
                   if isinstance(v, str) and placeholders(v)]
     n_motors = None
+    structures: set[tuple[Any, ...]] = set()
     for values in spec.check_combinations(list(dict.fromkeys(plant_axes))):
         changes = {key: (values[placeholders(v)[0]] if isinstance(v, str) and placeholders(v)
                          else v) for key, v in spec.plant.items()}
@@ -558,6 +560,16 @@ def _check_plants_and_faults(spec: CampaignSpec, templates: Sequence[str]) -> No
             shown = ", ".join(f"{k}={format_value(v)}" for k, v in changes.items())
             raise ValueError(f"plant {shown}: {exc}") from None
         n_motors = built.n_motors if n_motors is None else min(n_motors, built.n_motors)
+        structure = (built.name, built.n_motors, int(np.linalg.matrix_rank(built.effectiveness)))
+        if structure not in structures:  # what a law or allocator can refuse a vehicle for
+            structures.add(structure)
+            for design in spec.design_objects():
+                try:
+                    design.build_law(built)
+                    design.build_allocator(built)
+                except (TypeError, ValueError) as exc:
+                    raise ValueError(f"design {design.label!r} cannot fly {built.name}: "
+                                     f"{exc}") from None
     for template in templates:
         for values in spec.check_combinations(list(dict.fromkeys(placeholders(template)))):
             text = fill(template, values)

@@ -152,3 +152,12 @@ def test_an_axis_in_two_unordered_groups_is_refused():
                                "fail:motor={c},start=1"],
                     "axes": {"a": [1, 2], "b": [1, 2], "c": [1, 2]},
                     "unordered": [["a", "b"], ["b", "c"]]})
+
+
+def test_a_design_that_cannot_fly_the_vehicle_is_named_before_anything_runs():
+    # Issue 22 item 10: NSMC on the octorotor failed at run time, after a worker traceback,
+    # with "B0 of shape (6, 8) must have full column rank" and no design named.
+    with pytest.raises(ValueError, match=r"design 'NSMC' cannot fly octorotor: B0 of shape"):
+        parse_spec({"base": "ch6-case2/info", "designs": ["ASMCA/wls", "NSMC", "AFSMC"]})
+    with pytest.raises(ValueError, match=r"design 'CSMC5' cannot fly octorotor: the Chapter 5"):
+        parse_spec({"base": "ch6-case2/info", "designs": ["CSMC5"]})
