@@ -12,6 +12,7 @@ tolerance, and per told health a :class:`HealthSegment`).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from abc import ABC, abstractmethod
@@ -32,13 +33,19 @@ from .result import AllocationResult
 from .rules import NUMPY, error_weight, pinned_bounds, starting_point, working_motors
 from .status import AllocationStatus
 
+#: A demand entry beyond this magnitude is far beyond any command's reach (``B`` and the
+#: limits are at most 1e6 in magnitude: :data:`allocation.problem.B_RANGE`, ``LIMIT_RANGE``).
+HUGE_DEMAND = 1e15
+
 __all__ = [
+    "HUGE_DEMAND",
     "PROGRAMMING_ERRORS",
     "Allocator",
     "AllocatorLike",
     "FusedAllocation",
     "HealthSegment",
     "WeightedObjective",
+    "all_finite",
     "iteration_cap",
 ]
 
@@ -310,7 +317,8 @@ class Allocator(ABC):
             if prev.shape != (p.m,):
                 prev = _vector_of("u_prev", prev, p.m)
             prev = _usable(prev, self._ones_m)
-        if not math.isfinite(v.dot(self._ones_k)):
+        values = v.tolist()
+        if not all_finite(values):
             hold = p.safe_command(prev if prev is not None else self._last_u)
             return self._result(hold, None, 0, AllocationStatus.INVALID_INPUT, start,
                                 *p.bounds(prev))
@@ -318,14 +326,19 @@ class Allocator(ABC):
         u0 = None if prev is None else np.minimum(np.maximum(prev, lo), hi)
         # Inside a control loop a failing solver must not escape: it becomes a flagged
         # fallback command. A bug in the method (PROGRAMMING_ERRORS) is not a failing solver.
-        try:
-            u, iterations, status = self._solve(v, lo, hi, u0)
-        except PROGRAMMING_ERRORS:
-            raise
-        except Exception:
-            u, iterations, status = None, 0, AllocationStatus.SOLVER_FAILED
-        if u is None or u.shape != (p.m,) or not math.isfinite(u.dot(self._ones_m)):
-            u, status = self._fallback(v, lo, hi, prev), AllocationStatus.SOLVER_FAILED
+        # A demand far beyond any command's reach is solved as given; its squares may
+        # overflow on the way (numpy's warnings silenced), and a result that does is replaced
+        # by the flagged fallback.
+        huge = max(values) > HUGE_DEMAND or min(values) < -HUGE_DEMAND
+        with np.errstate(over="ignore", invalid="ignore") if huge else contextlib.nullcontext():
+            try:
+                u, iterations, status = self._solve(v, lo, hi, u0)
+            except PROGRAMMING_ERRORS:
+                raise
+            except Exception:
+                u, iterations, status = None, 0, AllocationStatus.SOLVER_FAILED
+            if u is None or u.shape != (p.m,) or not all_finite(u.tolist()):
+                u, status = self._fallback(v, lo, hi, prev), AllocationStatus.SOLVER_FAILED
         u = np.minimum(np.maximum(u, lo), hi)
         return self._result(u, v, iterations, status, start, lo, hi)
 
@@ -341,7 +354,7 @@ class Allocator(ABC):
                                      start=starting_point(lo, p.u_pref, NUMPY, fixed=fixed))
         except Exception:
             u = None
-        if u is None or not math.isfinite(u.dot(self._ones_m)):
+        if u is None or not all_finite(u.tolist()):
             u = self.problem.safe_command(prev if prev is not None else self._last_u)
         return u
 
@@ -524,10 +537,16 @@ def _vector_of(name: str, value: np.ndarray, n: int) -> np.ndarray:
                      f"{value.shape}")
 
 
+def all_finite(values: list[float]) -> bool:
+    """Whether every value is finite: their sum first (a NaN or inf anywhere makes it
+    non-finite, and Python floats neither warn nor raise on the way), each value only when
+    the sum overflowed."""
+    return math.isfinite(sum(values)) or all(map(math.isfinite, values))
+
+
 def _usable(u_prev: np.ndarray, ones: np.ndarray) -> np.ndarray | None:
     """``u_prev`` as a finite array shaped like ``ones``, or None if it is unusable."""
     u = np.asarray(u_prev, dtype=float)
-    # A NaN or inf anywhere makes the dot product with ones non-finite.
-    if u.shape != ones.shape or not math.isfinite(u.dot(ones)):
+    if u.shape != ones.shape or not all_finite(u.tolist()):
         return None
     return u

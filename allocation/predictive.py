@@ -33,7 +33,7 @@ import scipy.sparse as sp
 
 from models.validation import require_positive
 
-from .base import Allocator, iteration_cap
+from .base import Allocator, all_finite, iteration_cap
 from .casadi_problem import OUTPUTS, guard_non_finite, symbols
 from .problem import AllocationProblem
 from .qp import CscPattern, csc_pattern
@@ -398,7 +398,7 @@ class LagAwareAllocation(Allocator):
         return AllocationProblem(np.kron(self._toeplitz, problem.B), np.tile(problem.umin, n),
                                  np.tile(problem.umax, n), Wv=np.kron(np.eye(n), problem.Wv),
                                  Wu=np.kron(np.diag(np.sqrt(c)), problem.Wu),
-                                 u_pref=np.tile(problem.u_pref, n))
+                                 u_pref=np.tile(problem.u_pref, n), check_range=False)
 
     def _stacked_gamma(self) -> float:
         """gamma of the stacked WLS: times ``sigma_min(T)^2`` when normalised, so that its
@@ -449,7 +449,7 @@ class LagAwareAllocation(Allocator):
         applied = None
         if u_prev is not None:
             u = np.asarray(u_prev, dtype=float).reshape(-1)
-            if u.shape == (self.problem.m,) and math.isfinite(u.dot(self._ones_m)):
+            if u.shape == (self.problem.m,) and all_finite(u.tolist()):
                 applied = u
         if applied is None:
             applied = self._last_u

@@ -16,10 +16,22 @@ from models.validation import require_positive
 
 from .rules import FAILED_BELOW, NUMPY, effort_scale, hold_default, working_motors
 
-__all__ = ["FAILED_BELOW", "AllocationProblem", "per_motor", "validate_health"]
+__all__ = ["B_RANGE", "FAILED_BELOW", "LIMIT_RANGE", "WEIGHT_RANGE", "AllocationProblem",
+           "per_motor", "validate_health"]
+
+#: Largest magnitude of a command limit the allocators are tested to answer right at. The
+#: toolkit's commands are normalised to [0, 1]; beyond 1e6 the iterative methods' absolute
+#: tolerances fail (at 1e12 sls and mls returned u = 0 for an easy hover demand, ip missed by
+#: 3e3 N): such limits are refused, not answered wrongly.
+LIMIT_RANGE = 1e6
+#: Range of the largest magnitude of an entry of ``B`` (an all-zero ``B`` is allowed): beyond,
+#: squares of ``Wv B`` overflow (1e160) or vanish below the solvers' tolerances.
+B_RANGE = (1e-6, 1e6)
+#: Range of the largest magnitude of an entry of a weighting matrix ``Wv``, ``Wu``.
+WEIGHT_RANGE = (1e-6, 1e6)
 
 
-def _matrix(name: str, value: np.ndarray | None, n: int) -> np.ndarray:
+def _matrix(name: str, value: np.ndarray | None, n: int, check_range: bool) -> np.ndarray:
     if value is None:
         return np.eye(n)
     w = np.asarray(value, dtype=float)
@@ -29,11 +41,21 @@ def _matrix(name: str, value: np.ndarray | None, n: int) -> np.ndarray:
         raise ValueError(f"{name} must be ({n}, {n}) or a vector of {n} weights, got {w.shape}")
     if not np.all(np.isfinite(w)):
         raise ValueError(f"{name} must be finite")
+    if check_range and np.any(w):  # an all-zero W is refused below as singular
+        _in_range(name, w, WEIGHT_RANGE, "WEIGHT_RANGE")
     # The weights enter as ||W x||; W must be nonsingular and W'W positive definite.
     eig = np.linalg.eigvalsh(w.T @ w)
     if eig[0] <= 1e-12 * max(eig[-1], 1.0):
         raise ValueError(f"{name} must be nonsingular (W'W positive definite)")
     return w
+
+
+def _in_range(name: str, value: np.ndarray, bounds: tuple[float, float], constant: str) -> None:
+    largest = float(np.abs(value).max())
+    if not bounds[0] <= largest <= bounds[1]:
+        raise ValueError(f"{name}'s largest entry {largest:.3g} is outside the range "
+                         f"[{bounds[0]:g}, {bounds[1]:g}] the allocators answer right in "
+                         f"(allocation.problem.{constant}): rescale its units")
 
 
 def per_motor(name: str, value: np.ndarray | float, m: int) -> np.ndarray:
@@ -91,6 +113,11 @@ class AllocationProblem:
         Largest change of each command per second (scalar or (m,)); needs ``dt``.
     dt
         Allocation period, s.
+    check_range
+        Refuse ``B``, the limits and the weights beyond :data:`B_RANGE`, :data:`LIMIT_RANGE`
+        and :data:`WEIGHT_RANGE` (the ranges the allocators are tested to answer right in).
+        False only for a problem derived from a checked one (the lag-aware plan's stacked
+        problem, whose lag factors shrink ``B``).
     """
 
     def __init__(
@@ -105,22 +132,32 @@ class AllocationProblem:
         u_pref: np.ndarray | None = None,
         rate_limit: np.ndarray | float | None = None,
         dt: float | None = None,
+        check_range: bool = True,
     ) -> None:
         b = np.asarray(B, dtype=float)
         if b.ndim != 2 or b.shape[0] < 1 or b.shape[1] < 1:
             raise ValueError(f"B must be a 2-D (k x m) matrix, got shape {b.shape}")
         if not np.all(np.isfinite(b)):
             raise ValueError("B must be finite")
+        if check_range and np.any(b):
+            _in_range("B", b, B_RANGE, "B_RANGE")
         self.B = b
         self.k, self.m = b.shape
         self.umin = per_motor("umin", umin, self.m)
         self.umax = per_motor("umax", umax, self.m)
+        for name, limit in (("umin", self.umin), ("umax", self.umax)) if check_range else ():
+            beyond = np.flatnonzero(np.abs(limit) > LIMIT_RANGE)
+            if beyond.size:
+                j = int(beyond[0])
+                raise ValueError(f"{name} of motor {j + 1} is {limit[j]:.3g}, beyond the "
+                                 f"+-{LIMIT_RANGE:g} the allocators answer right in "
+                                 f"(allocation.problem.LIMIT_RANGE): rescale the command")
         for j in range(self.m):
             if self.umin[j] > self.umax[j]:
                 raise ValueError(f"umin > umax for motor {j + 1}: {self.umin[j]} > "
                                  f"{self.umax[j]}")
-        self.Wv = _matrix("Wv", Wv, self.k)
-        self.Wu = _matrix("Wu", Wu, self.m)
+        self.Wv = _matrix("Wv", Wv, self.k, check_range)
+        self.Wu = _matrix("Wu", Wu, self.m, check_range)
         self.u_pref = np.zeros(self.m) if u_pref is None else per_motor("u_pref", u_pref, self.m)
         if (rate_limit is None) != (dt is None):
             raise ValueError("rate_limit and dt go together: give both or neither")

@@ -46,8 +46,8 @@ __all__ = ["FINISH_MAX_ITER", "SOLVERS", "CscPattern", "LiftedQP", "QPAllocator"
 
 #: The QP solvers :class:`QPAllocator` accepts.
 SOLVERS: tuple[str, ...] = ("osqp", "daqp", "proxqp", "quadprog", "cvxpy")
-#: Largest constraint value handed to OSQP; OSQP treats 1e30 as infinite and its scaling
-#: squares the data, so demands beyond this skip it.
+#: Largest constraint value handed to OSQP, DAQP, ProxQP or quadprog; OSQP treats 1e30 as
+#: infinite and its scaling squares the data, so demands beyond this skip the solver.
 _OSQP_DATA_LIMIT = 1e15
 
 #: Iteration cap of the active-set finish after OSQP (each step frees or fixes one motor).
@@ -359,6 +359,11 @@ class _QPSolversBackend:
               start: np.ndarray | None) -> tuple[np.ndarray | None, int]:
         from qpsolvers import Problem, solve_problem
 
+        if float(np.abs(self._data.target(v)).max()) > _OSQP_DATA_LIMIT:
+            # As for OSQP: far beyond any command's reach ProxQP ran 6,004,000 inner iterations
+            # (13 s) on a demand of 1e300; the exact active-set finish answers it at once.
+            u, steps, converged = active_set_finish(self._data, v, lo, hi, 0.5 * (lo + hi))
+            return (u if converged else None), steps
         free, qp = reduced_dense_qp(self._data, v, lo, hi)
         if self._solver == "quadprog":
             # The same minimiser with the cost scaled to a unit largest Hessian entry (divided

@@ -89,7 +89,7 @@ def test_dyn_with_binding_limits_matches_a_cvxpy_reference_of_harkegards_problem
     working = health > 0
     scale = fault_scaled(health)
     gamma = error_weight(1e6 * (1 + 9.0), B_eff, working, True)
-    wpi = WeightedPseudoInverse(AllocationProblem(OCTO, -1e9, 1e9, health=health))
+    wpi = WeightedPseudoInverse(AllocationProblem(OCTO, -1e6, 1e6, health=health))
     u = cp.Variable(8)
     us, up, v_p = cp.Parameter(8), cp.Parameter(8), cp.Parameter(4)
     cost = (cp.sum_squares(scale @ (u - us)) + cp.sum_squares(3.0 * scale @ (u - up))

@@ -70,7 +70,7 @@ def test_heuristics_meet_demands_near_hover_with_mild_faults(method, dv, health)
 @given(v=arrays(float, 4, elements=finite), health=arrays(float, 8, elements=health_values))
 def test_weighted_pseudo_inverse_meets_the_demand_when_its_solution_needs_no_clipping(v, health):
     clipped = build("wpi", OCTO, health).allocate(v)
-    free = make_allocator("wpi", AllocationProblem(OCTO, -1e9, 1e9, health=health)).allocate(v)
+    free = make_allocator("wpi", AllocationProblem(OCTO, -1e6, 1e6, health=health)).allocate(v)
     if np.all((free.u >= 0.0) & (free.u <= 1.0)):
         np.testing.assert_array_equal(clipped.u, free.u)
         if free.status == "optimal":

@@ -140,7 +140,7 @@ def allocators(name: str) -> tuple[SequentialDesaturation, WeightedPseudoInverse
     """Desaturation and pseudo-inverse on [0, 1], and the pseudo-inverse without real limits."""
     if name not in _ALLOCATORS:
         B = (coaxial_octorotor_vehicle() if name == "octo" else qball_x4()).effectiveness
-        unlimited = WeightedPseudoInverse(AllocationProblem(B, -1e9, 1e9))
+        unlimited = WeightedPseudoInverse(AllocationProblem(B, -1e6, 1e6))
         _ALLOCATORS[name] = (*pair(B), unlimited)
     return _ALLOCATORS[name]
 

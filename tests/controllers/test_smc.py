@@ -305,7 +305,7 @@ def test_the_virtual_output_form_allocated_by_the_healthy_pseudo_inverse_is_the_
     motor = CasadiController(law(vehicle), 1e-3)
     virtual = CasadiController(law(vehicle, output="virtual"), 1e-3)
     assert virtual.output == "virtual"
-    wpi = make_allocator("wpi", AllocationProblem(vehicle.effectiveness, -1e9, 1e9))
+    wpi = make_allocator("wpi", AllocationProblem(vehicle.effectiveness, -1e6, 1e6))
     y = trim.state[:12] + np.array([0, 0, 0.01, 0, 0, 0, 0.02, -0.03, 0.01, 0, 0, 0])
     r = np.zeros((6, 3))
     r[2, 0] = 1.0
