@@ -43,10 +43,12 @@ from .readings import BOUNDARY_LAYER
 from .registry import LAWS, LawSpec, make_law
 
 __all__ = [
+    "ANALYSED_BANDWIDTHS",
     "ANALYSIS_VEHICLES",
     "BANDWIDTH_RANGE",
     "BOUNDARY_LAYER_LAWS",
     "GAIN_RANGE",
+    "RK4_LIMIT",
     "BoundaryLayerLaw",
     "BoundaryLayerReport",
     "ChannelStability",
@@ -64,6 +66,13 @@ TimeDomain = Literal["continuous", "discrete"]
 #: step at 1 kHz well inside its stability region (w dt < 2.78), so that the discrete analysis
 #: sees the controller, not the integrator.
 BANDWIDTH_RANGE: tuple[float, float] = (0.5, 1000.0)
+#: Motor bandwidths an analysis may be asked about, rad/s: below, the lag is a stalled motor;
+#: above, the discrete loop's matrices lose the channel reduction to round-off (1e7 failed
+#: its check) and a first-order lag is no longer a motor model.
+ANALYSED_BANDWIDTHS: tuple[float, float] = (1e-3, 1e6)
+#: The real-axis edge of RK4's stability region: ``w dt`` beyond it makes the simulator's step
+#: of the motor lag unstable whatever the law.
+RK4_LIMIT = 2.785293563405282
 #: Factors on the law's switching gain scanned for the stable range of k = Kc3 / Phi.
 GAIN_RANGE: tuple[float, float] = (1e-4, 1e4)
 
@@ -100,6 +109,8 @@ class BoundaryLayerLaw:
         Diagnostic holding the sliding variables.
     layer
         Diagnostic holding ``Phi`` (one value for all channels, or one per channel).
+    adaptive
+        How the analysis holds an adaptive ``Phi`` (empty for a fixed one).
     """
 
     name: str
@@ -109,6 +120,7 @@ class BoundaryLayerLaw:
     vehicle: str
     sigma: str = "sigma"
     layer: str = "Phi"
+    adaptive: str = ""
 
     def __post_init__(self) -> None:
         if self.name not in LAWS:
@@ -130,7 +142,8 @@ def _registered(spec: LawSpec) -> BoundaryLayerLaw:
 
     return BoundaryLayerLaw(spec.name, with_layer, info.channels,
                             tuple(RIGID_STATE_NAMES.index(c) for c in info.channels),
-                            info.vehicle, sigma=info.sigma, layer=info.layer)
+                            info.vehicle, sigma=info.sigma, layer=info.layer,
+                            adaptive=info.adaptive)
 
 
 def _known_laws() -> Mapping[str, BoundaryLayerLaw]:
@@ -312,6 +325,50 @@ class BoundaryLayerReport:
     control_period: float
     channels: tuple[ChannelStability, ...]
     boundary_layer: str = BOUNDARY_LAYER.default
+    adaptive: str = ""
+
+    @property
+    def notes(self) -> tuple[str, ...]:
+        """What limits the answer: the RK4 step of the discrete analysis (always stated, and
+        flagged when ``w dt`` is beyond its edge) and a law's frozen adaptive layer."""
+        notes = []
+        if self.time_domain == "discrete":
+            limit = RK4_LIMIT / self.control_period
+            wdt = self.bandwidth * self.control_period
+            if wdt > RK4_LIMIT:
+                notes.append(f"w dt = {wdt:.4g} is beyond RK4's stability edge {RK4_LIMIT:.4f}: "
+                             f"the simulator's step of the motor lag is itself unstable above "
+                             f"{limit:.0f} rad/s at {1.0 / self.control_period:g} Hz, whatever "
+                             f"the law")
+            else:
+                notes.append(f"the simulator's RK4 step of the motor lag is stable up to "
+                             f"{limit:.0f} rad/s at {1.0 / self.control_period:g} Hz "
+                             f"(w dt < {RK4_LIMIT:.4f})")
+        if self.adaptive:
+            notes.append(f"{self.law}: {self.adaptive}")
+        return tuple(notes)
+
+    def to_dict(self) -> dict:
+        """JSON-able form (``rotorftc analyse boundary-layer --format json``); infinities
+        and NaNs as the strings ``"inf"`` and ``"nan"``."""
+        def number(value: float) -> float | str:
+            return value if math.isfinite(value) else str(value)
+
+        return {
+            "law": self.law, "vehicle": self.vehicle, "bandwidth": self.bandwidth,
+            "time_domain": self.time_domain, "control_period": self.control_period,
+            "boundary_layer": self.boundary_layer, "notes": list(self.notes),
+            "channels": [{
+                "channel": c.channel, "switching_gain": c.switching_gain,
+                "boundary_layer": c.boundary_layer, "stable": c.stable,
+                "min_bandwidth": number(c.min_bandwidth),
+                "max_switching_gain": number(c.max_switching_gain),
+                "min_boundary_layer": number(c.min_boundary_layer),
+                "poles": [[p.real, p.imag] for p in c.poles],
+                "limit_cycle": None if c.limit_cycle is None
+                else dataclasses.asdict(c.limit_cycle),
+            } for c in self.channels],
+        }
 
     def channel(self, name: str) -> ChannelStability:
         """The channel called ``name``.
@@ -334,18 +391,20 @@ class BoundaryLayerReport:
         at = f"at {w:g} rad/s"
         reading = ("kc3 sat(sigma / Phi), k = kc3 / Phi" if self.boundary_layer == "ratio"
                    else "kc3 clip(sigma, -Phi, Phi), k = kc3")
+        width = max(14, len(at) + 2)  # "at 1e-03 rad/s" must not run into the column before
         lines = [
             f"{self.law} on {self.vehicle} with {w:g} rad/s motors, inside the boundary layer "
             f"({sampling}; boundary layer read as {self.boundary_layer}: {reading})",
+            *(f"note: {note}" for note in self.notes),
             "",
-            f"{'channel':<8}{'k (1/s)':>8}{'Phi':>7}{'stable for w >':>16}{at:>14}"
+            f"{'channel':<8}{'k (1/s)':>8}{'Phi':>7}{'stable for w >':>16}{at:>{width}}"
             f"{'max k (1/s)':>13}{'min Phi':>9}",
         ]
         for c in self.channels:
             lines.append(
                 f"{c.channel:<8}{c.switching_gain:>8.1f}{c.boundary_layer:>7.3f}"
                 f"{_bandwidth_text(c.min_bandwidth):>16}"
-                f"{'stable' if c.stable else 'UNSTABLE':>14}"
+                f"{'stable' if c.stable else 'UNSTABLE':>{width}}"
                 f"{_gain_text(c.max_switching_gain):>13}{_layer_text(c.min_boundary_layer):>9}")
         cycles = [_cycle_text(c, c.limit_cycle) for c in self.channels
                   if c.limit_cycle is not None]
@@ -815,11 +874,16 @@ def boundary_layer_stability(
     Raises
     ------
     ValueError
-        For an unknown law, a bandwidth, period or scale that is not positive and finite, an
-        unknown time domain, or a law that does not hold the vehicle at hover inside the layer.
+        For an unknown law, a bandwidth, period or scale that is not positive and finite, a
+        bandwidth outside :data:`ANALYSED_BANDWIDTHS`, an unknown time domain, or a law that
+        does not hold the vehicle at hover inside the layer.
     """
     spec = boundary_layer_law(law_name)
     w = positive("bandwidth", bandwidth)
+    if not ANALYSED_BANDWIDTHS[0] <= w <= ANALYSED_BANDWIDTHS[1]:
+        raise ValueError(f"bandwidth {w:g} rad/s is outside the {ANALYSED_BANDWIDTHS[0]:g} to "
+                         f"{ANALYSED_BANDWIDTHS[1]:g} rad/s the analysis answers "
+                         f"(controllers.analysis.ANALYSED_BANDWIDTHS)")
     dt = positive("control_period", control_period)
     scale = positive("layer_scale", layer_scale)
     BOUNDARY_LAYER.check(boundary_layer)
@@ -849,4 +913,5 @@ def boundary_layer_stability(
         ))
     return BoundaryLayerReport(law=spec.name, vehicle=vehicle.name, bandwidth=w,
                                time_domain=time_domain, control_period=dt,
-                               channels=tuple(channels), boundary_layer=boundary_layer)
+                               channels=tuple(channels), boundary_layer=boundary_layer,
+                               adaptive=spec.adaptive)

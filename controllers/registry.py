@@ -14,7 +14,7 @@ lists the laws it analyses.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from types import MappingProxyType
 from typing import Any, Literal
@@ -83,6 +83,11 @@ class LawSpec:
 
 _CH3 = BoundaryLayerInfo(DOF, Ch3Gains, "qball_x4")
 _CH4_LAYER = BoundaryLayerInfo(QUADROTOR_CHANNELS, Ch4Gains, "qball_x4")
+#: AFSMC's fuzzy layer (4-34) adapts Phi; its surface is flat at (0, 0) (docs/theory.md).
+_CH4_FUZZY_LAYER = replace(
+    _CH4_LAYER, adaptive="the fuzzy boundary layer (4-34) adapts Phi in flight; its surface is "
+    "flat at hover, so the linear analysis holds Phi frozen at Phi0 and describes small "
+    "motions only")
 _CH5 = BoundaryLayerInfo(QUADROTOR_CHANNELS, Ch5Gains, "qball_x4")
 _CH6 = BoundaryLayerInfo(SUBSYSTEM_CHANNELS, Ch6Gains, "octorotor", layer="boundary_layer",
                          switching_gain="kc")
@@ -127,12 +132,13 @@ LAWS: Mapping[str, LawSpec] = MappingProxyType({
         LawSpec("AFSMC", afsmc_law, "motor",
                 "proposed adaptive fuzzy SMC: ASMC4 with the fuzzy boundary layer (4-34), "
                 "Table 4.2; options gains, fuzzy, observer, observer_gains, position_loop",
-                _CH4_LAYER, (*_PROPOSED, "fuzzy_rate")),
+                _CH4_FUZZY_LAYER, (*_PROPOSED, "fuzzy_rate")),
         LawSpec("ASMC4-DOB", partial(asmc4_law, observer=True), "motor",
                 "ASMC4 with the nonlinear disturbance observer, (4-39) to (4-44)", _CH4_LAYER,
                 _PROPOSED),
         LawSpec("AFSMC-DOB", partial(afsmc_law, observer=True), "motor",
-                "AFSMC with the nonlinear disturbance observer, (4-39) to (4-44)", _CH4_LAYER,
+                "AFSMC with the nonlinear disturbance observer, (4-39) to (4-44)",
+                _CH4_FUZZY_LAYER,
                 (*_PROPOSED, "fuzzy_rate")),
         LawSpec("ASMC5", asmc5_law, "motor",
                 "adaptive integral SMC of Chapter 5, (5-5), (5-11) to (5-13); told the health "

@@ -107,6 +107,9 @@ class BoundaryLayerInfo:
         Diagnostic holding ``Phi``.
     switching_gain
         The gains' field of the switching gain (``kc3``; Chapter 6's ``kc``).
+    adaptive
+        For a law whose ``Phi`` adapts in flight, how the linear analysis holds it (one
+        sentence, printed with the report); empty for a fixed ``Phi``.
     """
 
     channels: tuple[str, ...]
@@ -115,6 +118,7 @@ class BoundaryLayerInfo:
     sigma: str = "sigma"
     layer: str = "Phi"
     switching_gain: str = "kc3"
+    adaptive: str = ""
 
     def scaled_gains(self, scale: float, *, boundary_layer: str = BOUNDARY_LAYER.default,
                      halved: bool = False) -> Any:

@@ -40,11 +40,12 @@ Two optional keys go beyond faults:
 :func:`load_spec` checks everything a campaign could trip over later (the base, every design,
 every axis, every placeholder, every plant, every design against each vehicle and every fault
 string a point can fly, parsed against the vehicles' motor count) and raises one
-``ValueError`` naming the problem, before anything runs. Counts come first (at most :data:`MAX_POINTS` points, counted without listing
-them), and the checks try value combinations, not points
-(:meth:`CampaignSpec.check_combinations`: a uniform draw at its two ends, each value against the
-other axes' extremes beyond :data:`FULL_CHECK` combinations), so a 1,000,000-point spec is
-checked in a fraction of a second. An axis belongs to at most one ``unordered`` group.
+``ValueError`` naming the problem, before anything runs. Counts come first (at most
+:data:`MAX_POINTS` points, counted without listing them), and the checks try value
+combinations, not points (:meth:`CampaignSpec.check_combinations`: a uniform draw at its two
+ends, each value against the other axes' extremes beyond :data:`FULL_CHECK` combinations), so a
+1,000,000-point spec is checked in a fraction of a second. An axis belongs to at most one
+``unordered`` group.
 """
 
 from __future__ import annotations

@@ -117,7 +117,7 @@ def _codegen_allocation(vehicle: str, method: str, out: Path, float32: bool) -> 
 
 def _boundary_layer_request(args: argparse.Namespace) -> dict:
     """The checked arguments of ``analyse boundary-layer``, before any work."""
-    from controllers.analysis import ANALYSIS_VEHICLES, boundary_layer_law
+    from controllers.analysis import ANALYSED_BANDWIDTHS, ANALYSIS_VEHICLES, boundary_layer_law
 
     try:
         spec = boundary_layer_law(args.controller)
@@ -128,20 +128,25 @@ def _boundary_layer_request(args: argparse.Namespace) -> dict:
     vehicle = args.vehicle if args.vehicle is not None else spec.vehicle
     if vehicle not in ANALYSIS_VEHICLES:
         raise CommandError(f"unknown vehicle {vehicle!r}; known: {', '.join(ANALYSIS_VEHICLES)}")
+    lo, hi = ANALYSED_BANDWIDTHS
+    if not lo <= bandwidth <= hi:
+        raise CommandError(f"--bandwidth {bandwidth:g} rad/s is outside the {lo:g} to {hi:g} "
+                           f"rad/s the analysis answers")
     return {"law": spec.name, "vehicle": vehicle, "bandwidth": bandwidth,
             "drag": not args.without_drag, "discrete": args.discrete, "period": 1.0 / rate,
-            "boundary_layer": args.boundary_layer}
+            "boundary_layer": args.boundary_layer, "form": args.format}
 
 
 def _analyse_boundary_layer(law: str, vehicle: str, bandwidth: float, drag: bool,
-                            discrete: bool, period: float, boundary_layer: str) -> int:
+                            discrete: bool, period: float, boundary_layer: str,
+                            form: str = "text") -> int:
     from controllers.analysis import analysis_vehicle, boundary_layer_stability
 
     report = boundary_layer_stability(
         law, analysis_vehicle(vehicle, drag=drag), bandwidth,
         time_domain="discrete" if discrete else "continuous", control_period=period,
         boundary_layer=boundary_layer)
-    print(report.to_text())
+    print(json.dumps(report.to_dict(), indent=2) if form == "json" else report.to_text())
     return 0
 
 
@@ -207,7 +212,11 @@ def _parser() -> argparse.ArgumentParser:
         "lag: bandwidth limit, largest stable Kc3/Phi, predicted limit cycle")
     layer.add_argument("--controller", required=True,
                        help="a sliding-mode law: asmc, nsmc, asmca, nsmca, ...")
-    layer.add_argument("--bandwidth", required=True, help="motor bandwidth, rad/s")
+    layer.add_argument("--bandwidth", required=True,
+                       help="motor bandwidth, rad/s (1e-3 to 1e6; with --discrete the output "
+                       "states RK4's limit, 2785 rad/s at 1 kHz)")
+    layer.add_argument("--format", choices=("text", "json"), default="text",
+                       help="output format (default text)")
     layer.add_argument("--vehicle", help="qball_x4 or octorotor (default: the law's thesis "
                        "plant, qball_x4 for Chapter 3, octorotor for Chapter 6)")
     layer.add_argument("--without-drag", action="store_true",

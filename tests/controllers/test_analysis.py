@@ -368,3 +368,9 @@ def test_every_registry_law_with_a_boundary_layer_is_analysable():
 def test_bad_law_or_bandwidth_is_a_value_error(name, bandwidth, message):
     with pytest.raises(ValueError, match=message):
         ratio_stability(name, None, bandwidth)
+
+
+@pytest.mark.parametrize("bandwidth", [1e-9, 1e7, 1e9, 1e300])
+def test_a_bandwidth_outside_the_answered_range_is_refused_naming_the_range(bandwidth):
+    with pytest.raises(ValueError, match=r"outside the 0\.001 to 1e\+06 rad/s the analysis"):
+        boundary_layer_stability("asmca", None, bandwidth, time_domain="discrete")

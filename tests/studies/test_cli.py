@@ -5,6 +5,7 @@ unreachable scheduler."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -149,6 +150,37 @@ def test_cli_prints_the_table_for_asmc_at_15_rad_s_under_the_ratio_layer(capsys)
         "theta   25.7 rad/s, |sigma| 0.540 (Phi 0.1), |theta| 1.05 deg"]
 
 
+def test_the_discrete_analysis_states_rk4s_limit_and_flags_a_bandwidth_beyond_it(capsys):
+    assert main(["analyse", "boundary-layer", "--controller", "asmca", "--bandwidth", "2900",
+                 "--discrete"]) == 0
+    out = capsys.readouterr().out
+    assert ("note: w dt = 2.9 is beyond RK4's stability edge 2.7853: the simulator's step of "
+            "the motor lag is itself unstable above 2785 rad/s at 1000 Hz, whatever the law"
+            in out)
+    assert main(["analyse", "boundary-layer", "--controller", "asmca", "--bandwidth", "100",
+                 "--discrete"]) == 0
+    assert "stable up to 2785 rad/s at 1000 Hz" in capsys.readouterr().out
+
+
+def test_afsmcs_frozen_fuzzy_layer_is_said_and_json_carries_the_notes(capsys):
+    assert main(["analyse", "boundary-layer", "--controller", "afsmc", "--bandwidth", "100",
+                 "--format", "json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["law"] == "AFSMC" and report["bandwidth"] == 100.0
+    assert any("holds Phi frozen at Phi0" in note for note in report["notes"])
+    assert [c["channel"] for c in report["channels"]] == ["phi", "theta", "psi", "z"]
+    assert all(c["stable"] for c in report["channels"])
+
+
+def test_the_header_keeps_its_columns_apart_at_any_bandwidth(capsys):
+    # "stable for w >at 1e-09 rad/s": the bandwidth column ran into the one before.
+    assert main(["analyse", "boundary-layer", "--controller", "asmc", "--bandwidth",
+                 "0.00123"]) == 0
+    header = next(line for line in capsys.readouterr().out.splitlines()
+                  if line.startswith("channel"))
+    assert "stable for w >  at 0.00123 rad/s" in header
+
+
 def test_cli_without_drag_reproduces_the_closed_form_and_defaults_to_the_octorotor_for_ch6(
         capsys):
     assert main(["analyse", "boundary-layer", "--controller", "nsmca", "--bandwidth", "15",
@@ -182,6 +214,20 @@ def test_cli_without_drag_reproduces_the_closed_form_and_defaults_to_the_octorot
      "rotorftc: unknown vehicle 'hexa'; known: qball_x4, octorotor\n"),
     (["--controller", "asmc", "--bandwidth", "15", "--control-rate", "0"],
      "rotorftc: --control-rate must be a positive finite number (Hz), got '0'\n"),
+    # Issue 22 item 4: 1e9 --discrete said "stable" after a divide-by-zero warning, 1e8 and
+    # (asmc) 1e9 ended in RuntimeError tracebacks, 1e300 in a cryptic numpy message.
+    (["--controller", "asmca", "--bandwidth", "1e9", "--discrete"],
+     "rotorftc: --bandwidth 1e+09 rad/s is outside the 0.001 to 1e+06 rad/s the analysis "
+     "answers\n"),
+    (["--controller", "asmc", "--bandwidth", "1e8"],
+     "rotorftc: --bandwidth 1e+08 rad/s is outside the 0.001 to 1e+06 rad/s the analysis "
+     "answers\n"),
+    (["--controller", "asmc", "--bandwidth", "1e300"],
+     "rotorftc: --bandwidth 1e+300 rad/s is outside the 0.001 to 1e+06 rad/s the analysis "
+     "answers\n"),
+    (["--controller", "asmc", "--bandwidth", "1e-9"],
+     "rotorftc: --bandwidth 1e-09 rad/s is outside the 0.001 to 1e+06 rad/s the analysis "
+     "answers\n"),
 ])
 def test_cli_bad_input_is_one_line_on_stderr_with_exit_2_before_any_work(arguments, message,
                                                                         capsys, monkeypatch):
