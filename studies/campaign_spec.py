@@ -645,10 +645,13 @@ def load_spec(path: str | Path) -> CampaignSpec:
     """
     path = Path(path).expanduser()
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ValueError(f"cannot read campaign spec {str(path)!r}: "
                          f"{exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"campaign spec {str(path)!r} is not a text (UTF-8) file: byte "
+                         f"{exc.start} is {exc.object[exc.start]:#04x}") from None
     try:
         source = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

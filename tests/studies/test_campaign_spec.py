@@ -161,3 +161,11 @@ def test_a_design_that_cannot_fly_the_vehicle_is_named_before_anything_runs():
         parse_spec({"base": "ch6-case2/info", "designs": ["ASMCA/wls", "NSMC", "AFSMC"]})
     with pytest.raises(ValueError, match=r"design 'CSMC5' cannot fly octorotor: the Chapter 5"):
         parse_spec({"base": "ch6-case2/info", "designs": ["CSMC5"]})
+
+
+def test_a_binary_spec_file_is_named(tmp_path):
+    binary = tmp_path / "spec.toml"
+    binary.write_bytes(b'base = "ch6-case2/info"\n\xff\xfe\x00')
+    with pytest.raises(ValueError, match=r"campaign spec '.*spec\.toml' is not a text \(UTF-8\) "
+                                         r"file: byte 24 is 0xff"):
+        load_spec(binary)
