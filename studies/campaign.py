@@ -29,6 +29,7 @@ import csv
 import functools
 import io
 import json
+import shutil
 import sys
 import time
 from collections.abc import Iterable, Mapping, Sequence
@@ -53,7 +54,8 @@ from .campaign_spec import CONTROL_RATE, CampaignSpec, chunks, parse_spec
 from .execution import Executor, open_executor
 from .metrics import loss_columns, run_metrics
 
-__all__ = ["METRIC_COLUMNS", "CampaignResult", "flight_row", "run_campaign", "run_chunk"]
+__all__ = ["METRIC_COLUMNS", "CampaignPlan", "CampaignResult", "campaign_plan", "clear_campaign",
+           "flight_row", "holds_campaign", "run_campaign", "run_chunk"]
 
 #: The metric columns of ``results.csv`` after ``design`` and the axes.
 METRIC_COLUMNS: tuple[str, ...] = (
@@ -212,6 +214,90 @@ def _chunk_done(path: Path, columns: Sequence[str], expected: int,
 Task = tuple[str, str, tuple[int, ...]]  # (chunk id, design, point indices)
 
 
+@dataclass(frozen=True)
+class CampaignPlan:
+    """What a run of a campaign into a directory would do (``campaign run --dry-run``).
+
+    Attributes
+    ----------
+    points
+        The spec's points.
+    columns
+        The columns of ``results.csv``.
+    tasks
+        Every chunk: ``(chunk id, design, point indices)``.
+    todo
+        The chunks not yet flown in the directory (with this spec, engine and versions).
+    identity
+        What a flown chunk records beside itself: spec digest, engine, package versions.
+    """
+
+    points: Sequence[Any]
+    columns: Sequence[str]
+    tasks: Sequence[tuple[str, str, tuple[int, ...]]]
+    todo: Sequence[tuple[str, str, tuple[int, ...]]]
+    identity: Mapping[str, Any]
+
+    @property
+    def flights_to_fly(self) -> int:
+        """Flights of the chunks not yet flown."""
+        return sum(len(indices) for _, _, indices in self.todo)
+
+
+def campaign_plan(spec: CampaignSpec, out_dir: str | Path, engine: str = "fused"
+                  ) -> CampaignPlan:
+    """The chunks of ``spec`` and which of them ``out_dir`` still lacks; nothing is written.
+
+    Raises
+    ------
+    ValueError
+        For an unknown engine or an ``out_dir`` holding the chunks of another spec or engine.
+    """
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+    chunk_dir = Path(out_dir) / "chunks"
+    stamp = chunk_dir / _DIGEST_FILE
+    if stamp.exists() and stamp.read_text() != f"{spec.digest()} {engine}\n":
+        raise ValueError(f"{chunk_dir} holds the chunks of another campaign (its spec or engine "
+                         "differ); choose another --out, or --force to start it afresh")
+    points = spec.points()
+    columns = _columns(spec)
+    tasks = chunks(spec, points)
+    identity = json.loads(json.dumps({"spec": spec.digest(), "engine": engine,
+                                      "versions": package_versions()}))
+    todo = [(cid, design, idx) for cid, design, idx in tasks
+            if not _chunk_done(chunk_dir / f"{cid}.csv", columns, len(idx), identity)]
+    return CampaignPlan(points, columns, tasks, todo, identity)
+
+
+def holds_campaign(out_dir: str | Path) -> bool:
+    """Whether ``out_dir`` holds a campaign's results (``campaign.json`` or ``chunks/``)."""
+    out = Path(out_dir)
+    return (out / "campaign.json").exists() or (out / "chunks").is_dir()
+
+
+def clear_campaign(out_dir: str | Path) -> None:
+    """Remove a campaign's results from ``out_dir`` (``campaign run --force``): its chunks,
+    ``results.csv``, ``campaign.json`` and ``figures/``; nothing else.
+
+    Raises
+    ------
+    ValueError
+        If ``out_dir`` exists but holds no campaign (no ``campaign.json`` and no ``chunks/``).
+    """
+    out = Path(out_dir)
+    if not out.exists():
+        return
+    if not holds_campaign(out):
+        raise ValueError(f"{out} holds no campaign (no campaign.json, no chunks/); --force "
+                         "removes only a campaign's results")
+    for name in ("chunks", "figures"):
+        if (out / name).is_dir():
+            shutil.rmtree(out / name)
+    for name in ("results.csv", "campaign.json"):
+        (out / name).unlink(missing_ok=True)
+
+
 def run_campaign(spec: CampaignSpec, out_dir: str | Path, *, workers: int = 1,
                  scheduler: str | None = None, engine: str = "fused",
                  dashboard: bool = False, progress: bool = True,
@@ -247,30 +333,19 @@ def run_campaign(spec: CampaignSpec, out_dir: str | Path, *, workers: int = 1,
         For an unknown engine, ``workers < 1``, or an ``out_dir`` holding the chunks of
         another spec or engine (found before anything runs).
     """
-    if engine not in ENGINES:
-        raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    start = time.perf_counter()
+    plan = campaign_plan(spec, out_dir, engine)
     out = Path(out_dir)
     chunk_dir = out / "chunks"
-    digest = f"{spec.digest()} {engine}\n"
-    stamp = chunk_dir / _DIGEST_FILE
-    if stamp.exists() and stamp.read_text() != digest:
-        raise ValueError(f"{chunk_dir} holds the chunks of another campaign (its spec or engine "
-                         "differ); choose another --out or remove that directory")
     chunk_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(stamp, digest)
+    atomic_write_text(chunk_dir / _DIGEST_FILE, f"{spec.digest()} {engine}\n")
 
-    start = time.perf_counter()
-    points = spec.points()
-    columns = _columns(spec)
-    tasks = chunks(spec, points)
-    identity = json.loads(json.dumps({"spec": spec.digest(), "engine": engine,
-                                      "versions": package_versions()}))
-    todo = [(cid, design, idx) for cid, design, idx in tasks
-            if not _chunk_done(chunk_dir / f"{cid}.csv", columns, len(idx), identity)]
+    columns, tasks, todo = plan.columns, plan.tasks, plan.todo
+    identity = plan.identity
     total = spec.n_flights
-    done_before = total - sum(len(idx) for _, _, idx in todo)
+    done_before = total - plan.flights_to_fly
     own = executor is None
     tag = f"{spec.digest()[:16]}-{engine}"
     if not todo:

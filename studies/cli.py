@@ -242,6 +242,12 @@ def _parser() -> argparse.ArgumentParser:
                       help="fused: the whole loop as generated C (default)")
     crun.add_argument("--dashboard", action="store_true",
                       help="start the local cluster's dashboard on 127.0.0.1:8787")
+    crun.add_argument("--dry-run", action="store_true",
+                      help="check the spec and say what would be flown (points, designs, "
+                      "chunks, how many are already finished in --out); fly nothing")
+    crun.add_argument("--force", action="store_true",
+                      help="remove the campaign results already in --out (chunks, "
+                      "results.csv, campaign.json, figures) and start afresh")
     add_fdd_parser(sub)
     add_vehicle_parser(sub)
     return parser
@@ -249,6 +255,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _campaign_request(args: argparse.Namespace) -> dict:
     """The checked arguments of ``campaign run``, before any work."""
+    from .campaign import campaign_plan, holds_campaign
     from .campaign_spec import load_spec
 
     spec = load_spec(args.spec)
@@ -258,17 +265,41 @@ def _campaign_request(args: argparse.Namespace) -> dict:
         if args.dashboard:
             raise CommandError("--dashboard starts a local cluster's dashboard; it cannot be "
                                "used with --scheduler")
-    out = output_directory(args.out)
+    if args.dry_run and args.force:
+        raise CommandError("--dry-run flies nothing and --force removes results: give one")
+    # A dry run writes nothing, not even the directory.
+    out = Path(args.out).expanduser() if args.dry_run else output_directory(args.out)
+    if not args.force:
+        campaign_plan(spec, out, args.engine)  # another spec's chunks: refused before anything
+    elif out.exists() and not holds_campaign(out):
+        raise CommandError(f"{out} holds no campaign (no campaign.json, no chunks/); --force "
+                           "removes only a campaign's results")
     return {"spec": spec, "out_dir": out, "workers": workers, "scheduler": scheduler,
-            "engine": args.engine, "dashboard": args.dashboard}
+            "engine": args.engine, "dashboard": args.dashboard, "dry_run": args.dry_run,
+            "force": args.force}
 
 
 def _campaign(request: dict) -> int:
-    from .campaign import run_campaign
+    from .campaign import campaign_plan, clear_campaign, run_campaign
 
+    request = dict(request)
+    dry_run, force = request.pop("dry_run", False), request.pop("force", False)
     spec = request["spec"]
     print(f"campaign {spec.base}: {spec.n_points} points x {len(spec.designs)} designs = "
           f"{spec.n_flights} flights")
+    if dry_run:
+        plan = campaign_plan(spec, request["out_dir"], request["engine"])
+        finished = spec.n_flights - plan.flights_to_fly
+        where = (f"scheduler {request['scheduler']}" if request["scheduler"] is not None
+                 else f"{min(request['workers'], max(len(plan.todo), 1))} worker(s)")
+        print(f"{len(plan.tasks)} chunks of up to {spec.chunk_size} flights; "
+              f"{len(plan.todo)} chunks ({plan.flights_to_fly} flights) to fly, {finished} "
+              f"flights found finished in {request['out_dir']}; would fly on {where}, "
+              f"{request['engine']} engine, {spec.scenario().duration:g} s each; "
+              f"nothing flown (--dry-run)")
+        return 0
+    if force:
+        clear_campaign(request["out_dir"])
     result = run_campaign(**request)
     summary = json.loads(result.summary.read_text())
     rate = summary["flights_per_s"]

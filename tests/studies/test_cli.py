@@ -254,6 +254,11 @@ def test_cli_bad_input_is_one_line_on_stderr_with_exit_2_before_any_work(argumen
     (["spec.toml", "--scheduler", "localhost"], "--scheduler must be an address like"),
     (["spec.toml", "--scheduler", "tcp://127.0.0.1:1", "--dashboard"], "cannot be used with"),
     (["bad.toml"], "placeholder {loss6} is not an axis"),
+    (["spec.toml", "--dry-run", "--force"], "--dry-run flies nothing and --force removes"),
+    (["spec.toml", "--force", "--out", "plain"], "plain holds no campaign (no campaign.json, "
+                                                 "no chunks/)"),
+    (["spec.toml", "--out", "other"], "holds the chunks of another campaign (its spec or "
+                                      "engine differ); choose another --out, or --force"),
 ])
 def test_campaign_command_errors_are_one_line_before_any_work(args, message, tmp_path, capsys,
                                                               monkeypatch):
@@ -267,9 +272,44 @@ def test_campaign_command_errors_are_one_line_before_any_work(args, message, tmp
         raise AssertionError("work started before the arguments were checked")
 
     monkeypatch.setattr(campaign, "run_campaign", no_work)
-    assert main(["campaign", "run", *args, "--out", str(tmp_path / "out")]) == 2
+    (tmp_path / "plain").mkdir()
+    (tmp_path / "plain" / "notes.txt").write_text("mine")
+    (tmp_path / "other" / "chunks").mkdir(parents=True)
+    (tmp_path / "other" / "chunks" / "DIGEST").write_text("another spec fused\n")
+    assert main(["campaign", "run", *args, "--out", str(tmp_path / "out")][
+        : None if "--out" not in args else -2]) == 2
     err = capsys.readouterr().err
     assert err.startswith("rotorftc: ") and err.count("\n") == 1 and message in err
+
+
+def test_a_dry_run_says_what_would_fly_and_writes_nothing(tmp_path, capsys, monkeypatch):
+    import studies.campaign as campaign
+
+    monkeypatch.setattr(campaign, "run_campaign",
+                        lambda *a, **k: pytest.fail("a dry run flew"))
+    (tmp_path / "spec.toml").write_text(TOML)
+    out = tmp_path / "out"
+    assert main(["campaign", "run", str(tmp_path / "spec.toml"), "--out", str(out),
+                 "--dry-run"]) == 0
+    printed = capsys.readouterr().out.splitlines()
+    assert printed[0] == "campaign ch6-case2/info: 4 points x 2 designs = 8 flights"
+    assert printed[1].startswith("4 chunks of up to 2 flights; 4 chunks (8 flights) to fly, "
+                                 "0 flights found finished in ")
+    assert printed[1].endswith("fused engine, 2 s each; nothing flown (--dry-run)")
+    assert not out.exists()
+
+
+def test_force_removes_only_a_campaigns_results(tmp_path):
+    from studies.campaign import clear_campaign
+
+    out = tmp_path / "out"
+    (out / "chunks").mkdir(parents=True)
+    (out / "chunks" / "d00-c00000.csv").write_text("x")
+    (out / "figures").mkdir()
+    for name in ("results.csv", "campaign.json", "mine.txt"):
+        (out / name).write_text("x")
+    clear_campaign(out)
+    assert sorted(p.name for p in out.iterdir()) == ["mine.txt"]
 
 
 def test_an_unreachable_scheduler_is_one_line(tmp_path, capsys):
