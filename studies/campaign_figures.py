@@ -143,6 +143,9 @@ def _curves(spec: CampaignSpec, rows: Sequence[Mapping[str, str]], column: str,
             ax.plot(range(len(labels[0])), data, marker="o", label=design)
         else:
             ax.bar(design, float(data.reshape(-1)[0]))
+    if not axes:  # one bar per design: long labels ("NSMCA/qp-osqp") slanted, not overlapping
+        ax.set_xticks(range(len(spec.designs)), spec.designs, rotation=30, ha="right",
+                      rotation_mode="anchor", fontsize=8)
     if axes:
         _, labels = atlas_grid(spec, rows, spec.designs[0], column, axes)
         ax.set_xticks(range(len(labels[0])), labels[0], rotation=45)
