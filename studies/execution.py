@@ -23,6 +23,7 @@ from __future__ import annotations
 import logging
 import os
 import socket
+import time
 from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -30,8 +31,11 @@ from typing import Any
 
 __all__ = ["WORKER_WAIT_S", "Executor", "open_executor", "usable_cores"]
 
-#: How long a cluster given by address may take to show a worker, s.
+#: How long a cluster given by address may take to show a worker, and how long a running
+#: cluster may have none before the tasks still pending are given up, s.
 WORKER_WAIT_S = 60.0
+#: How often pending tasks are polled, s.
+_POLL_S = 0.02
 
 
 def usable_cores() -> int:
@@ -123,7 +127,14 @@ class Executor:
 
     def completed(self) -> Iterator[tuple[str, Any]]:
         """``(key, result)`` of each task as it finishes, until none is left (tasks submitted
-        meanwhile included). A task's exception is raised here."""
+        meanwhile included). A task's exception is raised here.
+
+        Raises
+        ------
+        ValueError
+            If the cluster has had no live worker for :data:`WORKER_WAIT_S` while tasks are
+            pending (the results already yielded stand; a rerun resumes).
+        """
         if self._client is None:
             while self._queue:
                 task = self._queue.popleft()
@@ -131,9 +142,27 @@ class Executor:
                 task.done = True
                 yield task.key, task.value
             return
+        # Polled rather than blocking on the next future: a cluster that has lost every
+        # worker would otherwise wait forever, silently (issue 22: a campaign froze at 62 %).
+        lost_since, checked = None, time.monotonic()
         while self._keys:  # every future submitted is in _keys and in _ac
-            future = next(self._ac)
-            yield self._keys.pop(future), future.result()
+            if self._ac.has_ready():
+                future = next(self._ac)
+                yield self._keys.pop(future), future.result()
+                continue
+            time.sleep(_POLL_S)
+            now = time.monotonic()
+            if now - checked < 1.0:
+                continue
+            checked = now
+            if self._client.scheduler_info().get("workers"):
+                lost_since = None
+            elif lost_since is None:
+                lost_since = now
+            elif now - lost_since > WORKER_WAIT_S:
+                raise ValueError(f"no live Dask worker for {WORKER_WAIT_S:g} s on "
+                                 f"{self.description}: the tasks finished so far are kept; "
+                                 f"run the same command again to resume")
 
     def release(self, handle: Any) -> None:
         """Forget a task's result (a cluster may free its memory)."""

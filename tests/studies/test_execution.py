@@ -72,3 +72,24 @@ def test_a_server_that_never_speaks_is_not_waited_for(silent_server):
 def test_a_server_that_greets_with_other_bytes_is_not_a_scheduler(garbage_server):
     with pytest.raises(ValueError, match="is not a Dask scheduler"):
         open_executor(1, garbage_server)
+
+
+def test_a_cluster_that_loses_every_worker_is_given_up_in_one_line(monkeypatch):
+    # Issue 22 item 11: with its workers gone a campaign waited on its futures forever, its
+    # progress bar frozen at 62 %.
+    import logging
+    import time
+
+    from distributed import LocalCluster
+
+    monkeypatch.setattr(execution, "WORKER_WAIT_S", 1.0)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL) as cluster:
+        executor = open_executor(scheduler=cluster.scheduler_address)
+        executor.submit("slow", time.sleep, 60)
+        cluster.scale(0)
+        with pytest.raises(ValueError, match=r"no live Dask worker for 1 s on dask scheduler "
+                                             r"tcp://127\.0\.0\.1:\d+: the tasks finished so far "
+                                             r"are kept; run the same command again"):
+            list(executor.completed())
+        executor.close()
