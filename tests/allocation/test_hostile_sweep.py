@@ -39,35 +39,57 @@ SCALE_LIMITED = {
 }
 #: (scale of B, umax, symmetric limits): the corners and the middle of the ranges.
 PROBLEMS = ((1e-5, 1e-3, False), (1.0, 1.0, False), (1e5, 1e6, True), (1e-2, 1e4, True))
-#: Demands no flight should send, and a few it might: NaN, inf, mixed, overflowing sums,
-#: huge, tiny, subnormal, zero.
-HOSTILE = (
-    [np.nan, 0.0, 0.0, 0.0], [0.0, 0.0, np.inf, -np.inf], [-np.inf, 1.0, 1.0, 1.0],
-    [1e308, 1e308, 0.0, 0.0], [0.0, 1e308, -1e308, -1e-300], [1e300, 0.0, 0.0, 0.0],
-    [-1e300, 1e300, -1e300, 1e300], [1e16, -1e16, 1e16, 0.0], [1e12, 0.0, 0.0, 1e12],
-    [1e-300, -1e-300, 5e-324, 0.0], [0.0, 0.0, 0.0, 0.0], [16.66, 0.0, 0.1, 0.0],
-)
-#: Labels whose answer to a huge demand takes seconds (ProxQP runs to its iteration cap, 13 s
-#: for 1e300): flown in ``make test-full``.
+#: Labels whose answer to a huge demand takes long (ProxQP ran to its iteration cap on
+#: demands of 1e12-1e15 for up to a second, 13 s at 1e300 before such demands skipped it):
+#: swept in ``make test-full``.
 SLOW_ON_HUGE = {"qp-proxqp"}
+#: Demand entries no flight should send, and some it might: NaN, inf, overflowing sums, huge,
+#: tiny, subnormal, zero, ordinary.
+entries = st.one_of(
+    st.sampled_from([np.nan, np.inf, -np.inf, 1e308, -1e308, 1e300, 1e16, 5e-324, 0.0]),
+    st.floats(-1e300, 1e300, allow_nan=False, allow_infinity=False),
+    st.floats(-1e-300, 1e-300),
+    st.floats(-50.0, 50.0),
+)
+_BUILT: dict[tuple[str, int], object] = {}
+
+
+def _allocator(label, problem):
+    # Built once per label and problem: the compiled labels generate and compile C.
+    if (label, problem) not in _BUILT:
+        scale, umax, symmetric = PROBLEMS[problem]
+        _BUILT[label, problem] = make_allocator(
+            label, AllocationProblem(OCTO * scale, -umax if symmetric else 0.0, umax))
+    return _BUILT[label, problem]
 
 
 @pytest.mark.parametrize("label", [
     pytest.param(label, marks=pytest.mark.slow) if label in SLOW_ON_HUGE else label
     for label in LABELS])
-def test_every_label_answers_hostile_demands_in_range_with_a_flagged_bounded_command(label):
-    for scale, umax, symmetric in PROBLEMS:
-        umin = -umax if symmetric else 0.0
-        allocator = make_allocator(label, AllocationProblem(OCTO * scale, umin, umax))
-        for v in HOSTILE:
-            with warnings.catch_warnings():
-                warnings.simplefilter("error")  # no overflow warning on the way either
-                result = allocator.allocate(np.array(v))
-            shown = f"{label} at B * {scale:g}, umax {umax:g}, v = {v}"
-            assert np.all(np.isfinite(result.u)), shown
-            assert np.all(result.u >= umin) and np.all(result.u <= umax), shown
-            assert result.status in STATUSES, shown
-            assert (result.status == "invalid_input") == (not np.all(np.isfinite(v))), shown
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(problem=st.integers(0, len(PROBLEMS) - 1), v=st.lists(entries, min_size=4, max_size=4),
+       u_prev=st.one_of(st.none(), st.lists(entries, min_size=8, max_size=8)))
+def test_every_label_answers_hostile_demands_in_range_with_a_flagged_bounded_command(
+        label, problem, v, u_prev):
+    allocator = _allocator(label, problem)
+    _, umax, symmetric = PROBLEMS[problem]
+    umin = -umax if symmetric else 0.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no overflow warning on the way either
+        result = allocator.allocate(np.array(v), None if u_prev is None else np.array(u_prev))
+    assert np.all(np.isfinite(result.u))
+    assert np.all(result.u >= umin) and np.all(result.u <= umax)
+    assert result.status in STATUSES
+    assert (result.status == "invalid_input") == (not np.all(np.isfinite(v)))
+
+
+@pytest.mark.parametrize("label", LABELS)
+def test_every_label_refuses_a_complex_demand_or_previous_command(label):
+    allocator = _allocator(label, 1)
+    with pytest.raises(ValueError, match="v_d must be real"):
+        allocator.allocate(np.array([16.0, 0.0, 0.1j, 0.0]))
+    with pytest.raises(ValueError, match="u_prev must be real"):
+        allocator.allocate(np.array([16.0, 0.0, 0.1, 0.0]), np.full(8, 0.5 + 0.0j))
 
 
 @pytest.mark.parametrize("label", [label for label in LABELS if label not in SCALE_LIMITED
