@@ -146,3 +146,31 @@ def test_daqp_meets_an_attainable_demand_with_a_small_effectiveness():
     v = B @ np.full(8, 0.5 * 22.0)
     result = make_allocator("qp-daqp", AllocationProblem(B, 0.0, 22.0)).allocate(v)
     assert result.status == "optimal"
+
+
+def _small_attainable_demand(label, scale, umax, fraction=3e-4):
+    """An attainable demand of commands at ``fraction`` of a large box, and the result."""
+    B = OCTO * scale
+    u_star = np.linspace(0.8, 1.2, 8) * fraction * umax
+    v = B @ u_star
+    result = make_allocator(label, AllocationProblem(B, 0.0, umax)).allocate(v)
+    return np.linalg.norm(B @ result.u - v) / np.linalg.norm(v), result.status
+
+
+# Findings of the sweep inside the ranges, pinned (strict: a fix makes them fail, and they are
+# then turned into ordinary tests). Each answer below is within 1e-6 or flagged, never wrong
+# and unflagged.
+@pytest.mark.xfail(strict=True, reason="compiled dyn keeps the error its gamma weighting "
+                   "leaves, about 1e-7 of the command range: a demand of commands at 3e-4 of a "
+                   "[0, 1000] box is missed by 2e-6 (relative) and reported infeasible_demand")
+def test_compiled_dyn_meets_a_small_demand_in_a_large_box():
+    error, status = _small_attainable_demand("compiled-dyn", 1.0, 1e3)
+    assert error <= 1e-6 and status == "optimal"
+
+
+@pytest.mark.xfail(strict=True, reason="qrqp fails with B * 1e-3 and limits of 1e6: the "
+                   "fallback's command meets the demand (1e-16) but the status says "
+                   "solver_failed")
+def test_compiled_qp_reports_optimal_with_a_small_b_and_large_limits():
+    error, status = _small_attainable_demand("compiled-qp", 1e-3, 1e6, fraction=0.01)
+    assert error <= 1e-6 and status == "optimal"
