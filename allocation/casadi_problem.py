@@ -204,6 +204,44 @@ class Faulted:
         k, m = c.shape
         return cls.build(c, p[:k], p[k:k + m], p[k + m:k + 2 * m], p[k + 2 * m:k + 3 * m])
 
+    def packed(self) -> ca.SX:
+        """What an iteration needs of this data, as one vector (:meth:`unpacked`): the
+        nonzeros of ``A``, ``target``, ``lo``, ``hi``, ``fixed``, then ``w2`` and ``inv_w2``
+        (diagonal ``Wu``) or the nonzeros of ``Wu_eff``. Computed once per call and handed to
+        each iteration, instead of each iteration recomputing it from ``(v, l_c, umin, umax)``
+        (the same operations on the same inputs: the same numbers)."""
+        weights = ([self.w2, self.inv_w2] if self.diagonal
+                   else [ca.vertcat(*self.Wu_eff.nonzeros())])
+        return ca.vertcat(*self.A.nonzeros(), self.target, self.lo, self.hi, self.fixed,
+                          *weights)
+
+    def unpacked(self, p: ca.SX) -> Faulted:
+        """The data whose :meth:`packed` vector is ``p`` (the leading entries of ``p``), with
+        this data's sparsity; ``v``, ``l_c`` and ``healthy`` are not carried (NaN)."""
+        k, m = self.c.shape
+        at = 0
+
+        def take(n: int) -> ca.SX:
+            nonlocal at
+            at += n
+            return p[at - n:at]
+
+        A = ca.SX(self.A.sparsity(), take(self.A.nnz()))
+        target, lo, hi, fixed = take(k), take(m), take(m), take(m)
+        if self.diagonal:
+            w2, inv_w2, wu_eff = take(m), take(m), None
+        else:
+            w2 = inv_w2 = None
+            wu_eff = ca.SX(self.Wu_eff.sparsity(), take(self.Wu_eff.nnz()))
+        missing = ca.SX.nan(1)
+        return Faulted(self.c, missing, missing, missing, lo, hi, fixed, target, A, w2, inv_w2,
+                       wu_eff)
+
+    @property
+    def packed_size(self) -> int:
+        """Length of :meth:`packed`."""
+        return int(self.packed().numel())
+
     @property
     def diagonal(self) -> bool:
         """Whether ``Wu`` is diagonal (the effort weighting kept as vectors)."""

@@ -234,7 +234,9 @@ class SXActiveSet:
         return ca.vertcat(start, ca.if_else(f.fixed, 0, working), 0, done, done)
 
     def parameters(self, x: dict[str, ca.SX], f: Faulted, gamma: ca.SX) -> ca.SX:
-        """Iteration parameters for the inputs ``x``; the multiplier tolerance is Python's,
+        """Iteration parameters for the inputs ``x``: the call's health-dependent data
+        (:meth:`~allocation.casadi_problem.Faulted.packed`, computed once per call rather than
+        in every iteration), ``gamma`` and the multiplier tolerance, Python's
         ``tol * max(1, max |c|)`` of the reduced problem (pinned motors moved to the
         right-hand side of ``c = gamma A' Wv v + W u_pref``)."""
         m = self.c.shape[1]
@@ -244,17 +246,24 @@ class SXActiveSet:
         scale = ca.SX(1)
         for j in range(m):
             scale = ca.if_else(f.fixed[j], scale, ca.fmax(scale, ca.fabs(c_red[j])))
-        return ca.vertcat(x["v"], x["l_c"], x["umin"], x["umax"], gamma,
-                          self.tol.multiplier * scale)
+        return ca.vertcat(f.packed(), gamma, self.tol.multiplier * scale)
+
+    def _template(self) -> Faulted:
+        """Faulted data of free symbols: the sparsity the packed parameters follow."""
+        k, m = self.c.shape
+        x = symbols(k, m)
+        return Faulted.build(self.c, x["v"], x["l_c"], x["umin"], x["umax"])
 
     def iteration(self) -> ca.Function:
         """``state_next = iteration(state, p)``; a finished state is returned unchanged."""
-        k, m = self.c.shape
+        m = self.c.shape[1]
         c = self.c
+        template = self._template()
+        n = template.packed_size
         s = ca.SX.sym("state", self.n_state)
-        p = ca.SX.sym("p", k + 3 * m + 2)
-        f = Faulted.from_parameters(c, p)
-        gamma, lam_tol = p[k + 3 * m], p[k + 3 * m + 1]
+        p = ca.SX.sym("p", n + 2)
+        f = template.unpacked(p)
+        gamma, lam_tol = p[n], p[n + 1]
         u, w, it, done = s[:m], s[m:2 * m], s[2 * m], s[2 * m + 1]
         free = ca.logic_and(ca.logic_not(f.fixed), w == 0)
         u_opt, y, n_y = f.subproblem(u, free, 1 / gamma, False, self.tol.rank)
