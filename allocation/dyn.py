@@ -53,7 +53,7 @@ import numpy as np
 from .base import Allocator
 from .casadi_problem import OUTPUTS, mx_inputs, symbols
 from .kernels import diagonal_of
-from .problem import AllocationProblem
+from .problem import WEIGHT_RANGE, AllocationProblem
 from .rules import CASADI, NUMPY, effort_scale, pinned_bounds, working_motors
 from .status import AllocationStatus
 from .wls import WLSActiveSet
@@ -83,6 +83,10 @@ def rate_weight(value: Any, m: int) -> np.ndarray:
         raise ValueError(f"W2 must be numeric, got {value!r}") from None
     if not np.all(np.isfinite(w)):
         raise ValueError("W2 must be finite")
+    if np.abs(w).max(initial=0.0) > WEIGHT_RANGE[1]:
+        raise ValueError(f"W2's largest entry {np.abs(w).max():.3g} is beyond the "
+                         f"{WEIGHT_RANGE[1]:g} the allocators answer right in "
+                         f"(allocation.problem.WEIGHT_RANGE)")
     if w.ndim == 0 or w.ndim == 1:
         w = np.broadcast_to(w, (m,)) if w.ndim == 0 else w
         if w.shape != (m,):
@@ -181,8 +185,9 @@ class DynamicAllocation(Allocator):
         self._K2 = np.linalg.solve(Q, Q2)
         self.gamma = float(gamma)
         scale = float(np.linalg.eigvalsh(Q)[-1] / np.linalg.eigvalsh(Q1)[-1])
+        # Derived from a checked problem (W combines Wu and W2, each checked): not rechecked.
         inner = AllocationProblem(problem.B, problem.umin, problem.umax, Wv=problem.Wv,
-                                  Wu=self.W, u_pref=np.zeros(m))
+                                  Wu=self.W, u_pref=np.zeros(m), check_range=False)
         # The shifted problem in z = u - u_0: WLS with effort ||W_eff z||^2, no u_pref.
         self._inner = WLSActiveSet(inner, gamma=gamma * scale, max_iter=max_iter,
                                    normalize_gamma=normalize_gamma, tol=tol)

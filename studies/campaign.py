@@ -54,8 +54,9 @@ from .campaign_spec import CONTROL_RATE, CampaignSpec, chunks, parse_spec
 from .execution import Executor, open_executor
 from .metrics import loss_columns, run_metrics
 
-__all__ = ["METRIC_COLUMNS", "CampaignPlan", "CampaignResult", "campaign_plan", "clear_campaign",
-           "flight_row", "holds_campaign", "run_campaign", "run_chunk"]
+__all__ = ["METRIC_COLUMNS", "CampaignPlan", "CampaignResult", "campaign_plan",
+           "check_campaign_dir", "clear_campaign", "flight_row", "holds_campaign", "run_campaign",
+           "run_chunk"]
 
 #: The metric columns of ``results.csv`` after ``design`` and the axes.
 METRIC_COLUMNS: tuple[str, ...] = (
@@ -244,6 +245,25 @@ class CampaignPlan:
         return sum(len(indices) for _, _, indices in self.todo)
 
 
+def check_campaign_dir(spec: CampaignSpec, out_dir: str | Path, engine: str = "fused"
+                       ) -> None:
+    """Refuse an unknown engine or an ``out_dir`` holding another spec's or engine's chunks
+    (without listing anything: the check before a long run).
+
+    Raises
+    ------
+    ValueError
+        Naming the engine or the directory.
+    """
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+    chunk_dir = Path(out_dir) / "chunks"
+    stamp = chunk_dir / _DIGEST_FILE
+    if stamp.exists() and stamp.read_text() != f"{spec.digest()} {engine}\n":
+        raise ValueError(f"{chunk_dir} holds the chunks of another campaign (its spec or engine "
+                         "differ); choose another --out, or --force to start it afresh")
+
+
 def campaign_plan(spec: CampaignSpec, out_dir: str | Path, engine: str = "fused"
                   ) -> CampaignPlan:
     """The chunks of ``spec`` and which of them ``out_dir`` still lacks; nothing is written.
@@ -253,13 +273,8 @@ def campaign_plan(spec: CampaignSpec, out_dir: str | Path, engine: str = "fused"
     ValueError
         For an unknown engine or an ``out_dir`` holding the chunks of another spec or engine.
     """
-    if engine not in ENGINES:
-        raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+    check_campaign_dir(spec, out_dir, engine)
     chunk_dir = Path(out_dir) / "chunks"
-    stamp = chunk_dir / _DIGEST_FILE
-    if stamp.exists() and stamp.read_text() != f"{spec.digest()} {engine}\n":
-        raise ValueError(f"{chunk_dir} holds the chunks of another campaign (its spec or engine "
-                         "differ); choose another --out, or --force to start it afresh")
     points = spec.points()
     columns = _columns(spec)
     tasks = chunks(spec, points)
@@ -283,10 +298,11 @@ def clear_campaign(out_dir: str | Path) -> None:
     Raises
     ------
     ValueError
-        If ``out_dir`` exists but holds no campaign (no ``campaign.json`` and no ``chunks/``).
+        If ``out_dir`` holds files but no campaign (no ``campaign.json`` and no
+        ``chunks/``).
     """
     out = Path(out_dir)
-    if not out.exists():
+    if not out.exists() or not any(out.iterdir()):  # nothing to clear
         return
     if not holds_campaign(out):
         raise ValueError(f"{out} holds no campaign (no campaign.json, no chunks/); --force "

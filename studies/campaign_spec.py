@@ -64,6 +64,7 @@ from typing import Any
 
 import numpy as np
 
+from allocation.problem import AllocationProblem
 from allocation.rules import FAILED_BELOW
 from models.fault_information import FAILURE_POLICIES, StopOpposite, opposite_motors
 from models.faults import FaultSchedule
@@ -189,13 +190,17 @@ class CampaignSpec:
 
     def check_values(self, name: str) -> tuple[Any, ...]:
         """The values of axis ``name`` a check must try: a grid axis's values, a choice's
-        options, a uniform draw's two ends (every rule of a fault or plant value is an
-        interval or an ordering, which a range meets everywhere if it meets them at its
-        ends), an integer draw's values (its ends beyond :data:`FULL_CHECK`)."""
+        options, a uniform draw's two ends and its middle (every rule of a fault or plant
+        value is an interval, an ordering or a whole number, which a range meets everywhere
+        if it meets the first two at its ends; the middle, like almost every draw, is not
+        whole), an integer draw's values (its ends beyond :data:`FULL_CHECK`)."""
         if name in self.axes:
             return tuple(self.axes[name])
         (kind, args), = self.random[name].items()
-        if kind == "uniform" or (kind == "integers" and args[1] - args[0] >= FULL_CHECK):
+        if kind == "uniform":
+            # The middle too: a draw is almost never a whole number, which a motor must be.
+            return tuple(dict.fromkeys([args[0], 0.5 * (args[0] + args[1]), args[1]]))
+        if kind == "integers" and args[1] - args[0] >= FULL_CHECK:
             return tuple(dict.fromkeys(args))
         if kind == "integers":
             return tuple(range(args[0], args[1] + 1))
@@ -207,8 +212,9 @@ class CampaignSpec:
 
         Up to :data:`FULL_CHECK` combinations, every one; beyond, each value of each axis
         with every combination of the others' extremes (smallest and largest number, every
-        text): exact for interval and ordering rules, and a 1,000,000-point spec is checked
-        in well under a second.
+        text) and, for an axis of its unordered group, that axis's values nearest it: exact
+        for interval and ordering rules, and a 1,000,000-point spec is checked in well
+        under a second.
         """
         names = list(names)
         groups = [[names.index(a) for a in group if a in names] for group in self.unordered]
@@ -218,9 +224,19 @@ class CampaignSpec:
             combinations: Iterator[tuple[Any, ...]] = itertools.product(*values)
         else:
             extremes = [_extremes(v) for v in values]
+            partners = [{j for g in groups if i in g for j in g} - {i}
+                        for i in range(len(names))]
+
+            def around(i: int, value: Any) -> Iterator[tuple[Any, ...]]:
+                # Each value with the others' extremes, and with the values of its unordered
+                # partners nearest it on either side (an equal pair, a <= b at its tightest).
+                options = [[value] if j == i else
+                           list(dict.fromkeys([*extremes[j], *_nearest(values[j], value)]))
+                           if j in partners[i] else extremes[j] for j in range(len(names))]
+                return itertools.product(*options)
+
             combinations = itertools.chain.from_iterable(
-                itertools.product(*extremes[:i], values[i], *extremes[i + 1:])
-                for i in range(len(names)))
+                around(i, value) for i in range(len(names)) for value in values[i])
         seen = set()
         for combination in combinations:
             if combination not in seen and _in_order(combination, groups):
@@ -312,6 +328,13 @@ def _ordered_count(axes: Sequence[Sequence[Any]]) -> int:
         order = sorted(range(len(axis)), key=lambda i: axis[i])
         following, ways = [axis[i] for i in order], [counts[i] for i in order]
     return sum(ways)
+
+
+def _nearest(values: Sequence[Any], value: Any) -> list[Any]:
+    """The largest of ``values`` not above ``value`` and the smallest not below it."""
+    below = [v for v in values if v <= value]
+    above = [v for v in values if v >= value]
+    return [*([max(below)] if below else []), *([min(above)] if above else [])]
 
 
 def _extremes(values: Sequence[Any]) -> tuple[Any, ...]:
@@ -561,6 +584,13 @@ def _check_plants_and_faults(spec: CampaignSpec, templates: Sequence[str]) -> No
             shown = ", ".join(f"{k}={format_value(v)}" for k, v in changes.items())
             raise ValueError(f"plant {shown}: {exc}") from None
         n_motors = built.n_motors if n_motors is None else min(n_motors, built.n_motors)
+        if any(d.allocator is not None for d in spec.design_objects()):
+            try:  # the scales an allocator accepts (allocation.problem.LIMIT_RANGE, B_RANGE)
+                AllocationProblem(built.effectiveness, built.actuators.u_min,
+                                  built.actuators.u_max)
+            except ValueError as exc:
+                shown = ", ".join(f"{k}={format_value(v)}" for k, v in changes.items())
+                raise ValueError(f"plant {shown or 'of the base'}: {exc}") from None
         structure = (built.name, built.n_motors, int(np.linalg.matrix_rank(built.effectiveness)))
         if structure not in structures:  # what a law or allocator can refuse a vehicle for
             structures.add(structure)

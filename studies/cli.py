@@ -255,7 +255,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _campaign_request(args: argparse.Namespace) -> dict:
     """The checked arguments of ``campaign run``, before any work."""
-    from .campaign import campaign_plan, holds_campaign
+    from .campaign import check_campaign_dir, holds_campaign
     from .campaign_spec import load_spec
 
     spec = load_spec(args.spec)
@@ -267,11 +267,12 @@ def _campaign_request(args: argparse.Namespace) -> dict:
                                "used with --scheduler")
     if args.dry_run and args.force:
         raise CommandError("--dry-run flies nothing and --force removes results: give one")
+    existed = Path(args.out).expanduser().exists()
     # A dry run writes nothing, not even the directory.
     out = Path(args.out).expanduser() if args.dry_run else output_directory(args.out)
     if not args.force:
-        campaign_plan(spec, out, args.engine)  # another spec's chunks: refused before anything
-    elif out.exists() and not holds_campaign(out):
+        check_campaign_dir(spec, out, args.engine)  # another spec's chunks: refused now
+    elif existed and not holds_campaign(out):
         raise CommandError(f"{out} holds no campaign (no campaign.json, no chunks/); --force "
                            "removes only a campaign's results")
     return {"spec": spec, "out_dir": out, "workers": workers, "scheduler": scheduler,
@@ -281,6 +282,7 @@ def _campaign_request(args: argparse.Namespace) -> dict:
 
 def _campaign(request: dict) -> int:
     from .campaign import campaign_plan, clear_campaign, run_campaign
+    from .execution import open_executor
 
     request = dict(request)
     dry_run, force = request.pop("dry_run", False), request.pop("force", False)
@@ -298,9 +300,15 @@ def _campaign(request: dict) -> int:
               f"{request['engine']} engine, {spec.scenario().duration:g} s each; "
               f"nothing flown (--dry-run)")
         return 0
-    if force:
-        clear_campaign(request["out_dir"])
-    result = run_campaign(**request)
+    if force and request["scheduler"] is not None:
+        # Connected first: an unreachable scheduler must not cost the results it would clear.
+        with open_executor(scheduler=request["scheduler"]) as executor:
+            clear_campaign(request["out_dir"])
+            result = run_campaign(**request, executor=executor)
+    else:
+        if force:
+            clear_campaign(request["out_dir"])
+        result = run_campaign(**request)
     summary = json.loads(result.summary.read_text())
     rate = summary["flights_per_s"]
     print(f"{result.flights} flights ({result.flown} flown now, "

@@ -174,3 +174,10 @@ def test_compiled_dyn_meets_a_small_demand_in_a_large_box():
 def test_compiled_qp_reports_optimal_with_a_small_b_and_large_limits():
     error, status = _small_attainable_demand("compiled-qp", 1e-3, 1e6, fraction=0.01)
     assert error <= 1e-6 and status == "optimal"
+
+
+def test_dyns_combined_weight_is_not_refused_for_weights_inside_the_range():
+    # W combines Wu and W2; checked again it refused Wu = 1e6 (inside WEIGHT_RANGE).
+    make_allocator("dyn", AllocationProblem(OCTO, 0.0, 1.0, Wu=np.full(8, 1e6)))
+    with pytest.raises(ValueError, match=r"W2's largest entry 1e\+07 is beyond the 1e\+06"):
+        make_allocator("dyn-1e7", AllocationProblem(OCTO, 0.0, 1.0))

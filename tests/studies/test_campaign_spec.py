@@ -169,3 +169,26 @@ def test_a_binary_spec_file_is_named(tmp_path):
     with pytest.raises(ValueError, match=r"campaign spec '.*spec\.toml' is not a text \(UTF-8\) "
                                          r"file: byte 24 is 0xff"):
         load_spec(binary)
+
+
+def test_a_uniform_draw_of_a_motor_is_refused_although_its_ends_are_whole():
+    # The ends 1 and 4 print as whole numbers; almost every draw between them is not.
+    with pytest.raises(ValueError, match=r"\(m=2\.5\): field 'motor': '2\.5' is not an integer"):
+        parse_spec({**SPEC, "faults": ["fail:motor={m},start=1"], "axes": {},
+                    "random": {"n": 5, "seed": 1, "m": {"uniform": [1, 4]}}})
+
+
+def test_an_equal_pair_of_an_unordered_group_is_checked_beyond_the_full_check():
+    # s = e = 5 is flown (unordered keeps s <= e) and "end must be after start"; with more
+    # than FULL_CHECK combinations each value was tried only against the other's extremes.
+    starts = [round(0.1 * i, 1) for i in range(101)] + [25.0]
+    ends = [4.95] + [round(5.0 + 0.1 * i, 1) for i in range(151)]
+    with pytest.raises(ValueError, match=r"\(s=5, e=5\)"):
+        parse_spec({**SPEC, "faults": ["loe:motor=1,loss=0.5,start={s},end={e}"],
+                    "axes": {"s": starts, "e": ends}, "unordered": [["s", "e"]]})
+
+
+def test_a_plant_whose_limits_an_allocator_refuses_is_named_before_anything_runs():
+    with pytest.raises(ValueError, match=r"plant u_max=2e\+06: umax of motor 1 is 2e\+06"):
+        parse_spec({**SPEC, "axes": {**SPEC["axes"], "um": [1.0, 2e6]},
+                    "plant": {"u_max": "{um}"}})

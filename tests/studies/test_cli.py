@@ -299,6 +299,23 @@ def test_a_dry_run_says_what_would_fly_and_writes_nothing(tmp_path, capsys, monk
     assert not out.exists()
 
 
+def test_force_into_a_new_directory_runs(tmp_path, capsys, monkeypatch):
+    import studies.campaign as campaign
+
+    flown = []
+
+    def run(*args, **kwargs):
+        flown.append(kwargs)
+        raise KeyboardInterrupt  # stop here: the run was reached
+
+    monkeypatch.setattr(campaign, "run_campaign", run)
+    (tmp_path / "spec.toml").write_text(TOML)
+    code = main(["campaign", "run", str(tmp_path / "spec.toml"), "--out",
+                 str(tmp_path / "new"), "--force", "--workers", "1"])
+    assert code == 130 and len(flown) == 1
+    assert "holds no campaign" not in capsys.readouterr().err
+
+
 def test_force_removes_only_a_campaigns_results(tmp_path):
     from studies.campaign import clear_campaign
 
