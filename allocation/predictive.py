@@ -33,7 +33,7 @@ import scipy.sparse as sp
 
 from models.validation import require_positive
 
-from .base import Allocator, all_finite, iteration_cap
+from .base import Allocator, _real, all_finite, iteration_cap
 from .casadi_problem import OUTPUTS, guard_non_finite, symbols
 from .problem import AllocationProblem
 from .qp import CscPattern, csc_pattern
@@ -448,7 +448,8 @@ class LagAwareAllocation(Allocator):
             return
         applied = None
         if u_prev is not None:
-            u = np.asarray(u_prev, dtype=float).reshape(-1)
+            # Refused here, before the lag moves, as the base class refuses it (complex).
+            u = _real("u_prev", u_prev).reshape(-1)
             if u.shape == (self.problem.m,) and all_finite(u.tolist()):
                 applied = u
         if applied is None:

@@ -86,10 +86,12 @@ def test_every_label_answers_hostile_demands_in_range_with_a_flagged_bounded_com
 @pytest.mark.parametrize("label", LABELS)
 def test_every_label_refuses_a_complex_demand_or_previous_command(label):
     allocator = _allocator(label, 1)
-    with pytest.raises(ValueError, match="v_d must be real"):
-        allocator.allocate(np.array([16.0, 0.0, 0.1j, 0.0]))
-    with pytest.raises(ValueError, match="u_prev must be real"):
-        allocator.allocate(np.array([16.0, 0.0, 0.1, 0.0]), np.full(8, 0.5 + 0.0j))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # not cast with a warning on the way (lag-aware did)
+        with pytest.raises(ValueError, match="v_d must be real"):
+            allocator.allocate(np.array([16.0, 0.0, 0.1j, 0.0]))
+        with pytest.raises(ValueError, match="u_prev must be real"):
+            allocator.allocate(np.array([16.0, 0.0, 0.1, 0.0]), np.full(8, 0.5 + 0.0j))
 
 
 @pytest.mark.parametrize("label", [label for label in LABELS if label not in SCALE_LIMITED
