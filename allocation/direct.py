@@ -494,6 +494,10 @@ class DirectAllocation(Allocator):
         x, iterations = None, 0
         if self.solver != "linprog":
             x, iterations = data.daqp(A)
+            # DAQP's answer near a bound (within its tolerance, beyond the snap of _exact)
+            # cannot always be made exact (hypothesis found 5e-8 of error with motors at
+            # 6 % and 25 %): HiGHS then solves the LP, as when DAQP fails.
+            x = None if x is None else _exact(A, x, data.lo, data.hi, strict=True)
         if x is None:
             k = A.shape[0]
             res = linprog(data.c, A_eq=A, b_eq=np.zeros(k),
@@ -501,7 +505,7 @@ class DirectAllocation(Allocator):
             if res.status != 0:
                 return None
             x, iterations = res.x, iterations + int(res.nit)
-        x = _exact(A, x, data.lo, data.hi)
+            x = _exact(A, x, data.lo, data.hi)
         delta = np.zeros_like(frame.u_ref)
         delta[free] = x[:-1]
         return max(float(x[-1]), 0.0), delta, iterations
@@ -511,10 +515,12 @@ class DirectAllocation(Allocator):
         return {"solver": self.solver, "origin": self.origin}
 
 
-def _exact(A: np.ndarray, x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+def _exact(A: np.ndarray, x: np.ndarray, lo: np.ndarray, hi: np.ndarray, *,
+           strict: bool = False) -> np.ndarray | None:
     """An LP solution of ``A x = 0`` within ``[lo, hi]`` made exact to round-off: the entries
     at a bound (to the solver's tolerance) put on it, the residual removed by the least change
-    of the others. The solution within the bounds when that fails."""
+    of the others. When that fails: None with ``strict``, else the solution within the
+    bounds."""
     span = np.where(np.isfinite(hi), hi - lo, 1.0)
     near = 1e-7 * np.maximum(span, 1.0)
     at_lo, at_hi = x <= lo + near, x >= hi - near
@@ -530,6 +536,6 @@ def _exact(A: np.ndarray, x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.n
     sol = out[inside] - step
     if (np.abs(A[:, inside] @ sol + A[:, ~inside] @ out[~inside]).max() > scale
             or np.any(sol < lo[inside]) or np.any(sol > hi[inside])):
-        return np.minimum(np.maximum(x, lo), hi)
+        return None if strict else np.minimum(np.maximum(x, lo), hi)
     out[inside] = sol
     return out

@@ -277,3 +277,16 @@ def test_the_one_shot_call_measures_from_zero_as_qcat_dir_alloc():
         np.testing.assert_array_equal(one_shot.u, zero.u)
         differs += not np.allclose(centre.v, zero.v, atol=1e-9)
     assert differs  # the two origins are different answers for some of these demands
+
+
+def test_daqps_answer_that_cannot_be_made_exact_is_solved_again_by_highs():
+    # Found by hypothesis: DAQP left the commands 4e-7 above their lower bounds, where the
+    # exact repair could not move them, and the achieved demand was off by 5e-8.
+    health = np.array([0.0, 0.25, 0.0, 0.0, 1.0, 0.0, 0.0625, 1.0])
+    allocator = DirectAllocation(AllocationProblem(OCTO, 0.0, 1.0, health=health),
+                                 solver="daqp")
+    v = np.zeros(4)
+    result = allocator.allocate(v)
+    a = allocator.last_scale
+    _, v_ref = allocator.reference()
+    np.testing.assert_allclose(result.v, v_ref + min(a, 1.0) * (v - v_ref), atol=1e-12)
