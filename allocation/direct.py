@@ -34,7 +34,8 @@ this step). M. Bodson, "Evaluation of optimization methods for control allocatio
 
 Solvers. ``"daqp"`` and ``"linprog"`` solve the LP above (DAQP with a zero Hessian, i.e. its
 proximal-point LP mode, which solves this LP to round-off, HiGHS by SciPy's ``linprog`` where
-DAQP reports a failure; SciPy's HiGHS ``linprog`` alone); ``"facet"`` (the default) uses the facet
+DAQP reports a failure or leaves an answer that cannot be made exact; SciPy's HiGHS
+``linprog`` alone); ``"facet"`` (the default) uses the facet
 form of the AMS (W. C. Durham, "Attainable moments for the constrained control allocation
 problem", JGCD 17(6), 1994, pp. 1371-1373): the AMS of ``k`` virtual axes is bounded by
 hyperplanes spanned by ``k - 1`` columns of ``B``; with their unit normals ``n_i`` (enumerated
