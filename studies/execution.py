@@ -155,7 +155,7 @@ class Executor:
             if now - checked < 1.0:
                 continue
             checked = now
-            if self._client.scheduler_info().get("workers"):
+            if self._live_workers():
                 lost_since = None
             elif lost_since is None:
                 lost_since = now
@@ -163,6 +163,18 @@ class Executor:
                 raise ValueError(f"no live Dask worker for {WORKER_WAIT_S:g} s on "
                                  f"{self.description}: the tasks finished so far are kept; "
                                  f"run the same command again to resume")
+
+    def _live_workers(self) -> int:
+        """Workers the scheduler counts (its totals only, not every worker's details; 0 when
+        the scheduler cannot be asked, which is as lost)."""
+        try:
+            try:
+                info = self._client.scheduler_info(n_workers=0)
+            except TypeError:  # distributed before scheduler_info(n_workers=...)
+                info = self._client.scheduler_info()
+        except Exception:
+            return 0
+        return int(info.get("n_workers", len(info.get("workers", {}))))
 
     def release(self, handle: Any) -> None:
         """Forget a task's result (a cluster may free its memory)."""
