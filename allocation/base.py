@@ -226,7 +226,7 @@ class Allocator(ABC):
         require_positive("tol", tol)
         self.problem = problem
         self.tol = float(tol)
-        self._ones_k, self._ones_m = np.ones(problem.k), np.ones(problem.m)
+        self._ones_m = np.ones(problem.m)
         self._last_u: np.ndarray | None = None
         self._fused_function: tuple[ca.Function | None, ca.Function] | None = None
         self.set_health(problem.health)

@@ -48,7 +48,7 @@ __all__ = ["FINISH_MAX_ITER", "SOLVERS", "CscPattern", "LiftedQP", "QPAllocator"
 SOLVERS: tuple[str, ...] = ("osqp", "daqp", "proxqp", "quadprog", "cvxpy")
 #: Largest constraint value handed to OSQP, DAQP, ProxQP or quadprog; OSQP treats 1e30 as
 #: infinite and its scaling squares the data, so demands beyond this skip the solver.
-_OSQP_DATA_LIMIT = 1e15
+_DATA_LIMIT = 1e15
 
 #: Iteration cap of the active-set finish after OSQP (each step frees or fixes one motor).
 FINISH_MAX_ITER = 100
@@ -292,13 +292,9 @@ class _OSQPBackend:
               start: np.ndarray | None) -> tuple[np.ndarray | None, int]:
         m = lo.size
         target = self._data.target(v)
-        if float(np.abs(target).max()) > _OSQP_DATA_LIMIT:
-            # OSQP rejects such data (printing to the terminal from C); the exact active-set
-            # finish handles it from the middle of the box.
-            if not self._finish:
-                return None, 0
-            u, steps, converged = active_set_finish(self._data, v, lo, hi, 0.5 * (lo + hi))
-            return (u if converged else None), steps
+        if float(np.abs(target).max()) > _DATA_LIMIT:
+            # OSQP rejects such data (printing to the terminal from C).
+            return _finish_from_middle(self._data, v, lo, hi) if self._finish else (None, 0)
         self._solver.update(l=np.concatenate((target, lo)), u=np.concatenate((target, hi)))
         start = start if start is not None else self._u_prev
         if self._warm_start and start is not None:
@@ -359,11 +355,9 @@ class _QPSolversBackend:
               start: np.ndarray | None) -> tuple[np.ndarray | None, int]:
         from qpsolvers import Problem, solve_problem
 
-        if float(np.abs(self._data.target(v)).max()) > _OSQP_DATA_LIMIT:
-            # As for OSQP: far beyond any command's reach ProxQP ran 6,004,000 inner iterations
-            # (13 s) on a demand of 1e300; the exact active-set finish answers it at once.
-            u, steps, converged = active_set_finish(self._data, v, lo, hi, 0.5 * (lo + hi))
-            return (u if converged else None), steps
+        if float(np.abs(self._data.target(v)).max()) > _DATA_LIMIT:
+            # ProxQP ran 6,004,000 inner iterations (13 s) on a demand of 1e300.
+            return _finish_from_middle(self._data, v, lo, hi)
         free, qp = reduced_dense_qp(self._data, v, lo, hi)
         if self._solver == "quadprog":
             # The same minimiser with the cost scaled to a unit largest Hessian entry (divided
@@ -383,6 +377,15 @@ class _QPSolversBackend:
         u = lo.copy()
         u[free] = solution.x[:free.sum()]
         return u, iterations
+
+
+def _finish_from_middle(data: LiftedQP, v: np.ndarray, lo: np.ndarray, hi: np.ndarray
+                        ) -> tuple[np.ndarray | None, int]:
+    """The answer to a demand whose target is beyond :data:`_DATA_LIMIT`, which no solver is
+    handed: the exact active-set finish from the middle of the box; ``(u, steps)``, u None
+    unless it converged."""
+    u, steps, converged = active_set_finish(data, v, lo, hi, 0.5 * (lo + hi))
+    return (u if converged else None), steps
 
 
 def _qpsolvers_iterations(extras: dict[str, Any]) -> int:

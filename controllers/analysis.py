@@ -54,6 +54,7 @@ __all__ = [
     "ChannelStability",
     "LimitCycle",
     "TimeDomain",
+    "analysed_bandwidth",
     "analysis_vehicle",
     "boundary_layer_law",
     "boundary_layer_stability",
@@ -832,6 +833,21 @@ def _limit_cycle(loop: _ChannelLoop, frequency: float, gain: float,
                       value_amplitude=amplitude * ratio, describing_gain=1.0 / gain)
 
 
+def analysed_bandwidth(bandwidth: float) -> float:
+    """``bandwidth`` (rad/s) if the analysis answers it (:data:`ANALYSED_BANDWIDTHS`).
+
+    Raises
+    ------
+    ValueError
+        ``bandwidth ... rad/s is outside the 0.001 to 1e+06 rad/s the analysis answers``.
+    """
+    lo, hi = ANALYSED_BANDWIDTHS
+    if not lo <= bandwidth <= hi:
+        raise ValueError(f"bandwidth {bandwidth:g} rad/s is outside the {lo:g} to {hi:g} rad/s "
+                         f"the analysis answers")
+    return bandwidth
+
+
 def boundary_layer_stability(
     law_name: str,
     vehicle: Vehicle | None,
@@ -879,11 +895,7 @@ def boundary_layer_stability(
         does not hold the vehicle at hover inside the layer.
     """
     spec = boundary_layer_law(law_name)
-    w = positive("bandwidth", bandwidth)
-    if not ANALYSED_BANDWIDTHS[0] <= w <= ANALYSED_BANDWIDTHS[1]:
-        raise ValueError(f"bandwidth {w:g} rad/s is outside the {ANALYSED_BANDWIDTHS[0]:g} to "
-                         f"{ANALYSED_BANDWIDTHS[1]:g} rad/s the analysis answers "
-                         f"(controllers.analysis.ANALYSED_BANDWIDTHS)")
+    w = analysed_bandwidth(positive("bandwidth", bandwidth))
     dt = positive("control_period", control_period)
     scale = positive("layer_scale", layer_scale)
     BOUNDARY_LAYER.check(boundary_layer)

@@ -42,9 +42,10 @@ every axis, every placeholder, every plant, every design against each vehicle an
 string a point can fly, parsed against the vehicles' motor count) and raises one
 ``ValueError`` naming the problem, before anything runs. Counts come first (at most
 :data:`MAX_POINTS` points, counted without listing them), and the checks try value
-combinations, not points (:meth:`CampaignSpec.check_combinations`: a uniform draw at its two
-ends, each value against the other axes' extremes beyond :data:`FULL_CHECK` combinations), so a
-1,000,000-point spec is checked in a fraction of a second. An axis belongs to at most one
+combinations, not points (:meth:`CampaignSpec.check_combinations`: a uniform draw at its ends
+and middle; beyond :data:`FULL_CHECK` combinations, each value against the other axes' extremes
+and its unordered partners' nearest values), so a 1,000,000-point spec is checked in a fraction
+of a second. An axis belongs to at most one
 ``unordered`` group.
 """
 
@@ -200,10 +201,9 @@ class CampaignSpec:
         if kind == "uniform":
             # The middle too: a draw is almost never a whole number, which a motor must be.
             return tuple(dict.fromkeys([args[0], 0.5 * (args[0] + args[1]), args[1]]))
-        if kind == "integers" and args[1] - args[0] >= FULL_CHECK:
-            return tuple(dict.fromkeys(args))
         if kind == "integers":
-            return tuple(range(args[0], args[1] + 1))
+            low, high = args
+            return tuple(range(low, high + 1)) if high - low < FULL_CHECK else (low, high)
         return tuple(dict.fromkeys(args))
 
     def check_combinations(self, names: Sequence[str]) -> Iterator[dict[str, Any]]:
@@ -287,11 +287,16 @@ class CampaignSpec:
         for values in self._grid():
             for draw in draws:
                 merged = {**dict(zip(grid_names, values, strict=True)), **draw}
-                plant = {key: (merged[placeholders(v)[0]] if isinstance(v, str)
-                               and placeholders(v) else v) for key, v in self.plant.items()}
                 points.append(Point(len(points), merged,
-                                    tuple(fill(t, merged) for t in templates), plant))
+                                    tuple(fill(t, merged) for t in templates),
+                                    self.plant_changes(merged)))
         return points
+
+    def plant_changes(self, values: Mapping[str, Any]) -> dict[str, Any]:
+        """The ``[plant]`` changes at axis values ``values``: each ``"{axis}"`` placeholder
+        replaced by its axis's value."""
+        return {key: values[_plant_axis(v)] if _plant_axis(v) else v
+                for key, v in self.plant.items()}
 
     def _draws(self) -> list[dict[str, Any]]:
         if not self.random:
@@ -539,7 +544,7 @@ def parse_spec(source: Mapping[str, Any]) -> CampaignSpec:
 
     templates = tuple(faults) if faults is not None else scenario.faults
     used = {name for t in templates for name in placeholders(t)}
-    used |= {placeholders(v)[0] for v in plant.values() if isinstance(v, str) and placeholders(v)}
+    used |= {_plant_axis(v) for v in plant.values() if _plant_axis(v)}
     names = set(axes) | set(random)
     undefined = sorted(used - names)
     if undefined:
@@ -569,32 +574,27 @@ def _check_plants_and_faults(spec: CampaignSpec, templates: Sequence[str]) -> No
     every fault string a point may fly against the smallest motor count among them (the
     axes of a grid vary independently, so each fault meets each plant), trying
     :meth:`CampaignSpec.check_combinations`, never the points themselves."""
-    plant_axes = [placeholders(v)[0] for v in spec.plant.values()
-                  if isinstance(v, str) and placeholders(v)]
+    plant_axes = [_plant_axis(v) for v in spec.plant.values() if _plant_axis(v)]
+    designs = spec.design_objects()
+    allocated = any(d.allocator is not None for d in designs)
     n_motors = None
     structures: set[tuple[Any, ...]] = set()
     for values in spec.check_combinations(list(dict.fromkeys(plant_axes))):
-        changes = {key: (values[placeholders(v)[0]] if isinstance(v, str) and placeholders(v)
-                         else v) for key, v in spec.plant.items()}
+        changes = spec.plant_changes(values)
         try:
             built = spec.plant_for(changes).build()
             if spec.failure_policy != "remove":
                 spec.information_for(built)  # every motor has an opposite, or one line why
-        except (TypeError, ValueError) as exc:
-            shown = ", ".join(f"{k}={format_value(v)}" for k, v in changes.items())
-            raise ValueError(f"plant {shown}: {exc}") from None
-        n_motors = built.n_motors if n_motors is None else min(n_motors, built.n_motors)
-        if any(d.allocator is not None for d in spec.design_objects()):
-            try:  # the scales an allocator accepts (allocation.problem.LIMIT_RANGE, B_RANGE)
+            if allocated:  # the scales an allocator accepts (allocation.problem.LIMIT_RANGE)
                 AllocationProblem(built.effectiveness, built.actuators.u_min,
                                   built.actuators.u_max)
-            except ValueError as exc:
-                shown = ", ".join(f"{k}={format_value(v)}" for k, v in changes.items())
-                raise ValueError(f"plant {shown or 'of the base'}: {exc}") from None
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"plant {_shown(changes) or 'of the base'}: {exc}") from None
+        n_motors = built.n_motors if n_motors is None else min(n_motors, built.n_motors)
         structure = (built.name, built.n_motors, int(np.linalg.matrix_rank(built.effectiveness)))
         if structure not in structures:  # what a law or allocator can refuse a vehicle for
             structures.add(structure)
-            for design in spec.design_objects():
+            for design in designs:
                 try:
                     design.build_law(built)
                     design.build_allocator(built)
@@ -607,9 +607,18 @@ def _check_plants_and_faults(spec: CampaignSpec, templates: Sequence[str]) -> No
             try:
                 FaultSchedule.from_text((text,), n_motors)
             except ValueError as exc:
-                shown = ", ".join(f"{k}={format_value(v)}" for k, v in values.items())
-                where = f" ({shown})" if shown else ""
+                where = f" ({_shown(values)})" if values else ""
                 raise ValueError(f"fault {text!r}{where}: {exc}") from None
+
+
+def _plant_axis(value: Any) -> str | None:
+    """The axis a ``[plant]`` value names (``"{thrust}"`` -> ``"thrust"``), else None."""
+    return placeholders(value)[0] if isinstance(value, str) and placeholders(value) else None
+
+
+def _shown(values: Mapping[str, Any]) -> str:
+    """``key=value, ...`` as in a fault string."""
+    return ", ".join(f"{k}={format_value(v)}" for k, v in values.items())
 
 
 def _unordered(value: Any, axes: Mapping[str, tuple[Any, ...]]) -> tuple[tuple[str, ...], ...]:

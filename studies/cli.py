@@ -117,7 +117,7 @@ def _codegen_allocation(vehicle: str, method: str, out: Path, float32: bool) -> 
 
 def _boundary_layer_request(args: argparse.Namespace) -> dict:
     """The checked arguments of ``analyse boundary-layer``, before any work."""
-    from controllers.analysis import ANALYSED_BANDWIDTHS, ANALYSIS_VEHICLES, boundary_layer_law
+    from controllers.analysis import ANALYSIS_VEHICLES, analysed_bandwidth, boundary_layer_law
 
     try:
         spec = boundary_layer_law(args.controller)
@@ -128,10 +128,10 @@ def _boundary_layer_request(args: argparse.Namespace) -> dict:
     vehicle = args.vehicle if args.vehicle is not None else spec.vehicle
     if vehicle not in ANALYSIS_VEHICLES:
         raise CommandError(f"unknown vehicle {vehicle!r}; known: {', '.join(ANALYSIS_VEHICLES)}")
-    lo, hi = ANALYSED_BANDWIDTHS
-    if not lo <= bandwidth <= hi:
-        raise CommandError(f"--bandwidth {bandwidth:g} rad/s is outside the {lo:g} to {hi:g} "
-                           f"rad/s the analysis answers")
+    try:
+        analysed_bandwidth(bandwidth)
+    except ValueError as exc:
+        raise CommandError(f"--{exc}") from None
     return {"law": spec.name, "vehicle": vehicle, "bandwidth": bandwidth,
             "drag": not args.without_drag, "discrete": args.discrete, "period": 1.0 / rate,
             "boundary_layer": args.boundary_layer, "form": args.format}
