@@ -103,10 +103,14 @@ class Executor:
         """Whether the tasks run in this process."""
         return self._client is None and self._start is None
 
-    def submit(self, key: str, fn: Callable[..., Any], *args: Any) -> Any:
+    def submit(self, key: str, fn: Callable[..., Any], *args: Any, priority: int = 0) -> Any:
         """Queue ``fn(*args)`` under ``key`` (unique among this executor's tasks); return its
         handle, which may be passed (alone or in a list or tuple) to a later task in place of
-        its result. The first task starts a local cluster."""
+        its result. The first task starts a local cluster.
+
+        On a cluster, queued tasks of higher ``priority`` start first (Dask's ``priority``);
+        in this process tasks run in the order submitted (one after another, so the order
+        changes no wall time)."""
         if self._start is not None:
             self._client, self._cluster = self._start()
             self._start = None
@@ -116,7 +120,7 @@ class Executor:
             self._queue.append(task)
             return task
         future = self._client.submit(fn, *args, key=f"rotorftc-{self._tag}-{key}", pure=False,
-                                     retries=1)
+                                     retries=1, priority=priority)
         self._keys[future] = key
         if self._ac is None:
             from distributed import as_completed

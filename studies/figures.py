@@ -147,7 +147,16 @@ def plot_motor_commands(results: Mapping[str, SimulationResult], path: Path, *, 
         ax.set_ylabel(f"{label}{_lost_note(result)}\ncommand u (1)", fontsize=8)
         ax.set_ylim(-0.05, 1.05)
         _mark(ax, fault_time)
-        _legend(ax, ncol=1)
+    # One legend for the column: a motor has the same colour in every panel (each panel's
+    # colour cycle starts over), so a legend per panel repeated it, at a second of drawing
+    # per figure with 16 designs.
+    handles: dict[str, object] = {}
+    for ax in axes[:, 0]:
+        for handle, name in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(name, handle)
+    if handles:
+        axes[0, 0].legend(list(handles.values()), list(handles), fontsize=7, loc="upper left",
+                          bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, ncol=1)
     axes[-1, 0].set_xlabel("time (s)")
     fig.suptitle(title)
     fig.tight_layout()

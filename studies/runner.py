@@ -43,10 +43,10 @@ if TYPE_CHECKING:
 
     from .figures import FigureSet
 
-__all__ = ["PARALLEL_FROM_RUNS", "ROW_FILE", "STUDY_ENGINE", "Comparison", "FlownRun",
-           "ScenarioOutputs", "compile_design", "engine_notes", "fly", "fly_run",
-           "identical_notes", "loop_key", "metrics_row", "readings_line",
-           "run_comparison", "run_design", "run_folder", "run_identity", "scenario_outputs",
+__all__ = ["FIGURES_FIRST", "PARALLEL_FROM_RUNS", "ROW_FILE", "STUDY_ENGINE", "Comparison",
+           "FlownRun", "ScenarioOutputs", "compile_design", "engine_notes", "fly", "fly_run",
+           "identical_notes", "loop_key", "metrics_row", "readings_line", "run_comparison",
+           "run_design", "run_folder", "run_identity", "run_priority", "scenario_outputs",
            "study_figures"]
 
 #: The engine a study flies unless told otherwise: the whole loop as generated C, the fast
@@ -199,6 +199,19 @@ def compile_design(study: Comparison, scenario: str, design: str, quick: bool,
     vehicle, controller, allocator, config = _design_parts(
         *_find(study, scenario, design), quick, study.control_rate, readings)
     return prepare_fused(vehicle, FlightControlSystem(controller, allocator), config)
+
+
+#: Priority of a scenario's figure task: drawn as soon as a worker is free, while later
+#: scenarios fly, so that the study does not end on figures drawn one scenario after another.
+FIGURES_FIRST = 1_000_000
+
+
+def run_priority(scenario: int, scenarios: int, fused: bool) -> int:
+    """The cluster priority of a run: the scenarios in order (a scenario's figures can be
+    drawn once its runs are flown), and within one the runs that fly stepwise (10-100 times
+    longer per step) before the fused ones, so that the last runs to finish are short ones
+    and the workers end together."""
+    return 2 * (scenarios - scenario) + (0 if fused else 1)
 
 
 def loop_key(scenario: Scenario, design: Design) -> str:
@@ -412,7 +425,8 @@ def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
             if i not in runs:
                 runs[i] = SimulationResult.load(run_folder(out, *jobs[i]))
         executor.submit(f"scenario-{scenario.name}", scenario_outputs, study, scenario.name,
-                        [jobs[i][1].shown for i in members], [runs[i] for i in members])
+                        [jobs[i][1].shown for i in members], [runs[i] for i in members],
+                        priority=FIGURES_FIRST)
 
     bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc=study.name, unit="run",
                disable=not progress)
@@ -422,6 +436,7 @@ def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
         # made to wait for their loop would not do: Dask hands a worker the runs of a loop
         # it compiled before the loops still queued.)
         keys: set[str] = set()
+        fused: dict[str, bool] = {}  # loop key -> whether its runs fly the fused loop
         if engine == "fused":
             for i in todo:
                 key = loop_key(*jobs[i])
@@ -429,17 +444,22 @@ def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
                     keys.add(key)
                     executor.submit(f"compile-{i}", compile_design, study, jobs[i][0].name,
                                     jobs[i][1].label, quick, readings)
-            for _, ready in executor.completed():
+            for key, ready in executor.completed():
                 loops.append(ready)
+                fused[loop_key(*jobs[int(key.partition("-")[2])])] = ready.fusable
                 built = sum(1 for done in loops if done.build_seconds > 0)
                 bar.set_postfix_str(f"loops {len(loops)}/{len(keys)}, {built} compiled",
                                     refresh=True)
         if study.figures is not None:
             executor.submit("study-figures", study_figures, study)
+        order = {s.name: j for j, s in enumerate(study.scenarios)}
         for i in todo:
             scenario, design = jobs[i]
             runs[i] = executor.submit(f"run-{i}", fly_run, study, scenario.name, design.label,
-                                      quick, engine, readings)
+                                      quick, engine, readings,
+                                      priority=run_priority(order[scenario.name],
+                                                            len(study.scenarios),
+                                                            fused.get(loop_key(*jobs[i]), False)))
         for scenario in study.scenarios:
             if not pending[scenario.name]:
                 submit_scenario(scenario)

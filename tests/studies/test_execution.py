@@ -93,3 +93,24 @@ def test_a_cluster_that_loses_every_worker_is_given_up_in_one_line(monkeypatch):
                                              r"are kept; run the same command again"):
             list(executor.completed())
         executor.close()
+
+
+def test_a_cluster_starts_queued_tasks_of_higher_priority_first():
+    # Issue 20: a study's slow (stepwise) runs and its figures are given priority so that
+    # the workers end together; the executor must hand the priority to Dask.
+    import logging
+    import time
+
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL) as cluster:
+        executor = open_executor(scheduler=cluster.scheduler_address)
+        executor.submit("busy", time.sleep, 0.5)  # holds the one worker while the rest queue
+        for i in range(4):
+            executor.submit(f"low-{i}", time.sleep, 0.01)
+        executor.submit("high", time.sleep, 0.01, priority=10)
+        order = [key for key, _ in executor.completed()]
+        executor.close()
+    assert order.index("high") < order.index("low-3")
+    assert order.index("high") <= 2  # after "busy" and at most one task already handed over

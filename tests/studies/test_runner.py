@@ -83,3 +83,12 @@ def test_a_study_flies_fused_by_default_and_lists_the_designs_that_fell_back(tmp
     runs = {p.parent.name: json.loads(p.read_text()) for p in folder.rglob("run.json")
             if p.parent != folder}
     assert runs["ASMCA_wpi"]["engine"] == "fused"
+
+
+def test_run_priority_puts_scenarios_in_order_and_stepwise_runs_first_within_one():
+    from studies.runner import FIGURES_FIRST, run_priority
+
+    ranked = sorted(((s, fused) for s in range(3) for fused in (True, False)),
+                    key=lambda job: -run_priority(job[0], 3, job[1]))
+    assert ranked == [(0, False), (0, True), (1, False), (1, True), (2, False), (2, True)]
+    assert FIGURES_FIRST > run_priority(0, 1000, False)
