@@ -18,6 +18,7 @@ import numpy as np
 from codegen import export_function
 
 from .casadi_problem import INPUT_DESCRIPTIONS, OUTPUT_DESCRIPTIONS
+from .methods import method_allocator
 from .problem import AllocationProblem
 from .registry import ALLOCATORS, CASADI_METHODS, allocation_function
 
@@ -112,6 +113,7 @@ def generate_allocation_code(
     *,
     float32: bool = False,
     cases: int = 1000,
+    health_stage: bool = False,
     **options,
 ) -> list[Path]:
     """Write the generated C allocator of ``method`` for a vehicle or problem.
@@ -130,6 +132,13 @@ def generate_allocation_code(
         Single-precision code.
     cases
         Size of the example's test set (:func:`allocation_cases`, seed 0).
+    health_stage
+        Export the form split at the health (:meth:`~allocation.base.Allocator.casadi_stages`,
+        methods whose form splits: ``wls``): ``<name>_health(l_c) -> gamma``, called when the
+        health changes, and ``<name>_call(v, l_c, umin, umax, u_prev, gamma)``, called each
+        period, in one source; on finite inputs the pair computes what the single function
+        does, bit for bit. The example executable tests and times ``<name>_call`` (its test
+        set carries each case's gamma).
     **options
         Passed to :func:`~allocation.registry.allocation_function` (``gamma``,
         ``max_iter``, ...).
@@ -144,8 +153,19 @@ def generate_allocation_code(
         raise ValueError(f"no generated code for allocation method {method!r}; choose one of "
                          f"{', '.join(CASADI_METHODS)}")
     problem, prefix = _problem_of(vehicle_or_problem)
-    fn = allocation_function(method, problem, float32=float32, name=f"{prefix}_{method}",
-                             **options)
+    companions: tuple = ()
+    if health_stage:
+        allocator, form_options = method_allocator(method, problem, **dict(options))
+        split = allocator.casadi_stages(float32=float32, name=f"{prefix}_{method}",
+                                        **form_options)
+        if split is None:
+            raise ValueError(f"allocation method {method!r} has no health stage to split "
+                             "off (its form does not split at the health); export it whole")
+        stage, fn = split
+        companions = (stage,)
+    else:
+        fn = allocation_function(method, problem, float32=float32, name=f"{prefix}_{method}",
+                                 **options)
     k, m = problem.B.shape
     gamma = options.get("gamma", 1e6)
     lines = [
@@ -188,5 +208,16 @@ def generate_allocation_code(
                      if method == "wls" else ""), ""]
     meaning = {**INPUT_DESCRIPTIONS, **OUTPUT_DESCRIPTIONS}
     testset = allocation_cases(problem, cases, seed=0, u_prev="u_prev" in fn.name_in())
+    if companions:
+        stage = companions[0]
+        lines += [f"Split at the health: call `{stage.name()}(l_c) -> gamma` when the health "
+                  f"changes and `{fn.name()}(v, l_c, umin, umax, u_prev, gamma)` every period "
+                  "with that gamma (the gamma normalisation, a Jacobi eigenvalue solve, is then "
+                  "off the per-period path). Together they compute what the single function "
+                  f"`{prefix}_{method}` does, bit for bit.", ""]
+        meaning["gamma"] = (f"the error weight for this health, the output of "
+                            f"`{stage.name()}(l_c)` (recompute it whenever l_c changes)")
+        gammas = [float(stage(row[k:k + m])) for row in testset]
+        testset = np.column_stack((testset, gammas))
     return export_function(fn, out_dir, float32=float32, description="\n".join(lines),
-                           arguments=meaning, testset=testset)
+                           arguments=meaning, testset=testset, companions=companions)

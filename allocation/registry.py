@@ -41,6 +41,7 @@ from .base import Allocator
 from .compiled_allocator import CompiledAllocator
 from .methods import ALLOCATORS as ALLOCATORS
 from .methods import CASADI_METHODS as CASADI_METHODS
+from .methods import HEALTH_STAGE_METHODS as HEALTH_STAGE_METHODS
 from .methods import METHODS as METHODS
 from .methods import allocation_function as allocation_function
 from .methods import build_allocator, class_of, split_label

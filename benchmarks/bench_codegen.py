@@ -33,6 +33,8 @@ import numpy as np
 from allocation import AllocationProblem, make_allocator
 from allocation.codegen import allocation_cases, generate_allocation_code
 from allocation.compiled_allocator import CompiledAllocator
+from allocation.methods import method_allocator
+from codegen import export_function
 from models.vehicle import coaxial_octorotor_vehicle, qball_x4
 
 VEHICLES = {"octorotor": coaxial_octorotor_vehicle, "qball_x4": qball_x4}
@@ -44,6 +46,11 @@ def c_timing(vehicle, method: str, options: dict, directory: Path, cases: int,
              reps: int) -> tuple[float, float]:
     """``(mean, worst)`` ns per call of the generated code's test executable."""
     generate_allocation_code(vehicle, method, directory, cases=cases, **options)
+    return c_bench(directory, reps)
+
+
+def c_bench(directory: Path, reps: int) -> tuple[float, float]:
+    """``(mean, worst)`` ns per call of the built test executable in ``directory``."""
     subprocess.run(["make", "-s", "-C", str(directory)], check=True, capture_output=True)
     exe = next(directory.glob("*_test"))
     out = subprocess.run([str(exe), "--bench", "--reps", str(reps)], check=True,
@@ -52,6 +59,42 @@ def c_timing(vehicle, method: str, options: dict, directory: Path, cases: int,
     if found is None:
         raise RuntimeError(f"unexpected output of {exe}: {out!r}")
     return float(found.group(1)), float(found.group(2))
+
+
+def wls_per_period(vehicle, problem: AllocationProblem, directory: Path, cases: int,
+                   reps: int) -> list[tuple[str, float, float, float]]:
+    """The generated WLS as flight software calls it: whole, split at the health (gamma
+    once per health), and split with the warm start of a flight (``u_prev`` the command of the
+    previous period, whose demand was 0.1 % away). Rows ``(label, mean ns, worst ns, mean
+    iterations)``."""
+    k, m = problem.B.shape
+    rows = allocation_cases(problem, cases, seed=0, u_prev=True)
+    allocator, _ = method_allocator("wls", problem)
+    stage, call = allocator.casadi_stages(name="bench_wls")
+    gammas = np.array([float(stage(x[k:k + m])) for x in rows])
+    split = np.column_stack((rows, gammas))
+    cold = float(np.mean([float(call(*np.split(y, np.cumsum([k, m, m, m, m])))[2])
+                          for y in split]))
+    flight, iterations = [], []
+    for x, gamma in zip(rows, gammas, strict=True):
+        previous = x[:k] / (1.0 + 1e-3)
+        u = np.array(call(previous, *np.split(x[k:], [m, 2 * m, 3 * m]), gamma)[0]).ravel()
+        y = np.concatenate((x[:k + 3 * m], u, [gamma]))
+        iterations.append(float(call(*np.split(y, np.cumsum([k, m, m, m, m])))[2]))
+        flight.append(y)
+    out = []
+    for label, test, its in (
+            ("whole (generated as `rotorftc codegen allocation`)", None, cold),
+            ("split at the health (`--health-stage`): the call alone", split, cold),
+            ("split, flight warm start", np.array(flight), float(np.mean(iterations)))):
+        folder = directory / f"wls-{len(out)}"
+        if test is None:
+            generate_allocation_code(vehicle, "wls", folder, cases=cases)
+        else:
+            export_function(call, folder, testset=test, companions=(stage,))
+        mean, worst = c_bench(folder, reps)
+        out.append((label, mean, worst, its))
+    return out
 
 
 def python_timing(allocator, rows: np.ndarray, k: int, m: int, warm: bool,
@@ -111,6 +154,7 @@ def main(argv: list[str] | None = None) -> int:
             raw = evaluate_timing(compiled, rows, k, m, warm)
             results.append((label, c_mean, c_worst, py_mean, py_worst, comp_mean, raw))
             print(f"{label}: done", file=sys.stderr)
+        periods = wls_per_period(vehicle, problem, Path(tmp), opts.cases, opts.reps)
     print(f"\n### Generated C allocators, {opts.vehicle}, {opts.cases} cases "
           f"(C: {opts.reps} calls per case)\n")
     print("| method | C mean ns | C worst ns | Python us (mean / worst) | "
@@ -121,6 +165,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {label} | {c_mean:.0f} | {c_worst:.0f} | {1e6 * py_mean:.1f} / "
               f"{1e6 * py_worst:.1f} | {1e6 * comp_mean:.1f} | {1e6 * raw:.1f} | "
               f"{1e9 * py_mean / c_mean:.0f} | {py_mean / comp_mean:.1f} |")
+    print(f"\n### Generated WLS per control period, {opts.vehicle}, same cases\n")
+    print("| form | C mean ns | C worst ns | mean iterations | / whole |")
+    print("|---|---|---|---|---|")
+    for label, mean, worst, its in periods:
+        print(f"| {label} | {mean:.0f} | {worst:.0f} | "
+              f"{its:.2f} | {mean / periods[0][1]:.2f} |")
     return 0
 
 

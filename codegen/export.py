@@ -41,7 +41,8 @@ UNUSED_PARAMETER_PRAGMA = """\
 #endif
 """
 
-def generate_c_source(fn: ca.Function, *, float32: bool = False) -> dict[str, str]:
+def generate_c_source(fn: ca.Function, *, float32: bool = False,
+                      companions: Sequence[ca.Function] = ()) -> dict[str, str]:
     """The C source and header CasADi generates for ``fn``.
 
     Parameters
@@ -50,6 +51,8 @@ def generate_c_source(fn: ca.Function, *, float32: bool = False) -> dict[str, st
         Any code-generatable CasADi function.
     float32
         ``casadi_real`` is ``float`` instead of ``double``.
+    companions
+        Further functions generated into the same source and header (named by ``fn``).
 
     Returns
     -------
@@ -59,6 +62,8 @@ def generate_c_source(fn: ca.Function, *, float32: bool = False) -> dict[str, st
     name = fn.name()
     cg = code_generator(name, float32=float32, with_header=True)
     cg.add(fn)
+    for companion in companions:
+        cg.add(companion)
     with tempfile.TemporaryDirectory() as tmp:
         cg.generate(tmp + os.sep)
         source = UNUSED_PARAMETER_PRAGMA + Path(tmp, f"{name}.c").read_text()
@@ -74,6 +79,7 @@ def export_function(
     arguments: Mapping[str, str] | None = None,
     testset: np.ndarray | None = None,
     example: bool = True,
+    companions: Sequence[ca.Function] = (),
 ) -> list[Path]:
     """Write standalone C code for ``fn``: source, header, README and an example build.
 
@@ -95,6 +101,10 @@ def export_function(
         (seed 0).
     example
         Also write ``main.c``, ``Makefile`` and ``testset.txt``.
+    companions
+        Further functions in the same source and header, each with its call and argument
+        tables in the README (for example the health stage of a split allocator, whose
+        output is an input of ``fn``); the example executable tests and times ``fn``.
 
     Returns
     -------
@@ -105,10 +115,12 @@ def export_function(
     out.mkdir(parents=True, exist_ok=True)
     name = fn.name()
     written = []
-    for file_name, text in generate_c_source(fn, float32=float32).items():
+    for file_name, text in generate_c_source(fn, float32=float32,
+                                             companions=companions).items():
         written.append(atomic_write_text(out / file_name, text))
     written.append(atomic_write_text(out / "README.md",
-                          _readme(fn, float32, description, dict(arguments or {}), example)))
+                          _readme(fn, float32, description, dict(arguments or {}), example,
+                                  companions)))
     if example:
         if testset is None:
             testset = np.random.default_rng(0).uniform(-1.0, 1.0, (100, fn.nnz_in()))
@@ -141,8 +153,35 @@ def _argument_table(names: Sequence[str], sparsities: Sequence[ca.Sparsity],
     return lines
 
 
+def _companion_section(fn: ca.Function, header: str, arguments: Mapping[str, str]
+                       ) -> list[str]:
+    """The README section of a further function of the same code: its call, arguments and
+    work sizes."""
+    name = fn.name()
+    signature = ", ".join(fn.name_in())
+    results = ", ".join(fn.name_out())
+    return [
+        f"## Also in this code: `{name}`",
+        "",
+        f"`{name}({signature}) -> ({results})`, declared in `{header}.h` and called as "
+        f"`{header}` is (its own `{name}_SZ_ARG`, `{name}_SZ_RES`, `{name}_SZ_IW` = "
+        f"{fn.sz_iw()}, `{name}_SZ_W` = {fn.sz_w()}, `{name}_checkout`/`{name}_release`).",
+        "",
+        "### Inputs",
+        "",
+        *_argument_table(fn.name_in(), [fn.sparsity_in(i) for i in range(fn.n_in())],
+                         arguments),
+        "",
+        "### Outputs",
+        "",
+        *_argument_table(fn.name_out(), [fn.sparsity_out(i) for i in range(fn.n_out())],
+                         arguments),
+        "",
+    ]
+
+
 def _readme(fn: ca.Function, float32: bool, description: str, arguments: dict[str, str],
-            example: bool) -> str:
+            example: bool, companions: Sequence[ca.Function] = ()) -> str:
     name = fn.name()
     real = "float" if float32 else "double"
     ins = [fn.sparsity_in(i) for i in range(fn.n_in())]
@@ -209,6 +248,8 @@ def _readme(fn: ca.Function, float32: bool, description: str, arguments: dict[st
         "```",
         "",
     ]
+    for companion in companions:
+        text += _companion_section(companion, name, arguments)
     if example:
         text += [
             "## Example build",

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from uuid import uuid4
 
-from allocation.registry import CASADI_METHODS
+from allocation.registry import CASADI_METHODS, HEALTH_STAGE_METHODS
 from controllers.readings import BOUNDARY_LAYER
 
 from .command_line import CommandError, OneLineParser, number, output_directory, positive_int
@@ -102,14 +102,16 @@ def _add_execution(parser: argparse.ArgumentParser, what: str) -> None:
                         "be a trusted cluster: Dask ships tasks and results by pickle)")
 
 
-def _codegen_allocation(vehicle: str, method: str, out: Path, float32: bool) -> int:
+def _codegen_allocation(vehicle: str, method: str, out: Path, float32: bool,
+                        health_stage: bool = False) -> int:
     from allocation.codegen import generate_allocation_code
     from models.vehicle import coaxial_octorotor_vehicle, qball_x4
     from models.vehicle_file import load_vehicle
 
     builders = {"octorotor": coaxial_octorotor_vehicle, "qball_x4": qball_x4}
     built = builders[vehicle]() if vehicle in builders else load_vehicle(vehicle)
-    written = generate_allocation_code(built, method, out, float32=float32)
+    written = generate_allocation_code(built, method, out, float32=float32,
+                                       health_stage=health_stage)
     for path in written:
         print(path)
     return 0
@@ -205,6 +207,9 @@ def _parser() -> argparse.ArgumentParser:
     alloc.add_argument("--method", choices=CASADI_METHODS, default="rpi")
     alloc.add_argument("--out", required=True, help="output directory")
     alloc.add_argument("--float32", action="store_true", help="single-precision code")
+    alloc.add_argument("--health-stage", action="store_true",
+                       help="split at the health (wls): <name>_health(l_c) -> gamma when the "
+                       "health changes, <name>_call(..., gamma) every period")
     analyse = sub.add_parser("analyse", help="analyse a control law")
     analyse_sub = analyse.add_subparsers(dest="analysis", required=True)
     layer = analyse_sub.add_parser(
@@ -343,8 +348,12 @@ def _dispatch(args: argparse.Namespace) -> int:
             from models.vehicle_file import read_vehicle_file
 
             read_vehicle_file(args.vehicle).build()  # a bad file fails before any output
+        if args.health_stage and args.method not in HEALTH_STAGE_METHODS:
+            raise CommandError(f"--health-stage needs a method whose form splits at the health "
+                               f"({', '.join(HEALTH_STAGE_METHODS)}), got {args.method!r}")
         return _codegen_allocation(args.vehicle, args.method,
-                                   output_directory(args.out, "generated code"), args.float32)
+                                   output_directory(args.out, "generated code"), args.float32,
+                                   args.health_stage)
     if args.action == "list":
         for study_ in STUDIES.values():
             print(f"{study_.name}\n    {study_.description}")

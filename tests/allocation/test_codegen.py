@@ -474,3 +474,54 @@ def test_generated_code_holds_a_finite_command_for_non_finite_input(method, valu
             np.testing.assert_array_equal(u, np.full(8, 0.4))
         elif bad != "umin":
             np.testing.assert_array_equal(u, np.full(8, 0.5))
+
+
+@needs_make
+def test_the_health_stage_package_computes_the_whole_function_bit_for_bit(tmp_path, octo):
+    # Issue 20: the gamma normalisation off the per-period path. The split package's C (its
+    # health stage, then the call) must give the whole package's outputs exactly.
+    whole, split = tmp_path / "whole", tmp_path / "split"
+    generate_allocation_code(coaxial_octorotor_vehicle(), "wls", whole, cases=200)
+    written = generate_allocation_code(coaxial_octorotor_vehicle(), "wls", split, cases=200,
+                                       health_stage=True)
+    name = "octorotor_alloc_wls"
+    assert {p.name for p in written} == {f"{name}_call.c", f"{name}_call.h", "README.md",
+                                         "main.c", "Makefile", "testset.txt"}
+    header = (split / f"{name}_call.h").read_text()
+    assert f"int {name}_health(" in header and f"int {name}_call(" in header
+    readme = (split / "README.md").read_text()
+    assert f"Also in this code: `{name}_health`" in readme and "bit for bit" in readme
+
+    def expected(folder: Path, n_in: int) -> tuple[np.ndarray, np.ndarray]:
+        rows = np.array([[float(t) for t in line.split()]
+                         for line in (folder / "testset.txt").read_text().splitlines()[2:]])
+        return rows[:, :n_in], rows[:, n_in:]
+
+    k, m = octo.B.shape
+    whole_in, whole_out = expected(whole, k + 4 * m)
+    split_in, split_out = expected(split, k + 4 * m + 1)
+    np.testing.assert_array_equal(split_in[:, :-1], whole_in)
+    np.testing.assert_array_equal(split_out, whole_out)  # computed by each package's own C
+    # gamma of each case is the stage's, the normalised weight of its health.
+    for x, gamma in zip(split_in[:5], split_in[:5, -1], strict=True):
+        healthy = x[k:k + m] >= 1e-6
+        assert gamma == pytest.approx(error_weight(1e6, octo.Wv @ (octo.B * x[k:k + m]),
+                                                   healthy, True), rel=1e-12)
+    for folder in (whole, split):
+        subprocess.run(["make", "-s", "-C", str(folder)], check=True, capture_output=True)
+    ran = subprocess.run([str(split / f"{name}_call_test")], capture_output=True, text=True,
+                         check=False)
+    assert ran.returncode == 0 and "200 cases checked against the expected outputs: 0 differ" \
+        in ran.stderr
+
+
+def test_the_health_stage_is_refused_for_a_method_whose_form_does_not_split(tmp_path, octo,
+                                                                            capsys):
+    with pytest.raises(ValueError, match="'rpi' has no health stage"):
+        generate_allocation_code(octo, "rpi", tmp_path / "x", health_stage=True)
+    assert cli_main(["codegen", "allocation", "--method", "rpi", "--health-stage", "--out",
+                     str(tmp_path / "y")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["rotorftc: --health-stage needs a method whose form splits at the health "
+                   "(wls), got 'rpi'"]
+    assert not (tmp_path / "y").exists()
