@@ -85,9 +85,10 @@ def main() -> None:
     print(f"  peak memory of this process: {small:.0f} MB after {min(100, n)} flights, "
           f"{large:.0f} MB after {n} more")
     per_1000 = two * 1000 / n
-    verdict = "met" if per_1000 <= 120 else "NOT met"
-    print(f"  target: 1,000 flights in at most 120 s -> {verdict} ({per_1000:.0f} s per 1,000 "
-          "flights with 2 workers)")
+    # Issue 20's target.
+    verdict = "met" if per_1000 <= 60 else "NOT met"
+    print(f"  target: 1,000 flights in at most 60 s on 2 cores -> {verdict} ({per_1000:.0f} s "
+          "per 1,000 flights with 2 workers)")
 
 
 if __name__ == "__main__":
