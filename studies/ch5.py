@@ -62,6 +62,7 @@ from models.references import Reference, pitch_prefilter_steps
 from models.sensors import ActuatorNoise, MeasurementNoise
 from simulation.flight import SimulationConfig
 from simulation.flight_control import ESTIMATE_SIGNAL, FlightControlSystem
+from simulation.fused import prepare_fused
 from simulation.loss import LossCriteria
 from simulation.results import SimulationResult
 from simulation.simulator import simulate
@@ -91,7 +92,7 @@ from .figures import plot_health_estimates, plot_motor_commands, plot_tracking
 from .metrics import UNITS, loss_columns, rmse, run_metrics
 from .output import write_table
 from .readings import ACTUATOR_NOISE_STD
-from .runner import readings_line
+from .runner import compile_loops, readings_line
 from .scenario import Scenario
 from .study import Study
 
@@ -402,6 +403,47 @@ def scenario_actuator_noise(scenario: Scenario, readings: Mapping[str, str] | No
     return ActuatorNoise(std=std, seed=_ACTUATOR_SEEDS.get(scenario.name, 6000))
 
 
+def _flight_system(scenario: Scenario, design: Ch5Design, *, quick: bool, control_rate: float,
+                   rnn: tuple[Any, Mapping[str, Any]] | None, duration: float | None,
+                   readings: Mapping[str, str] | None
+                   ) -> tuple[Any, FlightControlSystem, SimulationConfig]:
+    """The vehicle, control system and configuration :func:`fly` flies."""
+    vehicle = scenario.vehicle.build()
+    dt = 1.0 / control_rate
+    readings = dict(readings or {})
+    law = get_law(design.law).build(vehicle, readings=readings)
+    controller = Ch5Controller(law, dt) if design.active else CasadiController(law, dt)
+    estimator = None
+    if design.source in ESTIMATORS:
+        estimator = make_estimator(design.source, vehicle, control_rate, rnn, scenario=scenario,
+                                   actuator_noise=actuator_noise_std(readings))
+    length = duration if duration is not None else scenario.duration_for(quick)
+    return (vehicle, FlightControlSystem(controller, estimator=estimator),
+            SimulationConfig(duration=length, control_rate=control_rate))
+
+
+def compile_active_loops(study: Study, jobs: Sequence[tuple[Scenario, Ch5Design]], *,
+                         quick: bool, rnn: tuple[Any, Mapping[str, Any]] | None,
+                         readings: Mapping[str, str]) -> None:
+    """Compile the fused loops of ``jobs`` side by side before they fly
+    (:func:`studies.runner.compile_loops`), each once: a loop is told apart by the vehicle,
+    the design, the rates and its estimator's description (the oracle Kalman filter's model
+    is each scenario's plant)."""
+    systems = {}
+    for scenario, design in jobs:
+        vehicle, system, config = _flight_system(scenario, design, quick=quick,
+                                                 control_rate=study.control_rate, rnn=rnn,
+                                                 duration=None, readings=readings)
+        estimator = system.estimator
+        # Not the duration: the loop is the same code however long it flies.
+        key = json.dumps([scenario.describe()["vehicle"], design.name, config.control_rate,
+                          config.substeps, None if estimator is None else estimator.describe()],
+                         sort_keys=True, default=str)
+        systems.setdefault(key, (vehicle, system, config))
+    compile_loops({key: (lambda parts=parts: prepare_fused(*parts))
+                   for key, parts in systems.items()}, name=study.name)
+
+
 def fly(scenario: Scenario, design: Ch5Design, *, quick: bool = False,
         control_rate: float = 1000.0, rnn: tuple[Any, Mapping[str, Any]] | None = None,
         duration: float | None = None,
@@ -429,21 +471,14 @@ def fly(scenario: Scenario, design: Ch5Design, *, quick: bool = False,
         ``"fused"`` (the default: the law, the estimator and the plant as one generated C
         loop; the same flight as stepwise) or ``"stepwise"``.
     """
-    vehicle = scenario.vehicle.build()
-    dt = 1.0 / control_rate
+    vehicle, system, config = _flight_system(scenario, design, quick=quick,
+                                             control_rate=control_rate, rnn=rnn,
+                                             duration=duration, readings=readings)
     readings = dict(readings or {})
-    law = get_law(design.law).build(vehicle, readings=readings)
-    controller = Ch5Controller(law, dt) if design.active else CasadiController(law, dt)
     actuator_noise = scenario_actuator_noise(scenario, readings)
-    estimator = None
-    if design.source in ESTIMATORS:
-        estimator = make_estimator(design.source, vehicle, control_rate, rnn, scenario=scenario,
-                                   actuator_noise=actuator_noise_std(readings))
     information = PerfectInformation() if design.source == "perfect" else NoInformation()
-    length = duration if duration is not None else scenario.duration_for(quick)
     return simulate(
-        vehicle, FlightControlSystem(controller, estimator=estimator),
-        SimulationConfig(duration=length, control_rate=control_rate),
+        vehicle, system, config,
         reference=scenario.build_reference(), faults=scenario.fault_schedule(vehicle.n_motors),
         information=information, loss=scenario.loss, noise=scenario_noise(scenario),
         parameters=scenario.parameter_schedule(vehicle), actuator_noise=actuator_noise,
@@ -789,6 +824,8 @@ def run_active(study: Study, out_dir: Path, quick: bool = False, *,
     written: list[Path] = []
     jobs = [(s, d) for s in study.scenarios for d in ACTIVE_DESIGNS]
     results: dict[str, dict[str, SimulationResult]] = {s.name: {} for s in study.scenarios}
+    if engine == "fused":
+        compile_active_loops(study, jobs, quick=quick, rnn=rnn, readings=readings)
     for scenario, design in tqdm(jobs, desc=study.name, unit="run"):
         result = fly(scenario, design, quick=quick, control_rate=study.control_rate, rnn=rnn,
                      readings=readings, engine=engine)

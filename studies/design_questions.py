@@ -63,7 +63,15 @@ from .metrics import (
     AfterFaultRMSE,
 )
 from .output import format_markdown_table, save_figure, write_table
-from .runner import identical_notes, metrics_row, readings_line, run_design
+from .runner import (
+    compile_loops,
+    compile_run,
+    identical_notes,
+    loop_key,
+    metrics_row,
+    readings_line,
+    run_design,
+)
 from .scenario import Plant, Scenario
 from .study import Study
 
@@ -412,6 +420,13 @@ def run_thrust_margin(study: Study, out_dir: Path, quick: bool = False, *,
     # Only the pitch traces of case 2 are kept for the figure: a whole sweep of runs in memory
     # would take about a gigabyte.
     pitch: dict[str, dict[str, _PitchTrace]] = {}
+    if engine == "fused":
+        # The loops first, side by side on the cores, each once.
+        builds = {json.dumps([loop_key(scenario, design), repr(design.law_options)]):
+                  (lambda s=scenario, d=design: compile_run(
+                      s, d, quick=quick, control_rate=study.control_rate, readings=readings))
+                  for scenario in study.scenarios for design in _designs_for(study, scenario)}
+        compile_loops(builds, name=study.name)
     with tqdm(total=len(study.scenarios) * len(study.designs), desc=study.name,
               unit="run") as progress:
         for scenario in study.scenarios:

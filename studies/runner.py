@@ -12,7 +12,8 @@ import json
 import sys
 import tempfile
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
@@ -44,10 +45,10 @@ if TYPE_CHECKING:
     from .figures import FigureSet
 
 __all__ = ["FIGURES_FIRST", "PARALLEL_FROM_RUNS", "ROW_FILE", "STUDY_ENGINE", "Comparison",
-           "FlownRun", "ScenarioOutputs", "compile_design", "engine_notes", "fly", "fly_run",
-           "identical_notes", "loop_key", "metrics_row", "readings_line", "run_comparison",
-           "run_design", "run_folder", "run_identity", "run_priority", "scenario_outputs",
-           "study_figures"]
+           "FlownRun", "ScenarioOutputs", "compile_design", "compile_loops", "compile_run",
+           "engine_notes", "fly", "fly_run", "identical_notes", "loop_key", "metrics_row",
+           "readings_line", "report_compiled", "run_comparison", "run_design", "run_folder",
+           "run_identity", "run_priority", "scenario_outputs", "study_figures"]
 
 #: The engine a study flies unless told otherwise: the whole loop as generated C, the fast
 #: path a user meets first; a design that does not fuse flies stepwise, with the reason in its
@@ -196,9 +197,55 @@ def compile_design(study: Comparison, scenario: str, design: str, quick: bool,
     """Compile the fused loop of ``design`` (its label) as flown on ``scenario`` (its name),
     or find it in the compile cache, without flying (the compile task of a study; see
     :func:`simulation.fused.prepare_fused`)."""
-    vehicle, controller, allocator, config = _design_parts(
-        *_find(study, scenario, design), quick, study.control_rate, readings)
+    return compile_run(*_find(study, scenario, design), quick=quick,
+                       control_rate=study.control_rate, readings=readings)
+
+
+def compile_run(scenario: Scenario, design: Design, *, quick: bool = False,
+                control_rate: float = 1000.0,
+                readings: Mapping[str, str] | None = None) -> LoopReady:
+    """Compile (or find in the cache) the fused loop that :func:`run_design` flies for
+    ``design`` on ``scenario``, without flying."""
+    vehicle, controller, allocator, config = _design_parts(scenario, design, quick,
+                                                           control_rate, readings)
     return prepare_fused(vehicle, FlightControlSystem(controller, allocator), config)
+
+
+def compile_loops(builds: Mapping[str, Callable[[], LoopReady]], *, name: str,
+                  progress: bool = True) -> list[LoopReady]:
+    """Compile the fused loops of a study that flies in this process, side by side, before
+    its runs.
+
+    ``builds`` maps each loop's key (the runs of one key share a loop) to a call that builds
+    it (:func:`compile_run`, :func:`simulation.fused.prepare_fused`). The builds run in
+    threads, as many as the usable cores: the C compiler runs as a subprocess, so a cold cache
+    compiles on every core while the Python parts (building the laws, generating the source)
+    take turns. A progress bar counts the loops; a line after it gives the compiler time.
+    A build's exception is raised here.
+    """
+    loops: list[LoopReady] = []
+    if not builds:
+        return loops
+    with tqdm(total=len(builds), desc=f"{name}: loops", unit="loop",
+              disable=not progress) as bar, \
+            ThreadPoolExecutor(max_workers=min(usable_cores(), len(builds))) as pool:
+        for done in as_completed([pool.submit(build) for build in builds.values()]):
+            loops.append(done.result())
+            bar.set_postfix_str(f"{sum(1 for r in loops if r.build_seconds > 0)} compiled")
+            bar.update()
+    report_compiled(name, loops, progress)
+    return loops
+
+
+def report_compiled(name: str, loops: Sequence[LoopReady], progress: bool = True) -> None:
+    """The line after a study's compile phase: how many loops were compiled and the
+    compiler time (nothing when every loop was in the cache)."""
+    built = [ready.build_seconds for ready in loops if ready.build_seconds > 0]
+    if progress and built:
+        fused = sum(1 for ready in loops if ready.fusable)
+        tqdm.write(f"{name}: compiled {len(built)} of {fused} fused loops "
+                   f"({sum(built):.1f} s of compiler time; the others were in the cache)",
+                   file=sys.stderr)
 
 
 #: Priority of a scenario's figure task: drawn as soon as a worker is free, while later
@@ -488,12 +535,7 @@ def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
         bar.close()
         if own:
             executor.close()
-    built = [ready.build_seconds for ready in loops if ready.build_seconds > 0]
-    if progress and built:
-        fused = sum(1 for ready in loops if ready.fusable)
-        tqdm.write(f"{study.name}: compiled {len(built)} of {fused} fused loops "
-                   f"({sum(built):.1f} s of compiler time; the others were in the cache)",
-                   file=sys.stderr)
+    report_compiled(study.name, loops, progress)
 
     written: list[Path] = []
     for (scenario, design) in jobs:

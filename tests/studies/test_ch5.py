@@ -192,3 +192,24 @@ def test_the_rnn_bank_is_the_one_trained_under_the_studys_readings(monkeypatch):
     # A model given explicitly is used as it is.
     assert "why" not in ch5.rnn_for_readings({**same, "boundary_layer": other},
                                              DEFAULT_MODEL)[1]
+
+
+def test_the_active_study_compiles_each_loop_once_before_it_flies(monkeypatch):
+    # Issue 20: a cold cache compiled the loops one after another as the runs flew (99 s cold
+    # against 13 s warm); they are compiled first, side by side, each once.
+    from studies import ch5
+
+    seen = []
+    monkeypatch.setattr(ch5, "compile_loops",
+                        lambda builds, name: seen.append((name, list(builds))))
+    jobs = [(s, d) for s in CH5_ACTIVE_FTC.scenarios for d in ACTIVE_DESIGNS]
+    rnn = ch5.rnn_for_readings(DEFAULT_READINGS, None, quick=True)
+    ch5.compile_active_loops(CH5_ACTIVE_FTC, jobs, quick=True, rnn=rnn,
+                             readings=DEFAULT_READINGS)
+    ((name, keys),) = seen
+    assert name == "ch5-active-ftc"
+    designs = [json.loads(key)[1] for key in keys]
+    # One loop per design, and a second oracle filter for the scenario whose plant is off.
+    assert sorted(set(designs)) == sorted(d.name for d in ACTIVE_DESIGNS)
+    assert len(keys) < len(jobs)
+    assert designs.count("AFTC-KF-oracle") == 2 and designs.count("SMC") == 1

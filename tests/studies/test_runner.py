@@ -92,3 +92,32 @@ def test_run_priority_puts_scenarios_in_order_and_stepwise_runs_first_within_one
                     key=lambda job: -run_priority(job[0], 3, job[1]))
     assert ranked == [(0, False), (0, True), (1, False), (1, True), (2, False), (2, True)]
     assert FIGURES_FIRST > run_priority(0, 1000, False)
+
+
+def test_compile_loops_builds_every_loop_side_by_side_and_reports_the_compiler_time(
+        capsys, monkeypatch):
+    import threading
+    import time
+
+    from simulation.fused import LoopReady
+    from studies import runner
+    from studies.runner import compile_loops
+
+    monkeypatch.setattr(runner, "usable_cores", lambda: 2)
+
+    threads, started = set(), threading.Barrier(2, timeout=10)
+
+    def build(seconds: float):
+        def run() -> LoopReady:
+            threads.add(threading.get_ident())
+            started.wait()  # both builds at once, or this times out
+            time.sleep(0.01)
+            return LoopReady(True, build_seconds=seconds)
+        return run
+
+    loops = compile_loops({"a": build(1.5), "b": build(0.0)}, name="tiny")
+    assert sorted(r.build_seconds for r in loops) == [0.0, 1.5]
+    assert len(threads) == 2
+    err = capsys.readouterr().err
+    assert "tiny: compiled 1 of 2 fused loops (1.5 s of compiler time" in err
+    assert compile_loops({}, name="none") == []
