@@ -233,7 +233,10 @@ class KalmanEstimator:
         self.settings = settings if settings is not None else KalmanSettings()
         self.model_uncertain = _model_uncertain(vehicle, model_uncertain)
         fn = kalman_step_function(vehicle, self.settings, model_uncertain=self.model_uncertain)
-        self._fn = compile_function(fn) if compiled else VirtualMachineFunction(fn)
+        self._compiled = bool(compiled)
+        # Built at the first step(): a flight of the fused loop runs fused_form() and never
+        # this function, whose compilation cost a cold cache about 6 s per filter.
+        self._fn: Any = None
         self._m = vehicle.n_motors
         self._nx = vehicle.n_states
         self._n = self._nx + self._m
@@ -264,6 +267,15 @@ class KalmanEstimator:
         self._p = self._p0.copy()
         self._t = None
 
+    def prepare(self) -> Any:
+        """The cycle that :meth:`step` runs, compiled (or found in the compile cache) now
+        rather than at the first step (in CasADi's virtual machine with ``compiled=False``);
+        built once."""
+        if self._fn is None:
+            self._fn = (compile_function(self._cycle) if self._compiled
+                        else VirtualMachineFunction(self._cycle))
+        return self._fn
+
     @property
     def health(self) -> np.ndarray:
         """The current estimate of ``l`` (unclipped above 1)."""
@@ -285,7 +297,7 @@ class KalmanEstimator:
             flat[n + n * n:n + n * n + m] = u
             flat[n + n * n + m:n + n * n + m + 12] = y
             flat[-1] = dt
-            out = self._fn.call_flat(flat)
+            out = self.prepare().call_flat(flat)
             x_new, p_new = out[:n], out[n:n + n * n]
             if np.isfinite(x_new.dot(np.ones(n))) and np.isfinite(p_new.dot(np.ones(n * n))):
                 self._x = x_new.copy()

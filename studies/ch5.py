@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
@@ -78,7 +78,7 @@ from .claims import (
     Quantity,
     Row,
 )
-from .execution import Executor
+from .execution import Executor, side_by_side
 from .fdd_data import (
     NOISE_STD,
     PLANT,
@@ -422,6 +422,19 @@ def _flight_system(scenario: Scenario, design: Ch5Design, *, quick: bool, contro
             SimulationConfig(duration=length, control_rate=control_rate))
 
 
+def prepare_filters(name: str, estimators: Iterable[Any]) -> None:
+    """Compile the stepwise cycles of the Kalman filters among ``estimators`` side by side
+    (:func:`studies.execution.side_by_side`), each distinct filter once, before the replays
+    of ``ch5-estimation`` step them (a cold cache compiled them one after another)."""
+    filters: dict[str, KalmanEstimator] = {}
+    for estimator in estimators:
+        if isinstance(estimator, KalmanEstimator):
+            filters.setdefault(json.dumps(estimator.describe(), sort_keys=True, default=str),
+                               estimator)
+    side_by_side([filter_.prepare for filter_ in filters.values()],
+                 desc=f"{name}: Kalman filters", unit="filter")
+
+
 def compile_active_loops(study: Study, jobs: Sequence[tuple[Scenario, Ch5Design]], *,
                          quick: bool, rnn: tuple[Any, Mapping[str, Any]] | None,
                          readings: Mapping[str, str]) -> None:
@@ -730,16 +743,18 @@ def run_estimation(study: Study, out_dir: Path, quick: bool = False, *,
     rows: list[Row] = []
     per_motor: list[dict[str, Any]] = []
     written: list[Path] = []
+    estimators = {(scenario.name, kind): make_estimator(
+        kind, scenario.vehicle.build(), study.control_rate, rnn, scenario=scenario,
+        actuator_noise=actuator_noise_std(readings))
+        for scenario in study.scenarios for kind in ESTIMATOR_NAMES}
+    prepare_filters(study.name, estimators.values())
     for scenario in tqdm(study.scenarios, desc=study.name, unit="scenario"):
         result = fly(scenario, _WATCHED, quick=quick, control_rate=study.control_rate,
                      readings=readings, engine=engine)
         written += list(result.save(out / scenario.name / "flight"))
-        vehicle = scenario.vehicle.build()
         estimates: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         for kind, name in ESTIMATOR_NAMES.items():
-            estimator = make_estimator(kind, vehicle, study.control_rate, rnn,
-                                       scenario=scenario,
-                                       actuator_noise=actuator_noise_std(readings))
+            estimator = estimators[scenario.name, kind]
             estimate, _ = replay_estimator(estimator, result, scenario_noise(scenario))
             estimates[name] = (result.t, estimate)
             values, motors = estimation_row_values(result.t, result.health, estimate)

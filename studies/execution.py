@@ -25,11 +25,16 @@ import os
 import socket
 import time
 from collections import deque
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
-__all__ = ["WORKER_WAIT_S", "Executor", "open_executor", "usable_cores"]
+from tqdm import tqdm
+
+__all__ = ["WORKER_WAIT_S", "Executor", "open_executor", "side_by_side", "usable_cores"]
+
+T = TypeVar("T")
 
 #: How long a cluster given by address may take to show a worker, and how long a running
 #: cluster may have none before the tasks still pending are given up, s.
@@ -44,6 +49,26 @@ def usable_cores() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not on Linux
         return os.cpu_count() or 1
+
+
+def side_by_side(calls: Sequence[Callable[[], T]], *, desc: str, unit: str,
+                 progress: bool = True, postfix: Callable[[list[T]], str] | None = None
+                 ) -> list[T]:
+    """Run ``calls`` in threads of this process, as many as the usable cores, with a
+    progress bar; return their results in the order they finished (a call's exception is
+    raised here). For work that waits on subprocesses (the C compiler): the cores compile
+    while the Python parts take turns."""
+    done: list[T] = []
+    if not calls:
+        return done
+    with tqdm(total=len(calls), desc=desc, unit=unit, disable=not progress) as bar, \
+            ThreadPoolExecutor(max_workers=min(usable_cores(), len(calls))) as pool:
+        for future in as_completed([pool.submit(call) for call in calls]):
+            done.append(future.result())
+            if postfix is not None:
+                bar.set_postfix_str(postfix(done))
+            bar.update()
+    return done
 
 
 @dataclass

@@ -13,7 +13,6 @@ import sys
 import tempfile
 import warnings
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
@@ -34,7 +33,7 @@ from simulation.simulator import Engine, simulate
 
 from .claims import Claim, MetricsTable, Row
 from .designs import Design
-from .execution import Executor, open_executor, usable_cores
+from .execution import Executor, open_executor, side_by_side, usable_cores
 from .metrics import UNITS, Column, identical_runs, loss_columns, run_metrics
 from .output import write_table
 from .scenario import Scenario
@@ -223,16 +222,10 @@ def compile_loops(builds: Mapping[str, Callable[[], LoopReady]], *, name: str,
     take turns. A progress bar counts the loops; a line after it gives the compiler time.
     A build's exception is raised here.
     """
-    loops: list[LoopReady] = []
-    if not builds:
-        return loops
-    with tqdm(total=len(builds), desc=f"{name}: loops", unit="loop",
-              disable=not progress) as bar, \
-            ThreadPoolExecutor(max_workers=min(usable_cores(), len(builds))) as pool:
-        for done in as_completed([pool.submit(build) for build in builds.values()]):
-            loops.append(done.result())
-            bar.set_postfix_str(f"{sum(1 for r in loops if r.build_seconds > 0)} compiled")
-            bar.update()
+    loops = side_by_side(list(builds.values()), desc=f"{name}: loops", unit="loop",
+                         progress=progress,
+                         postfix=lambda done: f"{sum(1 for r in done if r.build_seconds > 0)} "
+                                              "compiled")
     report_compiled(name, loops, progress)
     return loops
 

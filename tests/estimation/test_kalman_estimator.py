@@ -151,3 +151,38 @@ def test_actuator_noise_adds_the_lag_s_share_to_the_lagged_commands(vehicle):
     assert KalmanSettings(command_noise_std=0.02).to_dict()["command_noise_std"] == 0.02
     with pytest.raises(ValueError, match="command_noise_std"):
         KalmanSettings(command_noise_std=-1.0)
+
+
+def test_the_filter_compiles_its_stepwise_cycle_at_the_first_step_not_when_built(monkeypatch):
+    # Issue 20: a fused flight runs the filter's fused form; compiling the stepwise cycle in
+    # the constructor cost a cold cache about 6 s per filter for nothing.
+    from estimation import kalman_estimator
+    from models.vehicle import qball_x4
+
+    built = []
+    real = kalman_estimator.compile_function
+    monkeypatch.setattr(kalman_estimator, "compile_function",
+                        lambda fn: built.append(fn.name()) or real(fn))
+    vehicle = qball_x4()
+    filter_ = KalmanEstimator(vehicle)
+    assert built == []
+    trim = hover_trim(vehicle)
+    y = trim.state[:12]
+    filter_.reset(0.0, y, np.zeros((6, 3)), vehicle.n_motors)
+    filter_.step(0.0, y, np.zeros((6, 3)), trim.command)
+    filter_.step(1e-3, y, np.zeros((6, 3)), trim.command)
+    assert len(built) == 1 and filter_.prepare() is filter_.prepare()
+    assert len(built) == 1
+
+
+def test_the_estimation_study_prepares_each_distinct_filter_once(monkeypatch):
+    from studies import ch5
+
+    calls = []
+    monkeypatch.setattr(ch5, "side_by_side",
+                        lambda fns, desc, unit: calls.append((desc, len(fns))))
+    vehicle = ch5.SCENARIOS["abrupt25"].vehicle.build()
+    same = [ch5.kalman_estimator(vehicle, "oracle") for _ in range(3)]
+    other = ch5.kalman_estimator(vehicle, "fair")
+    ch5.prepare_filters("ch5-estimation", [*same, other, object()])
+    assert calls == [("ch5-estimation: Kalman filters", 2)]

@@ -100,10 +100,10 @@ def test_compile_loops_builds_every_loop_side_by_side_and_reports_the_compiler_t
     import time
 
     from simulation.fused import LoopReady
-    from studies import runner
+    from studies import execution
     from studies.runner import compile_loops
 
-    monkeypatch.setattr(runner, "usable_cores", lambda: 2)
+    monkeypatch.setattr(execution, "usable_cores", lambda: 2)
 
     threads, started = set(), threading.Barrier(2, timeout=10)
 
