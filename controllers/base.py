@@ -262,7 +262,10 @@ class CasadiController:
         self.dt = float(dt)
         self.output = law.output
         fn = law.step
-        self._fn = compile_function(fn) if compiled else VirtualMachineFunction(fn)
+        self._compiled = bool(compiled)
+        # Built at the first step(): a fused flight runs the law inside its own loop and never
+        # calls this one, whose compilation would only cost a cold cache.
+        self._fn: Any = None
         self._n_cmd = fn.nnz_out(0)
         self._n_state = fn.nnz_in(3)
         self._flat = np.empty(fn.nnz_in())
@@ -305,7 +308,7 @@ class CasadiController:
 
     def _fused_law(self, health: slice | None = None) -> FusedLaw:
         notes: tuple[str, ...] = ()
-        if getattr(self._fn, "library_path", None) is None:
+        if not self._compiled:
             notes = (f"controller {self.law.name} ran in CasADi's virtual machine when "
                      "stepwise; the fused engine runs its generated C",)
         return FusedLaw(step=self.law.step, dt=self.dt, diagnostics=self.law.diagnostics,
@@ -329,6 +332,9 @@ class CasadiController:
         flat[31:31 + self._n_state] = self._state
         flat[-1] = self.dt
         # One copy of the output buffer (the next call overwrites it); the pieces are views.
+        if self._fn is None:
+            fn = self.law.step
+            self._fn = compile_function(fn) if self._compiled else VirtualMachineFunction(fn)
         out = self._fn.call_flat(flat).copy()
         n_cmd, n_state = self._n_cmd, self._n_state
         command = out[:n_cmd]
