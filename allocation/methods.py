@@ -60,8 +60,9 @@ ALLOCATORS: Mapping[str, type[Allocator]] = MappingProxyType({
 METHODS: tuple[str, ...] = tuple(ALLOCATORS)
 #: The methods with a CasADi form, hence generated C (:func:`allocation_function`).
 CASADI_METHODS: tuple[str, ...] = tuple(n for n, cls in ALLOCATORS.items() if cls.has_casadi_form)
-#: The methods whose CasADi form splits at the health (:meth:`Allocator.casadi_stages`): their
-#: generated C can run the health stage once per health change.
+#: The methods whose CasADi form splits at the health
+#: (:meth:`allocation.base.Allocator.casadi_stages`): their generated C can run the health stage
+#: once per health change.
 HEALTH_STAGE_METHODS: tuple[str, ...] = tuple(
     n for n in CASADI_METHODS if ALLOCATORS[n]._casadi_split is not Allocator._casadi_split)
 
