@@ -18,7 +18,7 @@ import numpy as np
 from codegen import export_function
 
 from .casadi_problem import INPUT_DESCRIPTIONS, OUTPUT_DESCRIPTIONS
-from .methods import method_allocator
+from .methods import HEALTH_STAGE_METHODS, method_allocator
 from .problem import AllocationProblem
 from .registry import ALLOCATORS, CASADI_METHODS, allocation_function
 
@@ -153,16 +153,14 @@ def generate_allocation_code(
         raise ValueError(f"no generated code for allocation method {method!r}; choose one of "
                          f"{', '.join(CASADI_METHODS)}")
     problem, prefix = _problem_of(vehicle_or_problem)
-    companions: tuple = ()
+    stage = None
     if health_stage:
-        allocator, form_options = method_allocator(method, problem, **dict(options))
-        split = allocator.casadi_stages(float32=float32, name=f"{prefix}_{method}",
-                                        **form_options)
-        if split is None:
+        if method not in HEALTH_STAGE_METHODS:
             raise ValueError(f"allocation method {method!r} has no health stage to split "
                              "off (its form does not split at the health); export it whole")
-        stage, fn = split
-        companions = (stage,)
+        allocator, form_options = method_allocator(method, problem, **dict(options))
+        stage, fn = allocator.casadi_stages(float32=float32, name=f"{prefix}_{method}",
+                                            **form_options)
     else:
         fn = allocation_function(method, problem, float32=float32, name=f"{prefix}_{method}",
                                  **options)
@@ -208,8 +206,7 @@ def generate_allocation_code(
                      if method == "wls" else ""), ""]
     meaning = {**INPUT_DESCRIPTIONS, **OUTPUT_DESCRIPTIONS}
     testset = allocation_cases(problem, cases, seed=0, u_prev="u_prev" in fn.name_in())
-    if companions:
-        stage = companions[0]
+    if stage is not None:
         lines += [f"Split at the health: call `{stage.name()}(l_c) -> gamma` when the health "
                   f"changes and `{fn.name()}(v, l_c, umin, umax, u_prev, gamma)` every period "
                   "with that gamma (the gamma normalisation, a Jacobi eigenvalue solve, is then "
@@ -220,4 +217,5 @@ def generate_allocation_code(
         gammas = [float(stage(row[k:k + m])) for row in testset]
         testset = np.column_stack((testset, gammas))
     return export_function(fn, out_dir, float32=float32, description="\n".join(lines),
-                           arguments=meaning, testset=testset, companions=companions)
+                           arguments=meaning, testset=testset,
+                           companions=() if stage is None else (stage,))
