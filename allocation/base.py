@@ -133,11 +133,12 @@ class FusedAllocation:
     exact
         Whether an unmet demand proves it unattainable.
     segment
-        ``segment(l_c) -> HealthSegment``: tell the allocator the health (it checks it and
-        updates its own weights, as ``set_health`` does) and return its data.
+        ``segment(l_c) -> HealthSegment``: the loop's data of a health, checked as
+        ``set_health`` checks it (called once per distinct reported health before the loop
+        runs; it need not reconfigure the allocator, whose Python solve the loop does not use).
     fallback
         ``fallback(v, lower, upper, u_prev) -> u`` when the generated solve fails, called after
-        ``segment`` of that step's health.
+        ``resume(l_c, u_prev)`` of that step's health.
     resume
         ``resume(l_c, u_last)``: leave the allocator as the stepwise engine would (its last
         health and command).
@@ -250,17 +251,30 @@ class Allocator(ABC):
             If ``l_c`` has the wrong size or a value outside [0, 1] (estimators clip first).
         """
         p = self.problem
-        self._health = validate_health(l_c, p.m)
+        told = self._told(l_c)
+        self._health, self._B_eff = told.health, told.effectiveness
         self._healthy, self._failed = working_motors(self._health, NUMPY)
-        self._B_eff = p.effective_B(self._health)
         self._Wu_eff = p.effective_Wu(self._health)
         self._at_limit = 1e-9 * np.maximum(1.0, p.umax - p.umin)
-        self._any_failed = not self._healthy.all()
-        self._static_bounds = self._pin_failed(p.umin, p.umax)
+        self._any_failed = told.any_failed
+        self._static_bounds = (told.lower, told.upper)
         self._static_near = (self._static_bounds[0] + self._at_limit,
                              self._static_bounds[1] - self._at_limit)
         self._static_fixed = self._static_bounds[0] == self._static_bounds[1]
         self._configure()
+
+    def _told(self, l_c: np.ndarray) -> HealthSegment:
+        """What a health means before any method's own work: checked, ``B diag(l_c)``, the
+        working motors and the limits with the failed ones pinned (the one place of these
+        rules for :meth:`set_health` and the fused loop's segments)."""
+        p = self.problem
+        health = validate_health(l_c, p.m)
+        working, failed = working_motors(health, NUMPY)
+        lo, hi = p.umin, p.umax
+        if not working.all():
+            lo, hi = pinned_bounds(working, failed, lo, hi, p.u_pref, NUMPY)
+        return HealthSegment(health=health, effectiveness=p.effective_B(health), lower=lo,
+                             upper=hi, working=working)
 
     def _configure(self) -> None:  # noqa: B027 - optional hook
         """Precompute what depends on health only (called by :meth:`set_health`)."""
@@ -504,12 +518,15 @@ class Allocator(ABC):
             fallback=self._fallback, resume=self._resume, notes=notes, health_stage=stage)
 
     def _health_segment(self, l_c: np.ndarray) -> HealthSegment:
-        self.set_health(l_c)
-        lo, hi = self._static_bounds
-        return HealthSegment(health=self._health.copy(),
-                             effectiveness=np.array(self._B_eff, dtype=float),
-                             lower=np.array(lo, dtype=float), upper=np.array(hi, dtype=float),
-                             working=np.asarray(self._healthy, dtype=bool).copy())
+        # The method's own per-health work (_configure: factorisations, caches) serves its
+        # Python solve only; the loop needs the data, and a ramp fault tells thousands of
+        # healths (20 s of the demo went to configuring fused allocators for nothing).
+        told = self._told(l_c)
+        return HealthSegment(health=told.health.copy(),
+                             effectiveness=np.array(told.effectiveness, dtype=float),
+                             lower=np.array(told.lower, dtype=float),
+                             upper=np.array(told.upper, dtype=float),
+                             working=np.asarray(told.working, dtype=bool).copy())
 
     def _resume(self, l_c: np.ndarray, u_last: np.ndarray) -> None:
         self.set_health(l_c)

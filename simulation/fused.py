@@ -495,7 +495,8 @@ class FusedFlight:
                 # The allocator's own fallback for a failed solve, at the segment's health.
                 step = int(io.stop_k)
                 with lock if lock is not None else nullcontext():
-                    allocation.segment(segments.rows[segments.segment[step]])
+                    allocation.resume(segments.rows[segments.segment[step]],
+                                      self._u_prev.copy())
                     self.override_u[:] = allocation.fallback(
                         self.fb_v[:layout.k].copy(), self.fb_lo.copy(), self.fb_hi.copy(),
                         self._u_prev.copy())
