@@ -42,7 +42,7 @@ from .rules import CASADI, error_weight, pinned_bounds, working_motors
 from .status import AllocationStatus
 from .wls import WLSActiveSet
 
-__all__ = ["HOLD_TOL", "SOLVERS", "HorizonData", "LagAwareAllocation", "lag_pole",
+__all__ = ["HOLD_TOL", "SOLVERS", "HorizonData", "LagAwareAllocation", "lag_pole", "lag_run",
            "lag_toeplitz", "stage_weights"]
 
 #: Solvers of :class:`LagAwareAllocation` (None picks "active-set" where it applies, else
@@ -73,6 +73,18 @@ def lag_toeplitz(a: float, horizon: int) -> np.ndarray:
     planned commands (a scalar motor, ``x_0 = 0``)."""
     i, j = np.indices((horizon, horizon))
     return np.where(j <= i, (1.0 - a) * a ** np.maximum(i - j, 0), 0.0)
+
+
+def lag_run(a: float, horizon: int, x0: np.ndarray, U: np.ndarray) -> np.ndarray:
+    """The lagged commands ``x_1 .. x_N`` (N x m) from ``x_0`` under the plan ``U``
+    (``x_{i+1} = a x_i + (1 - a) u_i``, the command held over each period)."""
+    m = x0.size
+    out = np.empty((horizon, m))
+    x = x0
+    for i in range(horizon):
+        x = a * x + (1.0 - a) * U[i * m:(i + 1) * m]
+        out[i] = x
+    return out
 
 
 @dataclass(frozen=True)
@@ -134,13 +146,7 @@ class HorizonData:
 
     def lagged(self, x0: np.ndarray, U: np.ndarray) -> np.ndarray:
         """The predicted lagged commands ``x_1 .. x_N`` (N x m) for the plan ``U``."""
-        m = x0.size
-        out = np.empty((self.horizon, m))
-        x = x0
-        for i in range(self.horizon):
-            x = self.a * x + (1.0 - self.a) * U[i * m:(i + 1) * m]
-            out[i] = x
-        return out
+        return lag_run(self.a, self.horizon, x0, U)
 
     def difference(self) -> np.ndarray:
         """``D`` ((N - 1) m x N m), ``(D U)_i = u_{i+1} - u_i``."""
@@ -471,27 +477,38 @@ class LagAwareAllocation(Allocator):
         p = self.problem
         self._static.set_health(self._health)
         self._stacked.set_health(np.tile(self._health, self.horizon))
+        self._powers = self.a ** np.arange(1, self.horizon + 1)
+        # The later planned commands' limits, per health (lo, hi vary on u_0 only).
+        lo_s, hi_s = self._static_bounds
+        self._later_bounds = (np.tile(lo_s, self.horizon - 1), np.tile(hi_s, self.horizon - 1))
+        self._plan = None
+        self._data = None
+        if self._daqp is None and self._osqp is None:
+            # The active set solves the stacked WLS, configured above; the QP data (two
+            # Kronecker products and an SVD per health: a ramp fault tells one per step)
+            # would go unused.
+            return
         gamma = error_weight(self.gamma, p.Wv @ self._B_eff, self._healthy, self.normalize_gamma)
         self._data = HorizonData.build(p, self._B_eff, self._Wu_eff, gamma, self.a,
                                        self.horizon)
-        self._powers = self.a ** np.arange(1, self.horizon + 1)
         if self._daqp is not None:
             self._daqp.configure(self._data, p.u_pref)
         if self._osqp is not None:
             self._osqp.configure(self._data)
             self._osqp.set_effort_target(p.u_pref)
-        self._plan = None
 
     def _horizon_bounds(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bounds of the plan: ``[lo, hi]`` on ``u_0``, the position limits later; failed
         motors held at their pinned value of this call throughout."""
-        lo_s, hi_s = self._static_bounds
         if self._any_failed:
+            lo_s, hi_s = self._static_bounds
+            n = self.horizon
             lo_s = np.where(self._healthy, lo_s, lo)
             hi_s = np.where(self._healthy, hi_s, hi)
-        n = self.horizon
-        return (np.concatenate((lo, np.tile(lo_s, n - 1))),
-                np.concatenate((hi, np.tile(hi_s, n - 1))))
+            return (np.concatenate((lo, np.tile(lo_s, n - 1))),
+                    np.concatenate((hi, np.tile(hi_s, n - 1))))
+        later_lo, later_hi = self._later_bounds
+        return np.concatenate((lo, later_lo)), np.concatenate((hi, later_hi))
 
     def _solve(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                u0: np.ndarray | None) -> tuple[np.ndarray | None, int, AllocationStatus]:
@@ -529,7 +546,7 @@ class LagAwareAllocation(Allocator):
                 self.prediction = None
                 return None, iterations, AllocationStatus.SOLVER_FAILED
         self._plan = U
-        lagged = self._data.lagged(x0, U)
+        lagged = lag_run(self.a, n, x0, U)
         self.prediction = self._B_eff @ lagged[0]
         reached = self._B_eff @ lagged[-1]
         worst = float(np.max(np.abs(v - reached)))
@@ -539,7 +556,8 @@ class LagAwareAllocation(Allocator):
 
     def stage_demands(self, v: np.ndarray, x0: np.ndarray) -> np.ndarray:
         """The demand of the stacked problem: ``v - a^(i+1) B_eff x_0`` for stage i."""
-        return np.tile(v, self.horizon) - np.kron(self._powers, self._B_eff @ x0)
+        # = tile(v, N) - kron(a^(i+1), B_eff x_0), without kron's reshaping (per call).
+        return (v - self._powers[:, None] * (self._B_eff @ x0)).ravel()
 
     def _result(self, u: np.ndarray, v_d: np.ndarray | None, iterations: int,
                 status: AllocationStatus, start: float, lo: np.ndarray,

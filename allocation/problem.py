@@ -86,9 +86,13 @@ def validate_health(health: np.ndarray | None, m: int) -> np.ndarray:
     lc = np.asarray(health, dtype=float).reshape(-1)
     if lc.shape != (m,):
         raise ValueError(f"health needs {m} values (one per motor), got {lc.size}")
-    for j, value in enumerate(lc):
-        if not (np.isfinite(value) and 0.0 <= value <= 1.0):
-            raise ValueError(f"health of motor {j + 1} is {value}, outside [0, 1]")
+    values = lc.tolist()
+    # One comparison per motor on Python floats (NaN fails both); numpy scalars cost more than
+    # the check is worth at a health change per control period (a ramp fault).
+    if not all(0.0 <= value <= 1.0 for value in values):
+        for j, value in enumerate(values):
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"health of motor {j + 1} is {value}, outside [0, 1]")
     return lc.copy()
 
 
