@@ -25,7 +25,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q -n auto --dist loadfile
 
 test-full: $(STAMP)
-	$(PY) -m pytest -q -n auto --dist loadfile -m ''
+	ROTORFTC_HYPOTHESIS=explore $(PY) -m pytest -q -n auto --dist loadfile -m ''
 	$(MAKE) docs
 
 # The HTML site (docs/_build/html/index.html): guides, theory notes, API reference from the

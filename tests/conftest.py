@@ -56,3 +56,13 @@ if platform.system() == "Linux" and platform.machine() == "x86_64":
         os.environ.setdefault("OPENBLAS_CORETYPE", "Haswell")
     if "avx512f" in _FLAGS:
         os.environ.setdefault("NPY_DISABLE_CPU_FEATURES", "X86_V4 AVX512_ICL")
+
+# Property tests draw their examples from a seed derived from each test in `make test` (CI
+# proves the README: a red build must mean a change broke something, not a new draw), and at
+# random in `make test-full` (ROTORFTC_HYPOTHESIS=explore), where a new counterexample is a
+# finding to pin with @example.
+from hypothesis import settings as _hypothesis_settings  # noqa: E402
+
+_hypothesis_settings.register_profile("ci", derandomize=True, database=None)
+_hypothesis_settings.register_profile("explore")
+_hypothesis_settings.load_profile(os.environ.get("ROTORFTC_HYPOTHESIS", "ci"))

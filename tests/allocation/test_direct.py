@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.optimize import linprog
@@ -215,6 +215,12 @@ def test_rate_limited_call_takes_the_direction_from_the_rate_limited_box():
 @hyp
 @given(v=arrays(float, 4, elements=finite), health=arrays(float, 8, elements=health_values),
        solver=st.sampled_from(DIRECT_SOLVERS))
+# Found by Hypothesis (2026-12-24): three working motors, a demand of 1e-7 N seen from the
+# centre's 9 N. The LP keeps B_eff du = a d to its accuracy in units of the direction d (it is
+# solved for d / |d|), 4e-9 of |d| here: 3.6e-8 on yaw, which a tolerance scaled by |v| alone
+# called a broken direction.
+@example(v=np.array([1.1920929e-07, 1.1920929e-07, 1.1920929e-07, 0.0]),
+         health=np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0]), solver="facet")
 def test_direct_allocation_keeps_the_direction_of_any_demand(v, health, solver):
     allocator = DirectAllocation(AllocationProblem(OCTO, 0.0, 1.0, health=health),
                                  solver=solver)
@@ -225,7 +231,7 @@ def test_direct_allocation_keeps_the_direction_of_any_demand(v, health, solver):
     assert result.status in ("optimal", "infeasible_demand")
     assert a >= 0.0
     np.testing.assert_allclose(result.v, v_ref + min(a, 1.0) * (v - v_ref),
-                               atol=1e-8 * max(1.0, np.abs(v).max()))
+                               atol=1e-8 * max(1.0, np.abs(v - v_ref).max()))
 
 
 @hyp
