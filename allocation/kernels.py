@@ -448,9 +448,33 @@ def _basic_rows(Z: np.ndarray, rows: np.ndarray) -> np.ndarray:
     return rows[keep]
 
 
+#: Working sets whose factors :func:`null_space_active_set` keeps per ``(Z, Q)``.
+_FACTOR_CACHE_LIMIT = 4096
+
+
+def _working_set_factors(Z: np.ndarray, Q: np.ndarray | None, held: np.ndarray) -> tuple:
+    """What a working set ``held`` costs :func:`null_space_active_set`, for its cache:
+    ``(held_rows, basic, U, S, V', rank, Z Y, fixed, Y' Z' Q Z Y)``."""
+    held_rows = np.flatnonzero(held)
+    basic = held_rows
+    u_w = s = vt = None
+    rank = 0
+    if held_rows.size:
+        u_w, s, vt = np.linalg.svd(Z[held_rows], full_matrices=True)
+        rank = int(np.count_nonzero(s > LSQ_RANK_TOL))
+        if rank < held_rows.size:
+            basic = _basic_rows(Z, held_rows)
+    # The moves that keep the working set: y + Z Y t (Y = I with nothing held).
+    zy = Z @ vt[rank:].T if held_rows.size else Z
+    fixed = held | (np.einsum("ij,ij->i", zy, zy) <= LSQ_RANK_TOL**2)
+    reduced = None if Q is None or not zy.shape[1] else zy.T @ Q @ zy
+    return held_rows, basic, u_w, s, vt, rank, zy, fixed, reduced
+
+
 def null_space_active_set(
     Z: np.ndarray, c: np.ndarray, lo: np.ndarray, hi: np.ndarray, y0: np.ndarray,
     working: np.ndarray, max_iter: int = 100, Q: np.ndarray | None = None,
+    factors: dict[bytes, tuple] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, int, bool]:
     """``min 1/2 y' Q y - c' y`` over ``y in y0 + range(Z)``, ``lo <= y <= hi``, by a primal
     active set in the null-space coordinates ``y = y0 + Z s``.
@@ -482,6 +506,10 @@ def null_space_active_set(
         Iteration cap.
     Q
         (n, n) positive definite Hessian; None for the identity (then ``Z' Q Z = I``).
+    factors
+        A cache of what each working set costs (the SVD of ``Z_W``, the moves ``Z Y`` and
+        their reduced Hessian), for one ``(Z, Q)``: the caller keeps it beside ``Z`` (a control
+        loop meets the same few working sets call after call). None computes them each time.
 
     Returns
     -------
@@ -493,26 +521,22 @@ def null_space_active_set(
     w = working.astype(float).copy()
     for iteration in range(1, max_iter + 1):
         held = w != 0
-        held_rows = np.flatnonzero(held)
-        basic = held_rows
-        if held_rows.size:
-            zw = Z[held_rows]
-            u_w, s, vt = np.linalg.svd(zw, full_matrices=True)
-            rank = int(np.count_nonzero(s > LSQ_RANK_TOL))
-            if rank < held_rows.size:
-                basic = _basic_rows(Z, held_rows)
-            Y = vt[rank:].T
+        key = held.tobytes() if factors is not None else b""
+        cached = factors.get(key) if factors is not None else None
+        if cached is None:
+            cached = _working_set_factors(Z, Q, held)
+            if factors is not None and len(factors) < _FACTOR_CACHE_LIMIT:
+                factors[key] = cached
+        held_rows, basic, u_w, s, vt, rank, zy, fixed, reduced = cached
         grad = (y if Q is None else Q @ y) - c
-        # The moves that keep the working set: y + Z Y t (Y = I with nothing held).
-        zy = Z @ Y if held_rows.size else Z
         p = np.zeros(n)
         if zy.shape[1]:
             g_t = zy.T @ grad
             # Y has orthonormal columns, so Y' Z' Q Z Y is the identity when Q is.
-            p = zy @ (-g_t if Q is None else -spd_solve(zy.T @ Q @ zy, g_t))
+            p = zy @ (-g_t if Q is None else -spd_solve(reduced, g_t))
             # Variables the held rows fix (their row of Z Y vanishes) do not move; round-off
             # would otherwise push one off its bound and re-add a bound just released.
-            p[held | (np.einsum("ij,ij->i", zy, zy) <= LSQ_RANK_TOL**2)] = 0.0
+            p[fixed] = 0.0
         free = ~held
         y_opt = y + p
         if not (free & ((y_opt < lo) | (y_opt > hi))).any():

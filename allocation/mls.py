@@ -122,16 +122,16 @@ class MinimalLeastSquares(Allocator):
         self._x_static = (self._wu * (lo - p.u_pref), self._wu * (hi - p.u_pref))
 
     def _reduced(self, pinned: np.ndarray) -> tuple[np.ndarray, ...]:
-        """``(free, A, its column norms, null-space basis of A, wu)`` over the motors not
-        pinned, cached until the next health change (failed motors pin the same set at every
-        call)."""
+        """``(free, A, its column norms, null-space basis of A, wu, phase 2's cache of
+        working-set factors)`` over the motors not pinned, cached until the next health change
+        (failed motors pin the same set at every call)."""
         key = pinned.tobytes()
         if key not in self._reduced_cache:
             free = ~pinned
             wu = self._wu[free]
             A = self._WvB[:, free] / wu
             self._reduced_cache[key] = (free, A, np.sqrt(np.einsum("ij,ij->j", A, A)),
-                                        null_space_basis(A), wu)
+                                        null_space_basis(A), wu, {})
         return self._reduced_cache[key]
 
     def _solve(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
@@ -140,7 +140,7 @@ class MinimalLeastSquares(Allocator):
         start = self._last_u if u0 is None else u0
         pinned = lo == hi
         if pinned.any():
-            free, A, norms, U, wu = self._reduced(pinned)
+            free, A, norms, U, wu, factors = self._reduced(pinned)
             if not free.any():
                 return lo.copy(), 0, AllocationStatus.OPTIMAL
             # Pinned motors sit at lo, the others are measured from u_pref.
@@ -149,7 +149,7 @@ class MinimalLeastSquares(Allocator):
             x_min, x_max = wu * (lo_f - ud), wu * (hi_f - ud)
             start = None if start is None else start[free]
         else:
-            free, A, norms, U, wu = self._all
+            free, A, norms, U, wu, factors = self._all
             b = p.Wv @ v - self._b_pref
             ud, lo_f, hi_f = p.u_pref, lo, hi
             if lo is self._static_bounds[0]:
@@ -171,7 +171,8 @@ class MinimalLeastSquares(Allocator):
                     converged = False
                 else:
                     x, working, more, converged = null_space_active_set(
-                        U, np.zeros(x.shape[0]), x_min, x_max, x, working, budget)
+                        U, np.zeros(x.shape[0]), x_min, x_max, x, working, budget,
+                        factors=factors)
                     iterations += more
         u_f = ud + x / wu
         # Motors in the working set sit exactly on their limits.

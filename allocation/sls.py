@@ -104,7 +104,7 @@ class SequentialLeastSquares(Allocator):
         self._Q = self._Wu_eff.T @ self._Wu_eff
         self._c_pref = self._Q @ self.problem.u_pref
         self._reduced_cache: dict[bytes, tuple[np.ndarray, ...]] = {}
-        self._null_cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+        self._null_cache: dict[bytes, tuple[np.ndarray, np.ndarray, dict]] = {}
         self._all = self._reduced(np.zeros(self.problem.m, dtype=bool))
 
     def _reduced(self, pinned: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -117,14 +117,14 @@ class SequentialLeastSquares(Allocator):
             self._reduced_cache[key] = (free, a, np.sqrt(np.einsum("ij,ij->j", a, a)))
         return self._reduced_cache[key]
 
-    def _null_space(self, movable: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(Z, Q_NN)``: null-space basis of ``Wv B_N`` and the effort Hessian block of the
-        movable motors ``N``."""
+    def _null_space(self, movable: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
+        """``(Z, Q_NN, factors)``: null-space basis of ``Wv B_N``, the effort Hessian block of
+        the movable motors ``N`` and stage 2's cache of working-set factors for them."""
         key = movable.tobytes()
         cached = self._null_cache.get(key)
         if cached is None:
             cached = (null_space_basis(self._A[:, movable]),
-                      self._Q[np.ix_(movable, movable)])
+                      self._Q[np.ix_(movable, movable)], {})
             if len(self._null_cache) < _CACHE_LIMIT:
                 self._null_cache[key] = cached
         return cached
@@ -168,19 +168,21 @@ class SequentialLeastSquares(Allocator):
                 movable[free] = ~positive
                 if not movable.any():
                     return u, iterations, AllocationStatus.OPTIMAL
-        Z, Q = self._null_space(movable)
+        Z, Q, factors = self._null_space(movable)
         if Z.shape[1] == 0:  # stage 1's solution is the only point of M
             return u, iterations, AllocationStatus.OPTIMAL
         # Stage 2: min ||Wu (u - u_pref)|| over M, in the null space of Wv B_N.
         if movable is self._all[0]:
             u, _, iterations_2, converged = null_space_active_set(Z, self._c_pref, lo, hi, u, w,
-                                                                  self.max_iter, Q=Q)
+                                                                  self.max_iter, Q=Q,
+                                                                  factors=factors)
         else:
             held = u.copy()
             held[movable] = 0.0
             c = (self._Q @ (self.problem.u_pref - held))[movable]
             y, _, iterations_2, converged = null_space_active_set(
-                Z, c, lo[movable], hi[movable], u[movable], w[movable], self.max_iter, Q=Q)
+                Z, c, lo[movable], hi[movable], u[movable], w[movable], self.max_iter, Q=Q,
+                factors=factors)
             u[movable] = y
         return u, iterations + iterations_2, (AllocationStatus.OPTIMAL if converged
                                               else AllocationStatus.SOLVER_FAILED)
