@@ -103,7 +103,7 @@ def wls_active_set(
         else:
             p = np.zeros(n)
             if free.any():
-                p[free] = spd_solve(H[np.ix_(free, free)], g[free])
+                p[free] = spd_solve(H[free][:, free], g[free])
         u_opt = u + p
         outside = free & ((u_opt < lo) | (u_opt > hi))
         if not outside.any():
@@ -111,14 +111,14 @@ def wls_active_set(
             g = c - H @ u
             # Lagrange multipliers of the bounds in the working set; all >= 0 at the optimum.
             lam = w * g
-            if np.all(lam >= -MULTIPLIER_TOL * max(1.0, float(np.abs(c).max()))):
+            if (lam >= -MULTIPLIER_TOL * max(1.0, float(abs(c).max()))).all():
                 if stacked is not None and free.any():
                     a, b = stacked
                     g = a.T @ (b - a @ u)
                     if free.all():
                         u += spd_solve(H, g)
                     else:
-                        u[free] += spd_solve(H[np.ix_(free, free)], g[free])
+                        u[free] += spd_solve(H[free][:, free], g[free])
                     u = np.minimum(np.maximum(u, lo), hi)
                 return u, w, iteration, True
             release = int(np.argmin(lam))
@@ -420,7 +420,7 @@ def bounded_min_norm(
         if not (free & ((u_opt < lo) | (u_opt > hi))).any():
             u = u_opt
             lam = w * (A.T @ (b - A @ u))
-            if np.all(lam >= -tol):
+            if (lam >= -tol).all():
                 return u, w, iteration, True
             release = int(np.argmin(lam))
             w[release] = 0.0
@@ -553,7 +553,7 @@ def null_space_active_set(
             # nu can exceed the gradient by the condition of Z_W (a weak motor's row of Z is
             # small), and so can its round-off: the tolerance scales with both.
             scale = max(1.0, float(np.abs(grad).max()), float(np.abs(nu).max(initial=0.0)))
-            if np.all(lam >= -MULTIPLIER_TOL * scale):
+            if (lam >= -MULTIPLIER_TOL * scale).all():
                 return y, w, iteration, True
             w[basic[int(np.argmin(lam))]] = 0.0
         else:

@@ -521,7 +521,7 @@ class LagAwareAllocation(Allocator):
         if self._xhat is None:
             self._xhat = (u0 if u0 is not None else static).copy()
         x0 = self._xhat
-        if np.max(np.abs(x0 - static)) <= HOLD_TOL * max(1.0, float(np.max(hi_s - lo_s))):
+        if abs(x0 - static).max() <= HOLD_TOL * max(1.0, float((hi_s - lo_s).max())):
             # Settled at the static command: holding it is the optimum (module docstring).
             U, iterations = np.tile(static, n), 1
         else:
@@ -549,8 +549,9 @@ class LagAwareAllocation(Allocator):
         lagged = lag_run(self.a, n, x0, U)
         self.prediction = self._B_eff @ lagged[0]
         reached = self._B_eff @ lagged[-1]
-        worst = float(np.max(np.abs(v - reached)))
-        met = worst <= self.tol * max(1.0, float(np.max(np.abs(v))))
+        # ndarray methods: numpy's function wrappers cost more than these 4-vectors' work.
+        worst = float(abs(v - reached).max())
+        met = worst <= self.tol * max(1.0, float(abs(v).max()))
         return U[:m].copy(), iterations, (AllocationStatus.OPTIMAL if met
                                           else AllocationStatus.SATURATED)
 
