@@ -253,7 +253,8 @@ class Allocator(ABC):
         p = self.problem
         told = self._told(l_c)
         self._health, self._B_eff = told.health, told.effectiveness
-        self._healthy, self._failed = working_motors(self._health, NUMPY)
+        self._healthy = told.working
+        self._failed = ~told.working
         self._Wu_eff = p.effective_Wu(self._health)
         self._at_limit = 1e-9 * np.maximum(1.0, p.umax - p.umin)
         self._any_failed = told.any_failed

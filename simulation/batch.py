@@ -13,8 +13,9 @@ number of flights.
 
 The results are those of :func:`~simulation.simulate` flight by flight, bit for bit (the
 same preparation, the same compiled loop); the control system is shared, so its Python-side
-work (``start``, the allocator's ``set_health`` per segment, a rare allocator fallback) is
-serialised by a lock, and only the compiled loop runs concurrently. A system that cannot be
+work (``start``, the allocator's data per health segment, a rare allocator fallback, and
+leaving the system as the flight ends, so that its metadata describe it as ``simulate``'s do)
+is serialised by a lock, and only the compiled loop runs concurrently. A system that cannot be
 fused, or a loop whose generated code is not reentrant, is flown flight after flight (the
 stepwise engine, or one thread), and :attr:`BatchResult.engine_note` says so.
 """
@@ -178,7 +179,9 @@ def _fused(make: Callable[..., Any], vehicle: Vehicle, system: ControlSystem,
                 make, vehicle, system, config, flights[index], samples)
         flown.advance(lock=lock)
         with lock:
-            done = flown.finish(leave_state=False)
+            # The system left as simulate leaves it (the allocator at the flight's last health,
+            # the law's last state), so that the result's metadata describe this flight.
+            done = flown.finish(leave_state=True)
             result = prepared.result(vehicle, system, config, done,
                                      {"engine": "fused", **done.notes})
         value = keep(result)

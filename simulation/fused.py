@@ -270,8 +270,9 @@ class _Segments:
 
 
 def _segments(allocation: FusedAllocation, run: Tabulated) -> _Segments:
-    """Tell the allocator each reported health (its ``segment``: validation, effective matrix,
-    pinned bounds), once per distinct value, and keep what it computed."""
+    """The allocator's loop data of each reported health (its ``segment``: validation,
+    effective matrix, pinned bounds), once per distinct value; the allocator itself is not
+    reconfigured (its Python solve is not used)."""
     changes = np.flatnonzero(run.report_changes)
     segment = (np.cumsum(run.report_changes) - 1).astype(np.int32)
     seen: dict[bytes, HealthSegment] = {}
@@ -303,9 +304,8 @@ class FusedFlight:
     """One flight of the fused loop in three phases, so that a batch can run the C loops of
     several flights at once (:func:`simulation.batch.simulate_batch`):
 
-    - construction (Python, touches the control system: ``start``, the allocator's
-      ``set_health`` per reported-health segment) fills the driver's record and the result
-      buffers;
+    - construction (Python, touches the control system: ``start``; the allocator's
+      ``segment`` data per reported health) fills the driver's record and the result buffers;
     - :meth:`advance` runs the compiled loop (ctypes releases the GIL, so flights on
       independent records run in parallel threads); only the rare allocator fallback comes
       back to Python, under ``lock``;

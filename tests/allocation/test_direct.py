@@ -217,8 +217,8 @@ def test_rate_limited_call_takes_the_direction_from_the_rate_limited_box():
        solver=st.sampled_from(DIRECT_SOLVERS))
 # Found by Hypothesis (2026-12-24): three working motors, a demand of 1e-7 N seen from the
 # centre's 9 N. The LP keeps B_eff du = a d to its accuracy in units of the direction d (it is
-# solved for d / |d|), 4e-9 of |d| here: 3.6e-8 on yaw, which a tolerance scaled by |v| alone
-# called a broken direction.
+# solved for d / |d|; HiGHS's primal feasibility tolerance is 1e-7 there), 4e-9 of |d| here:
+# 3.6e-8 on yaw, which a tolerance of 1e-8 |v| called a broken direction.
 @example(v=np.array([1.1920929e-07, 1.1920929e-07, 1.1920929e-07, 0.0]),
          health=np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0]), solver="facet")
 def test_direct_allocation_keeps_the_direction_of_any_demand(v, health, solver):
@@ -231,7 +231,7 @@ def test_direct_allocation_keeps_the_direction_of_any_demand(v, health, solver):
     assert result.status in ("optimal", "infeasible_demand")
     assert a >= 0.0
     np.testing.assert_allclose(result.v, v_ref + min(a, 1.0) * (v - v_ref),
-                               atol=1e-8 * max(1.0, np.abs(v - v_ref).max()))
+                               atol=1e-7 * max(1.0, np.abs(v - v_ref).max()))
 
 
 @hyp

@@ -40,6 +40,10 @@ def test_a_batch_flies_each_flight_as_simulate_does_bit_for_bit(threads):
         for name in ("state", "command", "applied"):
             assert np.array_equal(getattr(got, name), getattr(want, name)), name
         assert got.metadata["completed"] == want.metadata["completed"]
+        # The allocator as the flight left it (its last health told: motor 1 failed, the
+        # only motor this scenario's information reports), as simulate reports it.
+        assert got.metadata["allocator"] == want.metadata["allocator"]
+        assert got.metadata["allocator"]["health"][0] == 0.0
 
 
 def test_a_batch_that_cannot_be_fused_flies_stepwise_and_says_why():
