@@ -522,12 +522,11 @@ class Allocator(ABC):
         # The method's own per-health work (_configure: factorisations, caches) serves its
         # Python solve only; the loop needs the data, and a ramp fault tells thousands of
         # healths (20 s of the demo went to configuring fused allocators for nothing).
+        # _told's health, matrix and mask are fresh arrays; its limits may be the problem's.
         told = self._told(l_c)
-        return HealthSegment(health=told.health.copy(),
-                             effectiveness=np.array(told.effectiveness, dtype=float),
-                             lower=np.array(told.lower, dtype=float),
-                             upper=np.array(told.upper, dtype=float),
-                             working=np.asarray(told.working, dtype=bool).copy())
+        return HealthSegment(health=told.health, effectiveness=told.effectiveness,
+                             lower=told.lower.copy(), upper=told.upper.copy(),
+                             working=told.working)
 
     def _resume(self, l_c: np.ndarray, u_last: np.ndarray) -> None:
         self.set_health(l_c)

@@ -521,12 +521,15 @@ def null_space_active_set(
     w = working.astype(float).copy()
     for iteration in range(1, max_iter + 1):
         held = w != 0
-        key = held.tobytes() if factors is not None else b""
-        cached = factors.get(key) if factors is not None else None
-        if cached is None:
+        if factors is None:
             cached = _working_set_factors(Z, Q, held)
-            if factors is not None and len(factors) < _FACTOR_CACHE_LIMIT:
-                factors[key] = cached
+        else:
+            key = held.tobytes()
+            cached = factors.get(key)
+            if cached is None:
+                cached = _working_set_factors(Z, Q, held)
+                if len(factors) < _FACTOR_CACHE_LIMIT:
+                    factors[key] = cached
         held_rows, basic, u_w, s, vt, rank, zy, fixed, reduced = cached
         grad = (y if Q is None else Q @ y) - c
         p = np.zeros(n)

@@ -144,10 +144,6 @@ class HorizonData:
         """Right-hand side of ``L U - e = tile(Wv v) - Fx x0``."""
         return np.tile(Wv_v, self.horizon) - self.Fx @ x0
 
-    def lagged(self, x0: np.ndarray, U: np.ndarray) -> np.ndarray:
-        """The predicted lagged commands ``x_1 .. x_N`` (N x m) for the plan ``U``."""
-        return lag_run(self.a, self.horizon, x0, U)
-
     def difference(self) -> np.ndarray:
         """``D`` ((N - 1) m x N m), ``(D U)_i = u_{i+1} - u_i``."""
         n, m = self.horizon, self.Wu_eff.shape[0]
