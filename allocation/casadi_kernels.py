@@ -10,13 +10,14 @@ in docs/theory.md, "Generated allocators". This module imports nothing from the 
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
 __all__ = [
+    "CholeskyFactor",
     "all_true",
     "any_true",
     "cholesky_solve",
@@ -26,6 +27,7 @@ __all__ = [
     "early_exit_loop",
     "entries",
     "first_argmin",
+    "gram_factor",
     "gram_solve",
     "half_product",
     "masked",
@@ -39,23 +41,67 @@ def entries(M: ca.SX) -> list[list[ca.SX]]:
     return [[M[i, j] for j in range(M.size2())] for i in range(M.size1())]
 
 
+@dataclass(frozen=True)
+class CholeskyFactor:
+    """``M = L L'`` of a symmetric positive definite ``M`` (no pivoting), as SX scalars: the
+    entries ``L[i][j]`` below the diagonal and the reciprocals ``inv[j]`` of its diagonal.
+
+    Kept as an object (and packed into a vector, :meth:`packed`) so that a caller can solve
+    another right-hand side with a factor computed elsewhere: the same operations on the same
+    numbers as factoring again.
+    """
+
+    lower: tuple[tuple[ca.SX, ...], ...]  # lower[i][j] = L[i][j] for j < i
+    inv: tuple[ca.SX, ...]
+
+    @classmethod
+    def of(cls, M: ca.SX) -> CholeskyFactor:
+        """The factor of ``M``."""
+        n = M.size1()
+        a = entries(M)
+        L = [[ca.SX(0)] * n for _ in range(n)]
+        inv = [ca.SX(0)] * n
+        for j in range(n):
+            inv[j] = 1 / ca.sqrt(a[j][j] - sum((L[j][p] * L[j][p] for p in range(j)),
+                                               ca.SX(0)))
+            for i in range(j + 1, n):
+                L[i][j] = (a[i][j] - sum((L[i][p] * L[j][p] for p in range(j)), ca.SX(0))
+                           ) * inv[j]
+        return cls(tuple(tuple(L[i][:i]) for i in range(n)), tuple(inv))
+
+    @staticmethod
+    def size(n: int) -> int:
+        """Length of :meth:`packed` for an ``n x n`` matrix."""
+        return n * (n + 1) // 2
+
+    def packed(self) -> ca.SX:
+        """The entries below the diagonal, row by row, then ``inv``."""
+        return ca.vertcat(*[x for row in self.lower for x in row], *self.inv)
+
+    @classmethod
+    def unpacked(cls, p: ca.SX, n: int) -> CholeskyFactor:
+        """The factor whose :meth:`packed` vector is ``p``."""
+        rows, at = [], 0
+        for i in range(n):
+            rows.append(tuple(p[at + j] for j in range(i)))
+            at += i
+        return cls(tuple(rows), tuple(p[at + j] for j in range(n)))
+
+    def solve(self, b: ca.SX) -> ca.SX:
+        """``M^-1 b`` by forward and back substitution."""
+        L, inv, n = self.lower, self.inv, len(self.inv)
+        y = [ca.SX(0)] * n
+        for i in range(n):
+            y[i] = (b[i] - sum((L[i][p] * y[p] for p in range(i)), ca.SX(0))) * inv[i]
+        x = [ca.SX(0)] * n
+        for i in reversed(range(n)):
+            x[i] = (y[i] - sum((L[p][i] * x[p] for p in range(i + 1, n)), ca.SX(0))) * inv[i]
+        return ca.vertcat(*x)
+
+
 def cholesky_solve(M: ca.SX, b: ca.SX) -> ca.SX:
     """``M^-1 b`` for a symmetric positive definite ``M`` (Cholesky, no pivoting)."""
-    n = M.size1()
-    a = entries(M)
-    L = [[ca.SX(0)] * n for _ in range(n)]
-    inv = [ca.SX(0)] * n  # reciprocals of the diagonal of L
-    for j in range(n):
-        inv[j] = 1 / ca.sqrt(a[j][j] - sum((L[j][p] * L[j][p] for p in range(j)), ca.SX(0)))
-        for i in range(j + 1, n):
-            L[i][j] = (a[i][j] - sum((L[i][p] * L[j][p] for p in range(j)), ca.SX(0))) * inv[j]
-    y = [ca.SX(0)] * n
-    for i in range(n):
-        y[i] = (b[i] - sum((L[i][p] * y[p] for p in range(i)), ca.SX(0))) * inv[i]
-    x = [ca.SX(0)] * n
-    for i in reversed(range(n)):
-        x[i] = (y[i] - sum((L[p][i] * x[p] for p in range(i + 1, n)), ca.SX(0))) * inv[i]
-    return ca.vertcat(*x)
+    return CholeskyFactor.of(M).solve(b)
 
 
 def null_completion(G: ca.SX, tol: float) -> ca.SX:
@@ -98,16 +144,22 @@ def null_completion(G: ca.SX, tol: float) -> ca.SX:
                         for i in range(k)])
 
 
+def gram_factor(G: ca.SX, reg: ca.SX | float, tol: float) -> tuple[CholeskyFactor, ca.SX]:
+    """The Cholesky factor of ``G + reg I + N`` and ``N`` (:func:`null_completion`)."""
+    k = G.size1()
+    N = null_completion(G, tol)
+    M = G + N if isinstance(reg, float) and reg == 0.0 else G + reg * ca.SX.eye(k) + N
+    return CholeskyFactor.of(M), N
+
+
 def gram_solve(G: ca.SX, rhs: ca.SX, reg: ca.SX | float, tol: float) -> tuple[ca.SX, ca.SX]:
     """``y = (G + reg I + N)^-1 rhs`` with ``N`` of :func:`null_completion`, and ``N y``.
 
     ``A' y`` is ``A' (G + reg I)^+ rhs`` for any ``A`` with ``G = A W A'`` (``pinv`` for
     ``reg = 0``), and ``rhs - G y = reg y + N y`` is the residual.
     """
-    k = G.size1()
-    N = null_completion(G, tol)
-    M = G + N if isinstance(reg, float) and reg == 0.0 else G + reg * ca.SX.eye(k) + N
-    y = cholesky_solve(M, rhs)
+    factor, N = gram_factor(G, reg, tol)
+    y = factor.solve(rhs)
     return y, ca.mtimes(N, y)
 
 
@@ -227,15 +279,16 @@ def early_exit_loop(step: ca.Function, n: int, done_index: int, name: str) -> ca
     ``state[done_index]`` is set.
 
     A ``Switch`` on "done" (an ``if`` in C) guards each call; the calls are grouped in blocks
-    of about ``sqrt(n)``, each guarded by one more ``Switch``, so that once converged at most
-    ~2 sqrt(n) tests remain. The chain is sequential (not nested), which keeps the work memory
-    of the generated code at that of a few iterations.
+    of 1, 2, 4, ... calls, each guarded by one more ``Switch``, so that a call converged after
+    ``i`` iterations (one or two in a warm-started control loop) pays for at most ``i`` idle
+    guards in its block and one test per later block (about ``log2(n)``), each a copy of the
+    state. The chain is sequential (not nested), which keeps the work memory of the generated
+    code at that of a few iterations.
     """
     s = ca.MX.sym("state", step.size1_in(0))
     p = ca.MX.sym("p", step.size1_in(1))
     stay = ca.Function(f"{name}_stay", [s, p], [s])
     guarded = ca.Function.if_else(f"{name}_guard", stay, step)
-    size = max(1, math.isqrt(n))
     blocks: dict[int, ca.Function] = {}
 
     def block(length: int) -> ca.Function:
@@ -247,9 +300,10 @@ def early_exit_loop(step: ca.Function, n: int, done_index: int, name: str) -> ca
             blocks[length] = ca.Function.if_else(f"{name}_skip{length}", stay, body)
         return blocks[length]
 
-    out, left = s, n
+    out, left, size = s, n, 1
     while left > 0:
         length = min(size, left)
         out = block(length)(out[done_index], out, p)
         left -= length
+        size *= 2
     return ca.Function(f"{name}_loop", [s, p], [out])

@@ -20,9 +20,10 @@ import casadi as ca
 import numpy as np
 
 from .casadi_kernels import (
+    CholeskyFactor,
     clip,
     const_times,
-    gram_solve,
+    gram_factor,
     half_product,
     masked,
     smallest_nonzero_eigenvalue,
@@ -301,19 +302,29 @@ class Faulted:
         return h_inv, x0, u + x0
 
     def solve_free(self, h_inv: ca.SX | None, free: ca.SX, rhs: ca.SX, reg: ca.SX | float,
-                    tol: float) -> tuple[ca.SX, ca.SX, ca.SX]:
-        """``(Hinv A' y, y, N y)`` with ``y = (A Hinv A' + reg I + N)^-1 rhs``."""
+                    tol: float, factor: CholeskyFactor | None = None
+                    ) -> tuple[ca.SX, ca.SX, ca.SX | None, CholeskyFactor]:
+        """``(Hinv A' y, y, N y, factor)`` with ``y = (A Hinv A' + reg I + N)^-1 rhs`` and the
+        Cholesky factor of that matrix (:func:`~allocation.casadi_kernels.gram_factor`).
+
+        A ``factor`` computed by an earlier call for the same free set and ``reg`` is used
+        instead of factoring again (the same numbers); ``N y`` is then not known (None).
+        """
         if h_inv is None:
             A_h = ca.mtimes(self.A, ca.diag(free * self.inv_w2))
-            y, n_y = gram_solve(half_product(A_h, self.A), rhs, reg, tol)
-            return ca.mtimes(A_h.T, y), y, n_y
-        A = self.matrix()
-        A_h = ca.mtimes(A, h_inv)
-        y, n_y = gram_solve(ca.mtimes(A_h, A.T), rhs, reg, tol)
-        return ca.mtimes(A_h.T, y), y, n_y
+        else:
+            A_h = ca.mtimes(self.matrix(), h_inv)
+        if factor is not None:
+            y = factor.solve(rhs)
+            return ca.mtimes(A_h.T, y), y, None, factor
+        G = (half_product(A_h, self.A) if h_inv is None
+             else ca.mtimes(A_h, self.matrix().T))
+        factor, N = gram_factor(G, reg, tol)
+        y = factor.solve(rhs)
+        return ca.mtimes(A_h.T, y), y, ca.mtimes(N, y), factor
 
     def subproblem(self, u: ca.SX, free: ca.SX, reg: ca.SX | float, qcat_rows: bool,
-                   tol: float) -> tuple[ca.SX, ca.SX, ca.SX]:
+                   tol: float) -> tuple[ca.SX, ca.SX, ca.SX, CholeskyFactor]:
         """Minimiser over the free commands, the others held at ``u``.
 
         Minimises ``|Wu (u - u_pref)|^2 + (1/reg) |Wv (B_eff u - v)|^2`` (reg = 0: the
@@ -324,11 +335,13 @@ class Faulted:
         Returns
         -------
         tuple
-            ``(u_opt, y, N y)``; ``Wv v - A u_opt = reg y + N y``.
+            ``(u_opt, y, N y, factor)``; ``Wv v - A u_opt = reg y + N y``; ``factor`` that of
+            :meth:`solve_free`.
         """
         h_inv, _, moved = self.free_metric(u, free, qcat_rows)
-        step, y, n_y = self.solve_free(h_inv, free, self.target - self.apply(moved), reg, tol)
-        return moved + step, y, n_y
+        step, y, n_y, factor = self.solve_free(h_inv, free, self.target - self.apply(moved),
+                                               reg, tol)
+        return moved + step, y, n_y, factor
 
     def achieved(self, u: ca.SX) -> ca.SX:
         """``B diag(l_c) u``."""
@@ -360,9 +373,9 @@ def mx_inputs(x: Mapping[str, ca.SX]) -> list[ca.MX]:
 def guard_non_finite(core: ca.Function, problem: AllocationProblem, name: str) -> ca.Function:
     """``core`` with its inputs checked: the flight-time guard of the generated allocators.
 
-    When every input is finite the result is ``core``'s, bit for bit. Otherwise ``core`` runs on
-    a harmless finite problem (so that no solver sees a NaN, and iterative methods stop at
-    once) and the outputs are the hold command, the twin of
+    A ``Switch`` (an ``if`` in C) on "every input is finite": then the result is ``core``'s,
+    bit for bit, and the check costs one comparison per input entry. Otherwise ``core`` does
+    not run (no solver sees a NaN) and the outputs are the hold command, the twin of
     :meth:`allocation.problem.AllocationProblem.safe_command`: ``u_prev`` where it is an
     input and finite, else :func:`allocation.rules.hold_default` (``clip(u_pref)`` or the
     midpoint), clipped to each finite limit (``u_pref`` where a limit is not finite);
@@ -370,35 +383,39 @@ def guard_non_finite(core: ca.Function, problem: AllocationProblem, name: str) -
     ``iterations = -1`` and ``converged = 0``.
     """
     names = [core.name_in(i) for i in range(core.n_in())]
-    x = {n: ca.MX.sym(n, core.sparsity_in(i)) for i, n in enumerate(names)}
+    sx = {n: ca.SX.sym(n, core.sparsity_in(i)) for i, n in enumerate(names)}
 
-    def finite(value: ca.MX) -> ca.MX:
+    def finite(value: ca.SX) -> ca.SX:
         return ca.fabs(value) < ca.inf  # false for NaN and for +-inf
 
-    ok = {n: finite(value) for n, value in x.items()}
-    valid = ca.sum1(ca.vertcat(*[1 - flag for flag in ok.values()])) == 0
-    m = problem.m
-    # Any further input (the lag-aware form's lagged commands, the warm start, WLS' gamma of
-    # its health stage) gets 0.5: the middle of the box for commands, a positive weight.
-    benign = {"v": ca.DM.zeros(problem.k), "l_c": ca.DM.ones(m), "umin": ca.DM.zeros(m),
-              "umax": ca.DM.ones(m)}
-    benign.update({n: ca.DM(0.5 * np.ones(core.nnz_in(i))) for i, n in enumerate(names)
-                   if n not in benign})
-    outputs = core(*[ca.if_else(valid, x[n], benign[n]) for n in names])
+    ok = {n: finite(value) for n, value in sx.items()}
+    valid = ca.Function(f"{name}_finite", list(sx.values()),
+                        [all_finite(ca.vertcat(*sx.values()))], names, ["valid"])
     u_pref = ca.DM(problem.u_pref)
     limits_ok = ca.logic_and(ok["umin"], ok["umax"])
-    lo = ca.if_else(ok["umin"], x["umin"], -ca.inf)
-    hi = ca.if_else(ok["umax"], x["umax"], ca.inf)
+    lo = ca.if_else(ok["umin"], sx["umin"], -ca.inf)
+    hi = ca.if_else(ok["umax"], sx["umax"], ca.inf)
     hold = ca.if_else(limits_ok, hold_default(lo, hi, problem.u_pref, CASADI), u_pref)
-    if "u_prev" in x:
-        hold = ca.if_else(ok["u_prev"], x["u_prev"], hold)
+    if "u_prev" in sx:
+        hold = ca.if_else(ok["u_prev"], sx["u_prev"], hold)
     hold = ca.fmin(ca.fmax(hold, lo), hi)
-    health = ca.if_else(ok["l_c"], x["l_c"], 0)
+    health = ca.if_else(ok["l_c"], sx["l_c"], 0)
     held_v = ca.mtimes(ca.DM(problem.B), health * hold)
-    guarded = [ca.if_else(valid, outputs[0], hold), ca.if_else(valid, outputs[1], held_v),
-               ca.if_else(valid, outputs[2], -1), ca.if_else(valid, outputs[3], 0)]
-    return ca.Function(name, list(x.values()), guarded, names,
+    held = ca.Function(f"{name}_hold", list(sx.values()),
+                       [hold, held_v, ca.SX(-1), ca.SX(0)], names,
                        [core.name_out(j) for j in range(core.n_out())])
+    switch = ca.Function.if_else(f"{name}_switch", core, held)
+    x = [ca.MX.sym(n, core.sparsity_in(i)) for i, n in enumerate(names)]
+    return ca.Function(name, x, switch(valid(*x), *x), names,
+                       [core.name_out(j) for j in range(core.n_out())])
+
+
+def all_finite(x: ca.SX) -> ca.SX:
+    """Whether every entry of ``x`` is finite (``|x_j| < inf`` is false for NaN and +-inf)."""
+    out = ca.SX(1)
+    for j in range(x.numel()):
+        out = ca.logic_and(out, ca.fabs(x[j]) < ca.inf)
+    return out
 
 
 def allocation_outputs(name: str, inputs: Mapping[str, ca.SX], u: ca.SX, faulted: Faulted,

@@ -124,7 +124,7 @@ class RedistributedPseudoInverse(PseudoInverseBase):
         free = ca.logic_not(f.fixed)
         any_free = any_true(free)
         start = starting_point(f.lo, ca.DM(c.u_pref), CASADI, fixed=f.fixed)
-        u, _, _ = f.subproblem(start, free, 0.0, True, tol)
+        u, _, _, _ = f.subproblem(start, free, 0.0, True, tol)
         u = ca.if_else(any_free, u, f.lo)
         state0 = ca.vertcat(u, free, any_free, ca.logic_not(any_free))
         if not early_exit:
@@ -162,5 +162,5 @@ def _cascade_step(f: Faulted, state: ca.SX, tol: float) -> ca.SX:
     u = clip(u, f.lo, f.hi)
     free = free * ca.logic_not(violated)
     stop = ca.logic_or(ca.logic_not(any_true(violated)), ca.logic_not(any_true(free)))
-    u_next, _, _ = f.subproblem(u, free, 0.0, True, tol)
+    u_next, _, _, _ = f.subproblem(u, free, 0.0, True, tol)
     return ca.vertcat(ca.if_else(stop, u, u_next), free, iterations + 1 - stop, stop)

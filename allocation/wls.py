@@ -20,7 +20,7 @@ import casadi as ca
 import numpy as np
 
 from .base import Allocator, WeightedObjective
-from .casadi_kernels import all_true, any_true, early_exit_loop, first_argmin
+from .casadi_kernels import CholeskyFactor, all_true, any_true, early_exit_loop, first_argmin
 from .casadi_problem import (
     OUTPUTS,
     Constants,
@@ -213,9 +213,14 @@ class SXActiveSet:
     subproblems are solved in Woodbury form and the multipliers taken from their exact
     residual, so no normal equations (condition ~1e9 at gamma = 1e6) are formed.
 
-    The state is ``(u[m], w[m], iterations, done, converged)`` with the working set ``w``
-    (-1 lower bound, +1 upper, 0 free; 0 for pinned motors, which are never free). The
-    parameters of an iteration are ``(v, l_c, umin, umax, gamma, multiplier tolerance)``.
+    The state is ``(u[m], w[m], iterations, done, converged, factor)`` with the working set
+    ``w`` (-1 lower bound, +1 upper, 0 free; 0 for pinned motors, which are never free) and the
+    Cholesky factor of the last iteration's subproblem
+    (:class:`~allocation.casadi_kernels.CholeskyFactor`, packed): a converged iteration
+    leaves the working set as it found it, so the refinement step solves with the same
+    matrix, and takes its factor instead of factoring again (the same numbers). The
+    parameters of an iteration are the call's packed health data, ``gamma`` and the multiplier
+    tolerance.
     """
 
     c: Constants
@@ -226,12 +231,14 @@ class SXActiveSet:
     @property
     def n_state(self) -> int:
         """Length of the state."""
-        return 2 * self.c.shape[1] + 3
+        k, m = self.c.shape
+        return 2 * m + 3 + CholeskyFactor.size(k)
 
     def initial(self, f: Faulted, start: ca.SX, working: ca.SX) -> ca.SX:
         """The state for a feasible ``start`` and its working set."""
         done = ca.logic_not(any_true(ca.logic_not(f.fixed)))
-        return ca.vertcat(start, ca.if_else(f.fixed, 0, working), 0, done, done)
+        factor = ca.SX.zeros(CholeskyFactor.size(self.c.shape[0]))
+        return ca.vertcat(start, ca.if_else(f.fixed, 0, working), 0, done, done, factor)
 
     def parameters(self, x: dict[str, ca.SX], f: Faulted, gamma: ca.SX) -> ca.SX:
         """Iteration parameters for the inputs ``x``: the call's health-dependent data
@@ -266,7 +273,7 @@ class SXActiveSet:
         gamma, lam_tol = p[n], p[n + 1]
         u, w, it, done = s[:m], s[m:2 * m], s[2 * m], s[2 * m + 1]
         free = ca.logic_and(ca.logic_not(f.fixed), w == 0)
-        u_opt, y, n_y = f.subproblem(u, free, 1 / gamma, False, self.tol.rank)
+        u_opt, y, n_y, factor = f.subproblem(u, free, 1 / gamma, False, self.tol.rank)
         step = u_opt - u
         any_out = any_true(free * ca.logic_or(u_opt < f.lo, u_opt > f.hi))
         # No bound crossed: the multipliers at u_opt, from the exact residual of the
@@ -296,34 +303,39 @@ class SXActiveSet:
         converged = ca.logic_and(ca.logic_not(any_out), optimal)
         it_next = it + 1
         new = ca.vertcat(ca.if_else(any_out, u_hit, u_opt), ca.if_else(any_out, w_hit, w_free),
-                         it_next, ca.logic_or(converged, it_next >= self.max_iter), converged)
+                         it_next, ca.logic_or(converged, it_next >= self.max_iter), converged,
+                         factor.packed())
         return ca.Function(f"{self.name}_iteration", [s, p], [ca.if_else(done, s, new)],
                            ["state", "p"], ["state_next"])
 
     def finish(self, f: Faulted, state: ca.SX, gamma: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
         """``(u, iterations, converged)``: converged with free motors, one refinement step
         (as :func:`~allocation.kernels.wls_active_set`)."""
-        m = self.c.shape[1]
+        k, m = self.c.shape
         u, w, converged = state[:m], state[m:2 * m], state[2 * m + 2]
         free = ca.logic_and(ca.logic_not(f.fixed), w == 0)
         if self.tol.refine:
-            refined = self._refine(f, u, free, gamma)
+            factor = CholeskyFactor.unpacked(state[2 * m + 3:], k)
+            refined = self._refine(f, u, free, gamma, factor)
             u = ca.if_else(ca.logic_and(converged, any_true(free)), refined, u)
         return u, state[2 * m], converged
 
-    def _refine(self, f: Faulted, u: ca.SX, free: ca.SX, gamma: ca.SX) -> ca.SX:
+    def _refine(self, f: Faulted, u: ca.SX, free: ca.SX, gamma: ca.SX,
+                factor: CholeskyFactor) -> ca.SX:
         """One step of iterative refinement of a WLS solution over the free commands.
 
         ``u + (W_FF + gamma A_F' A_F)^-1 g_F`` with the gradient
         ``g = gamma A' (Wv v - A u) + W (u_pref - u)`` computed from the data (the refinement of
         :func:`~allocation.kernels.wls_active_set`), the inverse in Woodbury form
-        ``Hinv - Hinv A' (A Hinv A' + I/gamma)^-1 A Hinv``.
+        ``Hinv - Hinv A' (A Hinv A' + I/gamma)^-1 A Hinv``, ``factor`` that of
+        ``A Hinv A' + I/gamma (+ N)`` from the converged iteration.
         """
         h_inv, _, _ = f.free_metric(u, free, False)
         g = (gamma * f.apply_t(f.target - f.apply(u))
              + f.effort(ca.DM(self.c.u_pref) - u))
         h_g = free * f.inv_w2 * g if h_inv is None else ca.mtimes(h_inv, g)
-        correction, _, _ = f.solve_free(h_inv, free, f.apply(h_g), 1 / gamma, self.tol.rank)
+        correction, _, _, _ = f.solve_free(h_inv, free, f.apply(h_g), 1 / gamma,
+                                           self.tol.rank, factor)
         return u + h_g - correction
 
     def finish_function(self, x: dict[str, ca.SX], f: Faulted, gamma: ca.SX) -> ca.Function:

@@ -68,5 +68,5 @@ class WeightedPseudoInverse(PseudoInverseBase):
         x = symbols(k, m)
         f = Faulted.build(c, x["v"], x["l_c"], x["umin"], x["umax"])
         start = starting_point(f.lo, ca.DM(c.u_pref), CASADI, free=f.healthy)
-        u, _, _ = f.subproblem(start, f.healthy, 0.0, True, tolerances(float32).rank)
+        u, _, _, _ = f.subproblem(start, f.healthy, 0.0, True, tolerances(float32).rank)
         return allocation_outputs(name or f"alloc_{self.method}", x, u, f, ca.SX(1), ca.SX(1))
