@@ -221,15 +221,19 @@ def masked(M: ca.SX | ca.DM, free: ca.SX) -> ca.SX:
 
 
 def first_argmin(values: ca.SX, valid: ca.SX) -> ca.SX:
-    """One-hot vector of the first smallest of ``values`` among ``valid`` (numpy argmin)."""
+    """One-hot vector of the first smallest of ``values`` among ``valid`` (numpy argmin; all
+    zero if none is valid): the smallest valid value, then the first valid entry equal to it
+    (two passes of about five operations per entry)."""
     n = values.size1()
-    best, index, have = values[0], ca.SX(0), valid[0]
-    for j in range(1, n):
-        take = ca.logic_and(valid[j], ca.logic_or(ca.logic_not(have), values[j] < best))
-        best = ca.if_else(take, values[j], best)
-        index = ca.if_else(take, j, index)
-        have = ca.logic_or(have, valid[j])
-    return ca.vertcat(*[ca.logic_and(have, index == j) for j in range(n)])
+    best = ca.SX(ca.inf)
+    for j in range(n):
+        best = ca.if_else(valid[j], ca.fmin(best, values[j]), best)
+    hits, found = [], ca.SX(0)
+    for j in range(n):
+        hit = ca.logic_and(ca.logic_and(valid[j], values[j] == best), ca.logic_not(found))
+        hits.append(hit)
+        found = ca.logic_or(found, hit)
+    return ca.vertcat(*hits)
 
 
 def any_true(mask: ca.SX) -> ca.SX:

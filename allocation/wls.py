@@ -261,8 +261,10 @@ class SXActiveSet:
         x = symbols(k, m)
         return Faulted.build(self.c, x["v"], x["l_c"], x["umin"], x["umax"])
 
-    def iteration(self) -> ca.Function:
-        """``state_next = iteration(state, p)``; a finished state is returned unchanged."""
+    def iteration(self, guarded: bool = True) -> ca.Function:
+        """``state_next = iteration(state, p)``; with ``guarded`` a finished state is returned
+        unchanged (the branch-free loop), else the caller does not call it on one (the
+        early-exit loop's ``Switch`` on "done")."""
         m = self.c.shape[1]
         c = self.c
         template = self._template()
@@ -289,23 +291,24 @@ class SXActiveSet:
             lam_tol = self.tol.multiplier * size
         optimal = all_true(lam >= -lam_tol)
         release = first_argmin(lam, ca.SX.ones(m))
-        w_free = ca.if_else(optimal, w, ca.if_else(release, 0, w))
+        w_free = ca.if_else(ca.logic_or(optimal, ca.logic_not(release)), w, 0)
         # A bound crossed: step to the first one and add it to the working set.
         down, up = free * (step < 0), free * (step > 0)
         moving = ca.logic_or(down, up)
         safe = ca.if_else(moving, step, 1)
-        ratio = ca.if_else(down, (f.lo - u) / safe, (f.hi - u) / safe)
+        ratio = (ca.if_else(down, f.lo, f.hi) - u) / safe
         hit = first_argmin(ratio, moving)
         alpha = ca.fmin(ca.fmax(ca.dot(hit, ratio), 0), 1)
         hit_up = ca.dot(hit, step) > 0
         u_hit = ca.if_else(hit, ca.if_else(hit_up, f.hi, f.lo), u + alpha * step)
-        w_hit = ca.if_else(hit, ca.if_else(hit_up, 1, -1), w)
+        w_hit = ca.if_else(hit, 2 * hit_up - 1, w)
         converged = ca.logic_and(ca.logic_not(any_out), optimal)
         it_next = it + 1
         new = ca.vertcat(ca.if_else(any_out, u_hit, u_opt), ca.if_else(any_out, w_hit, w_free),
                          it_next, ca.logic_or(converged, it_next >= self.max_iter), converged,
                          factor.packed())
-        return ca.Function(f"{self.name}_iteration", [s, p], [ca.if_else(done, s, new)],
+        return ca.Function(f"{self.name}_iteration", [s, p],
+                           [ca.if_else(done, s, new) if guarded else new],
                            ["state", "p"], ["state_next"])
 
     def finish(self, f: Faulted, state: ca.SX, gamma: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
@@ -347,7 +350,7 @@ class SXActiveSet:
 
     def loop(self, early_exit: bool) -> ca.Function:
         """``state -> state`` after at most ``max_iter`` iterations."""
-        iteration = self.iteration()
+        iteration = self.iteration(guarded=not early_exit)
         if early_exit:
             return early_exit_loop(iteration, self.max_iter, 2 * self.c.shape[1] + 1,
                                    self.name)
