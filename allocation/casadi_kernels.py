@@ -44,15 +44,17 @@ def entries(M: ca.SX) -> list[list[ca.SX]]:
 @dataclass(frozen=True)
 class CholeskyFactor:
     """``M = L L'`` of a symmetric positive definite ``M`` (no pivoting), as SX scalars: the
-    entries ``L[i][j]`` below the diagonal and the reciprocals ``inv[j]`` of its diagonal.
+    entries ``L[i][j]`` below the diagonal and its diagonal ``diag[j]``.
 
     Kept as an object (and packed into a vector, :meth:`packed`) so that a caller can solve
     another right-hand side with a factor computed elsewhere: the same operations on the same
-    numbers as factoring again.
+    numbers as factoring again. The substitutions divide by the diagonal: CasADi rewrites
+    ``x * (1 / d)`` as ``x / d`` in an expression, so a product with a stored reciprocal
+    would round differently from the same solve on a factor that is still an expression.
     """
 
     lower: tuple[tuple[ca.SX, ...], ...]  # lower[i][j] = L[i][j] for j < i
-    inv: tuple[ca.SX, ...]
+    diag: tuple[ca.SX, ...]
 
     @classmethod
     def of(cls, M: ca.SX) -> CholeskyFactor:
@@ -60,14 +62,13 @@ class CholeskyFactor:
         n = M.size1()
         a = entries(M)
         L = [[ca.SX(0)] * n for _ in range(n)]
-        inv = [ca.SX(0)] * n
+        diag = [ca.SX(0)] * n
         for j in range(n):
-            inv[j] = 1 / ca.sqrt(a[j][j] - sum((L[j][p] * L[j][p] for p in range(j)),
-                                               ca.SX(0)))
+            diag[j] = ca.sqrt(a[j][j] - sum((L[j][p] * L[j][p] for p in range(j)), ca.SX(0)))
             for i in range(j + 1, n):
                 L[i][j] = (a[i][j] - sum((L[i][p] * L[j][p] for p in range(j)), ca.SX(0))
-                           ) * inv[j]
-        return cls(tuple(tuple(L[i][:i]) for i in range(n)), tuple(inv))
+                           ) / diag[j]
+        return cls(tuple(tuple(L[i][:i]) for i in range(n)), tuple(diag))
 
     @staticmethod
     def size(n: int) -> int:
@@ -75,8 +76,8 @@ class CholeskyFactor:
         return n * (n + 1) // 2
 
     def packed(self) -> ca.SX:
-        """The entries below the diagonal, row by row, then ``inv``."""
-        return ca.vertcat(*[x for row in self.lower for x in row], *self.inv)
+        """The entries below the diagonal, row by row, then the diagonal."""
+        return ca.vertcat(*[x for row in self.lower for x in row], *self.diag)
 
     @classmethod
     def unpacked(cls, p: ca.SX, n: int) -> CholeskyFactor:
@@ -89,13 +90,13 @@ class CholeskyFactor:
 
     def solve(self, b: ca.SX) -> ca.SX:
         """``M^-1 b`` by forward and back substitution."""
-        L, inv, n = self.lower, self.inv, len(self.inv)
+        L, d, n = self.lower, self.diag, len(self.diag)
         y = [ca.SX(0)] * n
         for i in range(n):
-            y[i] = (b[i] - sum((L[i][p] * y[p] for p in range(i)), ca.SX(0))) * inv[i]
+            y[i] = (b[i] - sum((L[i][p] * y[p] for p in range(i)), ca.SX(0))) / d[i]
         x = [ca.SX(0)] * n
         for i in reversed(range(n)):
-            x[i] = (y[i] - sum((L[p][i] * x[p] for p in range(i + 1, n)), ca.SX(0))) * inv[i]
+            x[i] = (y[i] - sum((L[p][i] * x[p] for p in range(i + 1, n)), ca.SX(0))) / d[i]
         return ca.vertcat(*x)
 
 

@@ -32,3 +32,29 @@ def test_pseudo_inverse_by_null_space_completion_equals_the_svd_pinv():
         rank_deficient += int(np.linalg.matrix_rank(A) < 4)
     assert worst <= 1e-10
     assert rank_deficient > 500
+
+
+def test_a_stored_cholesky_factor_solves_bit_for_bit_as_the_factor_expression():
+    """WLS' refinement solves with the factor its converged iteration carried in the state: a
+    solve on the stored numbers must round as the solve on the factor expression does (CasADi
+    rewrites ``x * (1 / d)`` as ``x / d`` in an expression, so a stored reciprocal would not)."""
+    from allocation.casadi_kernels import CholeskyFactor
+
+    n = 4
+    b_sym, m_in = ca.SX.sym("b", n), ca.SX.sym("m", n, n)
+    sym = (m_in + m_in.T) / 2
+    factor = CholeskyFactor.of(sym)
+    expression = ca.Function("expression", [m_in, b_sym], [factor.solve(b_sym)])
+    packed = ca.Function("packed", [m_in], [factor.packed()])
+    stored_sym = ca.SX.sym("f", CholeskyFactor.size(n))
+    stored = ca.Function("stored", [stored_sym, b_sym],
+                         [CholeskyFactor.unpacked(stored_sym, n).solve(b_sym)])
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        root = rng.normal(size=(n, n))
+        M = root @ root.T + 1e-3 * np.eye(n)
+        b = rng.normal(size=n)
+        x_expr = np.array(expression(M, b)).ravel()
+        x_stored = np.array(stored(packed(M), b)).ravel()
+        assert np.array_equal(x_expr.view(np.uint64), x_stored.view(np.uint64))
+        assert np.allclose(M @ x_expr, b, rtol=1e-9, atol=1e-9)
