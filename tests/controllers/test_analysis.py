@@ -306,9 +306,10 @@ def test_nsmca_limit_cycle_on_15_rad_s_motors_is_the_describing_function_predict
                                          time_domain="discrete").channel("theta").limit_cycle
     allocator = make_allocator("wls", AllocationProblem(octorotor.effectiveness, 0.0, 1.0))
     law = nsmca_law(octorotor, boundary_layer=RATIO)
+    # The allocator as generated C (fused): the limit cycle is the subject, not the engine.
     result = simulate(octorotor, FlightControlSystem(CasadiController(law, 1e-3), allocator),
-                      SimulationConfig(14.0), reference=ch6_reference())
-    assert result.metadata["completed"]
+                      SimulationConfig(14.0), reference=ch6_reference(), engine="fused")
+    assert result.metadata["completed"] and result.metadata["engine"] == "fused"
     settled = result.t >= 11.0
     frequency, sigma = fundamental(result.signals["sigma"][settled, 2])
     _, theta = fundamental(result.state[settled, 7])

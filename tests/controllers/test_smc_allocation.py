@@ -227,8 +227,11 @@ def _fly(vehicle: Vehicle, design: str, case: int, duration: float,
     result = simulate(vehicle, FlightControlSystem(CasadiController(law, 1e-3), allocator),
                       SimulationConfig(duration=duration), reference=ch6_reference(),
                       faults=FaultSchedule(faults, vehicle.n_motors),
-                      information=information)
-    assert result.metadata["completed"]
+                      information=information, engine="fused")
+    # The behaviour of the designs is the subject here, not the engine (fused = stepwise is
+    # tests/simulation/test_fused.py): the loop as generated C flies these 20 s in a tenth of
+    # the time.
+    assert result.metadata["completed"] and result.metadata["engine"] == "fused"
     return result
 
 

@@ -16,15 +16,17 @@ from studies.metrics import AfterFaultRMSE
 from studies.runner import ROW_FILE
 
 
-def _study() -> Study:
+def _study(figures: bool = True) -> Study:
     # Two scenarios, so that figures of one are drawn while the other's runs fly; a design that
-    # fuses and one that does not (sls has no CasADi form).
+    # fuses and one that does not (sls has no CasADi form). Drawing the 12 figures is most of
+    # a run's time, so the tests of what is flown again and where leave them out
+    # (``figures=False``); the byte comparisons of 1 and 2 workers and of a resume keep them.
     scenarios = tuple(Scenario(name, Plant("octorotor", bandwidth=100.0), reference="ch6",
                                duration=0.4, quick_duration=0.3, fault_time=0.1,
                                faults=(f"fail:motor={motor},start=0.1",))
                       for name, motor in (("one", 1), ("two", 2)))
     return Study("par", "Two designs, two scenarios, flown anywhere.", scenarios=scenarios,
-                 designs=("ASMCA/wpi", "ASMCA/sls"), figures=CH6_FIGURES,
+                 designs=("ASMCA/wpi", "ASMCA/sls"), figures=CH6_FIGURES if figures else None,
                  columns=(AfterFaultRMSE("theta"),))
 
 
@@ -73,7 +75,7 @@ def test_a_rerun_flies_only_the_runs_that_are_missing(in_process, tmp_path):
 def test_stored_runs_flown_otherwise_are_flown_again(in_process, tmp_path):
     """A stored run is reused only if it was flown with the same settings and code: another
     engine (or duration, readings, versions, sources) flies it again."""
-    study = _study()
+    study = _study(figures=False)
     study.run(tmp_path, quick=True)
     row = tmp_path / "par" / "one" / "ASMCA_wpi" / ROW_FILE
     before = row.stat().st_mtime_ns
@@ -86,8 +88,8 @@ def test_stored_runs_flown_otherwise_are_flown_again(in_process, tmp_path):
 
 def test_an_executor_is_shared_by_studies_and_left_open(tmp_path):
     with open_executor(1) as executor:
-        _study().run(tmp_path / "a", quick=True, executor=executor)
-        _study().run(tmp_path / "b", quick=True, executor=executor)
+        _study(figures=False).run(tmp_path / "a", quick=True, executor=executor)
+        _study(figures=False).run(tmp_path / "b", quick=True, executor=executor)
         assert executor.in_process
     assert _files(tmp_path / "a" / "par") == _files(tmp_path / "b" / "par")
 
@@ -118,7 +120,7 @@ def test_with_workers_chosen_a_study_of_a_few_runs_flies_here_without_a_cluster(
 
     assert len(_study().scenarios) * len(_study().designs) < PARALLEL_FROM_RUNS
     with open_executor(2) as executor:
-        _study().run(tmp_path, quick=True, executor=executor, workers=None)
+        _study(figures=False).run(tmp_path, quick=True, executor=executor, workers=None)
         assert executor.workers == 0  # never started
     assert (tmp_path / "par" / "metrics.csv").is_file()
 
@@ -144,7 +146,7 @@ def test_a_cold_cache_compiles_each_designs_loop_once_before_the_runs(tmp_path, 
     monkeypatch.setattr(runner, "compile_design",
                         lambda *a: order.append("compile") or compile_design(*a))
     monkeypatch.setattr(runner, "fly_run", lambda *a: order.append("run") or fly_run(*a))
-    _study().run(tmp_path / "out", quick=True, workers=1)
+    _study(figures=False).run(tmp_path / "out", quick=True, workers=1)
     assert len(built) == 1 and built[0].startswith("loop_")
     assert order == ["compile", "compile", "run", "run", "run", "run"]
     assert "compiled 1 of 1 fused loops" in capsys.readouterr().err
