@@ -31,9 +31,10 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
+from codegen.loop import NotFusable
 from models.validation import require_positive
 
-from .base import Allocator, _real, all_finite, iteration_cap
+from .base import Allocator, FusedAllocation, _real, all_finite, iteration_cap
 from .casadi_problem import OUTPUTS, guard_non_finite, symbols
 from .problem import AllocationProblem
 from .qp import CscPattern, csc_pattern
@@ -460,6 +461,24 @@ class LagAwareAllocation(Allocator):
             return
         applied = np.minimum(np.maximum(applied, self.problem.umin), self.problem.umax)
         self._xhat = self._xhat + (1.0 - self.a) * (applied - self._xhat)
+
+    def fused_form(self) -> FusedAllocation:
+        """Not fusable: say why (the fused loop's message for a method without a form would
+        be wrong here).
+
+        Raises
+        ------
+        codegen.loop.NotFusable
+            Always: the Python method carries a lagged-state estimate, its last plan and its
+            static command from call to call, which the fused loop does not keep for an
+            allocator, and its CasADi form (:meth:`casadi_function`) starts from ``u_prev``
+            instead of the shifted plan and judges its status otherwise, so a fused flight
+            would not be the stepwise one.
+        """
+        raise NotFusable(f"allocator {self.method} ({type(self).__name__}) carries a "
+                         "lagged-state estimate and its last plan between calls, which the "
+                         "fused loop does not keep for an allocator (its CasADi form takes "
+                         "the estimate as an input, x_lag)")
 
     def allocate(self, v_d: np.ndarray, u_prev: np.ndarray | None = None) -> AllocationResult:
         """See :meth:`allocation.base.Allocator.allocate`; first advances the lagged-state

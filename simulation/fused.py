@@ -44,8 +44,9 @@ the driver like the controller's. An estimator beside an allocator does not fuse
 allocator's data are tabulated per reported-health segment).
 
 A system with a part that is not fusable (a QP solved by OSQP or another Python solver,
-yaw-last, sls, mls, dir, l1, a Python control law or estimator, an estimator beside an
-allocator) raises :class:`~codegen.loop.NotFusable`;
+yaw-last, sls, mls, dir, l1, the lag-aware allocator, whose lagged-state estimate the loop
+does not carry, a Python control law or estimator, an estimator beside an allocator) raises
+:class:`~codegen.loop.NotFusable`;
 :func:`~simulation.simulate` then flies the stepwise engine and says why in
 ``metadata["engine_note"]``.
 """

@@ -395,6 +395,7 @@ def test_ch3_motor_output_laws(label):
     ("ASMCA/sls", "no CasADi form"),
     ("ASMCA/qp-osqp", "solves with osqp"),
     ("ASMCA/yawlast-wls", "no CasADi form"),
+    ("ASMCA/lagaware-100", "carries a lagged-state estimate"),
 ])
 def test_designs_that_are_not_casadi_functions_fall_back_with_a_note(label, reason):
     scenario = replace(CASE2[0], duration=0.3, quick_duration=0.3)
