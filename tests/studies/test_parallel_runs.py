@@ -72,7 +72,7 @@ def test_a_rerun_flies_only_the_runs_that_are_missing(in_process, tmp_path):
     assert mine.keys() == theirs.keys() and all(mine[k] == theirs[k] for k in mine)
 
 
-def test_stored_runs_flown_otherwise_are_flown_again(in_process, tmp_path):
+def test_stored_runs_flown_otherwise_are_flown_again(tmp_path):
     """A stored run is reused only if it was flown with the same settings and code: another
     engine (or duration, readings, versions, sources) flies it again."""
     study = _study(figures=False)
