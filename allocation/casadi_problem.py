@@ -19,6 +19,8 @@ from types import MappingProxyType
 import casadi as ca
 import numpy as np
 
+from codegen.guards import all_finite, is_finite
+
 from .casadi_kernels import (
     CholeskyFactor,
     clip,
@@ -384,13 +386,9 @@ def guard_non_finite(core: ca.Function, problem: AllocationProblem, name: str) -
     """
     names = [core.name_in(i) for i in range(core.n_in())]
     sx = {n: ca.SX.sym(n, core.sparsity_in(i)) for i, n in enumerate(names)}
-
-    def finite(value: ca.SX) -> ca.SX:
-        return ca.fabs(value) < ca.inf  # false for NaN and for +-inf
-
-    ok = {n: finite(value) for n, value in sx.items()}
-    valid = ca.Function(f"{name}_finite", list(sx.values()),
-                        [all_finite(ca.vertcat(*sx.values()))], names, ["valid"])
+    ok = {n: is_finite(value) for n, value in sx.items()}
+    valid = ca.Function(f"{name}_finite", list(sx.values()), [all_finite(sx.values())],
+                        names, ["valid"])
     u_pref = ca.DM(problem.u_pref)
     limits_ok = ca.logic_and(ok["umin"], ok["umax"])
     lo = ca.if_else(ok["umin"], sx["umin"], -ca.inf)
@@ -408,14 +406,6 @@ def guard_non_finite(core: ca.Function, problem: AllocationProblem, name: str) -
     x = [ca.MX.sym(n, core.sparsity_in(i)) for i, n in enumerate(names)]
     return ca.Function(name, x, switch(valid(*x), *x), names,
                        [core.name_out(j) for j in range(core.n_out())])
-
-
-def all_finite(x: ca.SX) -> ca.SX:
-    """Whether every entry of ``x`` is finite (``|x_j| < inf`` is false for NaN and +-inf)."""
-    out = ca.SX(1)
-    for j in range(x.numel()):
-        out = ca.logic_and(out, ca.fabs(x[j]) < ca.inf)
-    return out
 
 
 def allocation_outputs(name: str, inputs: Mapping[str, ca.SX], u: ca.SX, faulted: Faulted,

@@ -6,7 +6,8 @@ a cached shared library called through ctypes, double or single precision) and e
 standalone package for a flight computer (:func:`export_function`: source, header, README of
 the call signature, example program and Makefile). Beside them: the loop driver that runs a
 whole closed loop as generated C (:mod:`codegen.loop`), atomic file writes
-(:mod:`codegen.files`) and the versions a result records (:mod:`codegen.provenance`).
+(:mod:`codegen.files`), the versions a result records (:mod:`codegen.provenance`) and the
+finiteness test of the generated functions' input guards (:mod:`codegen.guards`).
 
 >>> import casadi as ca
 >>> from codegen import compile_function

@@ -28,12 +28,14 @@ k+1 is the state at step k plus ``dt`` times its rate at step k.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
 
 import casadi as ca
 import numpy as np
+
+from codegen.guards import all_finite
 
 from .base import ControllerLaw, StateLayout
 from .readings import BOUNDARY_LAYER
@@ -42,7 +44,6 @@ __all__ = [
     "BoundaryLayerInfo",
     "SlidingModeBuilder",
     "StateHook",
-    "all_finite",
     "boundary_layer_distance",
     "in_layer_gain",
     "sat",
@@ -74,12 +75,6 @@ def boundary_layer_distance(sigma: Symbolic, width: float | Symbolic) -> Symboli
     about 1e-17 for one in four values), and the adaptation would creep inside the layer.
     """
     return sigma - ca.fmin(ca.fmax(sigma, -width), width)
-
-
-def all_finite(values: Iterable[Symbolic]) -> Symbolic:
-    """1 when every entry of every value is finite (``|x| < inf`` is false for NaN and inf)."""
-    flags = ca.vertcat(*[ca.fabs(v) < ca.inf for v in values])
-    return ca.sum1(1 - flags) == 0
 
 
 def _scaled(value: Any, factor: float) -> Any:

@@ -297,8 +297,7 @@ class KalmanEstimator:
             flat[n + n * n:n + n * n + m] = u
             flat[n + n * n + m:n + n * n + m + 12] = y
             flat[-1] = dt
-            fn = self._fn if self._fn is not None else self.prepare()
-            out = fn.call_flat(flat)
+            out = self.prepare().call_flat(flat)
             x_new, p_new = out[:n], out[n:n + n * n]
             if np.isfinite(x_new.dot(np.ones(n))) and np.isfinite(p_new.dot(np.ones(n * n))):
                 self._x = x_new.copy()
