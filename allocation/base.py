@@ -66,6 +66,9 @@ class AllocatorLike(Protocol):
         """Use fault-updated weights for health ``l_c``."""
         ...
 
+    # Optional: reset(), called at the start of each flight to forget what the method
+    # carries from call to call (Allocator.reset).
+
 
 @dataclass(frozen=True)
 class HealthSegment:
@@ -144,6 +147,24 @@ class FusedAllocation:
         health and command).
     notes
         What the fused run changes against the stepwise run of this allocator.
+    memory
+        ``memory() -> (n_a,)``: the state the method carries from call to call (the lag-aware
+        allocator's lagged-state estimate and plan) as it stands now, asked at the start of
+        each run (after the control system's ``start``), or None for a method without one.
+        With it, ``function`` takes the memory as its last input and
+        returns the next as a fifth output, ``memory_next``, and ``advance`` runs every
+        period before the allocation (an invalid demand too, as ``allocate`` does).
+    advance
+        ``advance(memory, u_prev, told) -> memory_next``: what a period does to the memory
+        before the solve (``u_prev`` the command applied over the period that ended, ``told``
+        1 where the health was told at this period, as ``set_health`` does), or None.
+    restore
+        ``restore(memory)``: leave the Python method's carried state as the loop left it
+        (called after ``resume`` at the end of a run), or None.
+    judges_status
+        The form judges the status itself (``allocate`` does not test the demand error): its
+        ``converged`` output is 1 for "optimal", 2 for "saturated", anything else hands the
+        call to ``fallback`` ("solver_failed").
     """
 
     function: ca.Function
@@ -159,6 +180,10 @@ class FusedAllocation:
     resume: Callable[[np.ndarray, np.ndarray], None]
     notes: tuple[str, ...] = ()
     health_stage: ca.Function | None = None
+    memory: Callable[[], np.ndarray] | None = None
+    advance: ca.Function | None = None
+    restore: Callable[[np.ndarray], None] | None = None
+    judges_status: bool = False
 
 
 def iteration_cap(name: str, value: int) -> int:
@@ -276,6 +301,13 @@ class Allocator(ABC):
             lo, hi = pinned_bounds(working, failed, lo, hi, p.u_pref, NUMPY)
         return HealthSegment(health=health, effectiveness=p.effective_B(health), lower=lo,
                              upper=hi, working=working)
+
+    def reset(self) -> None:
+        """Forget what the method carries from call to call (a new run): the last command
+        (the hold of an invalid demand without ``u_prev``), and a method's own state (the
+        lag-aware allocator's estimate and plan). The flight-control system calls it at the
+        start of each flight, so that flights with one allocator are independent."""
+        self._last_u = None
 
     def _configure(self) -> None:  # noqa: B027 - optional hook
         """Precompute what depends on health only (called by :meth:`set_health`)."""
@@ -506,8 +538,9 @@ class Allocator(ABC):
         return None
 
     def _fused_allocation(self, fn: ca.Function, notes: tuple[str, ...],
-                          stage: ca.Function | None = None) -> FusedAllocation:
-        """The :class:`FusedAllocation` of ``fn`` with this allocator's data and callbacks."""
+                          stage: ca.Function | None = None, **carried: Any) -> FusedAllocation:
+        """The :class:`FusedAllocation` of ``fn`` with this allocator's data and callbacks
+        (``carried``: its ``memory``, ``advance``, ``restore`` and ``judges_status``)."""
         p = self.problem
         return FusedAllocation(
             function=fn, umin=np.array(p.umin, dtype=float), umax=np.array(p.umax, dtype=float),
@@ -516,7 +549,8 @@ class Allocator(ABC):
             rate_step=None if p.rate_limit is None else np.asarray(p.rate_limit * p.dt,
                                                                    dtype=float),
             tol=self.tol, exact=bool(self.exact), segment=self._health_segment,
-            fallback=self._fallback, resume=self._resume, notes=notes, health_stage=stage)
+            fallback=self._fallback, resume=self._resume, notes=notes, health_stage=stage,
+            **carried)
 
     def _health_segment(self, l_c: np.ndarray) -> HealthSegment:
         # The method's own per-health work (_configure: factorisations, caches) serves its

@@ -43,8 +43,8 @@ from .rules import CASADI, error_weight, pinned_bounds, working_motors
 from .status import AllocationStatus
 from .wls import WLSActiveSet
 
-__all__ = ["HOLD_TOL", "SOLVERS", "HorizonData", "LagAwareAllocation", "lag_pole", "lag_run",
-           "lag_toeplitz", "stage_weights"]
+__all__ = ["HOLD_TOL", "SOLVERS", "HorizonData", "LagAwareAllocation", "LagMemory", "lag_pole",
+           "lag_run", "lag_toeplitz", "stage_weights"]
 
 #: Solvers of :class:`LagAwareAllocation` (None picks "active-set" where it applies, else
 #: "daqp").
@@ -268,6 +268,87 @@ class _OSQPHorizon:
         return (U if np.isfinite(U).all() else None), iterations
 
 
+def _fmax_of(x: ca.SX) -> ca.SX:
+    """The largest entry of ``x`` (numpy's ``max``)."""
+    out = x[0]
+    for i in range(1, x.numel()):
+        out = ca.fmax(out, x[i])
+    return out
+
+
+@dataclass(frozen=True)
+class LagMemory:
+    """Layout of what :class:`LagAwareAllocation` carries from call to call, as one vector for
+    the fused loop (:meth:`LagAwareAllocation.fused_form`).
+
+    ``[has_x, skip, x (m), has_plan, plan (N m), has_static, static (m), has_pred,
+    prediction (k)]``: the lagged-state estimate (``has_x`` 0: None), whether the next period
+    skips the lag (after :meth:`~LagAwareAllocation.set_lagged_state`), the last plan, the last
+    static command and the last prediction; a flag 0 stands for Python's None.
+    """
+
+    k: int
+    m: int
+    horizon: int
+
+    @property
+    def widths(self) -> dict[str, int]:
+        """The fields in order, with their lengths."""
+        m = self.m
+        return {"has_x": 1, "skip": 1, "x": m, "has_plan": 1, "plan": self.horizon * m,
+                "has_static": 1, "static": m, "has_pred": 1, "prediction": self.k}
+
+    @property
+    def size(self) -> int:
+        """Length of the vector."""
+        return sum(self.widths.values())
+
+    def fields(self, memory: ca.SX) -> dict[str, ca.SX]:
+        """The fields of a symbolic memory."""
+        out, at = {}, 0
+        for key, width in self.widths.items():
+            out[key] = memory[at] if width == 1 else memory[at:at + width]
+            at += width
+        return out
+
+    def packed(self, fields: dict[str, ca.SX], **changes: Any) -> ca.SX:
+        """The vector of ``fields`` with ``changes``."""
+        merged = {**fields, **changes}
+        return ca.vertcat(*[ca.SX(merged[key]) if not isinstance(merged[key], ca.SX)
+                            else merged[key] for key in self.widths])
+
+    def pack(self, allocator: LagAwareAllocation) -> np.ndarray:
+        """The memory of ``allocator``'s Python state."""
+        def flagged(value: np.ndarray | None, width: int) -> list[float]:
+            return [0.0, *np.zeros(width)] if value is None else [1.0, *np.asarray(value)]
+
+        x = flagged(allocator._xhat, self.m)
+        return np.array([x[0], float(allocator._skip_advance), *x[1:],
+                         *flagged(allocator._plan, self.horizon * self.m),
+                         *flagged(allocator._static_prev, self.m),
+                         *flagged(allocator.prediction, self.k)], dtype=float)
+
+    def load(self, allocator: LagAwareAllocation, memory: np.ndarray) -> None:
+        """Set ``allocator``'s Python state from ``memory``."""
+        memory = np.asarray(memory, dtype=float).reshape(-1)
+        if memory.shape != (self.size,):
+            raise ValueError(f"the memory needs {self.size} values, got {memory.size}")
+        values, at = {}, 0
+        for key, width in self.widths.items():
+            values[key] = memory[at:at + width].copy()
+            at += width
+
+        def unflagged(key: str) -> np.ndarray | None:
+            has = "has_" + ("pred" if key == "prediction" else key)
+            return values[key] if values[has][0] > 0.5 else None
+
+        allocator._xhat = unflagged("x")
+        allocator._skip_advance = bool(values["skip"][0] > 0.5)
+        allocator._plan = unflagged("plan")
+        allocator._static_prev = unflagged("static")
+        allocator.prediction = unflagged("prediction")
+
+
 class LagAwareAllocation(Allocator):
     """Motor-lag-aware predictive allocation: over ``N`` samples, the commands whose lagged
     thrusts (the first-order motor model (2-11), (2-12)) track the demanded virtual control,
@@ -390,6 +471,7 @@ class LagAwareAllocation(Allocator):
         self._static_prev: np.ndarray | None = None
         #: Predicted lagged virtual control ``B_eff x_1`` at the next sample (last call).
         self.prediction: np.ndarray | None = None
+        self._fused_forms: tuple[ca.Function, ca.Function, ca.Function] | None = None
         super().__init__(problem, tol=tol)
 
     def _stacked_problem(self, problem: AllocationProblem) -> AllocationProblem:
@@ -434,11 +516,11 @@ class LagAwareAllocation(Allocator):
 
     def reset(self) -> None:
         """Forget the estimate, the plan and the last command (a new run)."""
+        super().reset()
         self._xhat = None
         self._skip_advance = False
         self._plan = None
         self._static_prev = None
-        self._last_u = None
         self.prediction = None
 
     def _advance(self, u_prev: np.ndarray | None) -> None:
@@ -463,22 +545,141 @@ class LagAwareAllocation(Allocator):
         self._xhat = self._xhat + (1.0 - self.a) * (applied - self._xhat)
 
     def fused_form(self) -> FusedAllocation:
-        """Not fusable: say why (the fused loop's message for a method without a form would
-        be wrong here).
+        """This allocator for the fused loop: the whole of :meth:`allocate` as CasADi
+        functions, with its carried state (:class:`LagMemory`) riding in the loop.
+
+        Per period the loop runs ``advance`` (the lag over the period that ended, and the
+        plan forgotten where the health was told, as :meth:`set_health` forgets it), then
+        ``step``: the static WLS command, the hold test, the plan warm-started from the
+        shifted last plan, the verdict on the predicted lagged thrust, the next memory. Each
+        WLS is the generated form of :class:`~allocation.wls.WLSActiveSet`, so a fused flight
+        equals the stepwise one to round-off, not bit for bit (a note says so).
 
         Raises
         ------
         codegen.loop.NotFusable
-            Always: the Python method carries a lagged-state estimate, its last plan and its
-            static command from call to call, which the fused loop does not keep for an
-            allocator, and its CasADi form (:meth:`casadi_function`) starts from ``u_prev``
-            instead of the shifted plan and judges its status otherwise, so a fused flight
-            would not be the stepwise one.
+            With a rate limit and ``N > 1`` (DAQP or OSQP solve the plan: not CasADi
+            functions) or another solver than the active set.
         """
-        raise NotFusable(f"allocator {self.method} ({type(self).__name__}) carries a "
-                         "lagged-state estimate and its last plan between calls, which the "
-                         "fused loop does not keep for an allocator (its CasADi form takes "
-                         "the estimate as an input, x_lag)")
+        if self.solver != "active-set":
+            raise NotFusable(f"allocator {self.method} solves its plan with {self.solver}, "
+                             "which is not a CasADi function (the active set is, without "
+                             "a rate limit or with N = 1)")
+        if self._fused_forms is None:
+            self._fused_forms = self._fused_functions()
+        stage, step, advance = self._fused_forms
+        note = (f"allocator {self.method} ran as its generated CasADi form (its two WLS "
+                "solves as compiled-wls; equal to the Python method to round-off, not bit "
+                "for bit)")
+        return self._fused_allocation(step, (note,), stage, memory=self._packed_memory,
+                                      advance=advance, restore=self._restore,
+                                      judges_status=True)
+
+    def _memory(self) -> LagMemory:
+        return LagMemory(self.problem.k, self.problem.m, self.horizon)
+
+    def _packed_memory(self) -> np.ndarray:
+        return self._memory().pack(self)
+
+    def _restore(self, memory: np.ndarray) -> None:
+        self._memory().load(self, memory)
+
+    def _fused_functions(self) -> tuple[ca.Function, ca.Function, ca.Function]:
+        """``(stage, step, advance)`` of :meth:`fused_form`."""
+        p = self.problem
+        k, m, n = p.k, p.m, self.horizon
+        layout = self._memory()
+        name = f"fused_{self.method}"
+        stage, static_solve = self._static._casadi_split(name=f"{name}_static")
+        # The plan's error weight is the static one: the stacked matrix is T (x) Wv B_eff, its
+        # singular values sigma_i(T) sigma_j(Wv B_eff), and its gamma carries sigma_min(T)^2
+        # (_stacked_gamma), so its normalised weight is gamma / sigma_min(Wv B_eff)^2 again
+        # (equal to round-off). The stacked Jacobi solve (24 x 24 for N = 3) is not needed.
+        plan_solve = self._stacked._casadi_solve(name=f"{name}_plan")
+
+        # advance(memory, u_prev, told): the lag over the period that ended (_advance).
+        mem, u_prev, told = ca.SX.sym("memory", layout.size), ca.SX.sym("u_prev", m), \
+            ca.SX.sym("told")
+        f = layout.fields(mem)
+        applied = ca.fmin(ca.fmax(u_prev, ca.DM(p.umin)), ca.DM(p.umax))
+        moved = f["x"] + (1.0 - self.a) * (applied - f["x"])
+        run = ca.logic_and(f["has_x"], ca.logic_not(f["skip"]))
+        advance = ca.Function(f"{name}_advance", [mem, u_prev, told], [layout.packed(
+            f, has_x=f["has_x"], skip=ca.if_else(f["has_x"], 0, f["skip"]),
+            x=ca.if_else(run, moved, f["x"]), has_plan=f["has_plan"] * (1 - told))],
+            ["memory", "u_prev", "told"], ["memory_next"])
+
+        # The call (_solve), for a finite demand: bounds, lagged state, hold test, guess.
+        x = symbols(k, m, ("u_prev",))
+        x["memory"] = ca.SX.sym("memory", layout.size)
+        v, h, lo, hi, u0 = x["v"], x["l_c"], x["umin"], x["umax"], x["u_prev"]
+        f = layout.fields(x["memory"])
+        healthy, failed = working_motors(h, CASADI)
+        lo_s, hi_s = pinned_bounds(healthy, failed, ca.DM(p.umin), ca.DM(p.umax),
+                                   ca.DM(p.u_pref), CASADI)
+        static = ca.SX.sym("static", m)
+        x0 = ca.if_else(f["has_x"], f["x"], u0)
+        hold = _fmax_of(ca.fabs(x0 - static)) <= HOLD_TOL * _fmax_of(ca.fmax(1.0, hi_s - lo_s))
+        later_lo, later_hi = ca.if_else(healthy, lo_s, lo), ca.if_else(healthy, hi_s, hi)
+        LO = ca.vertcat(lo, ca.repmat(later_lo, n - 1))
+        HI = ca.vertcat(hi, ca.repmat(later_hi, n - 1))
+        shifted = ca.vertcat(f["plan"][m:], f["plan"][-m:]) if n > 1 else f["plan"]
+        guess = ca.if_else(f["has_plan"], shifted, ca.repmat(static, n))
+        guess = ca.fmin(ca.fmax(guess, LO), HI)
+        lagged_v = ca.mtimes(ca.mtimes(ca.DM(p.B), ca.diag(h)), x0)
+        demands = ca.vertcat(*[v - float(power) * lagged_v
+                               for power in self.a ** np.arange(1, n + 1)])
+        static_bounds = ca.Function(f"{name}_bounds", [h], [lo_s, hi_s])
+        prepare = ca.Function(f"{name}_prepare", [*x.values(), static],
+                              [x0, hold, demands, ca.repmat(h, n), LO, HI, guess])
+
+        # The plan, or the static command held (the settled optimum): a Switch on the hold
+        # test, so that a settled call does not solve the stacked problem.
+        q = ca.MX.sym("q", stage.nnz_out(0))
+        d_mx, h_mx = ca.MX.sym("demands", n * k), ca.MX.sym("l_tiled", n * m)
+        LO_mx, HI_mx, g_mx = (ca.MX.sym(key, n * m) for key in ("LO", "HI", "guess"))
+        st_mx = ca.MX.sym("static", m)
+        U, _, iterations, converged = plan_solve(d_mx, h_mx, LO_mx, HI_mx, g_mx, q)
+        branch_in = [d_mx, h_mx, LO_mx, HI_mx, g_mx, q, st_mx]
+        planned = ca.Function(f"{name}_planned", branch_in, [U, iterations, converged])
+        held = ca.Function(f"{name}_held", branch_in,
+                           [ca.repmat(st_mx, n), ca.MX(1), ca.MX(1)])
+        choose = ca.Function.if_else(f"{name}_choose", held, planned)
+
+        # The verdict on the predicted lagged thrust, the command and the next memory.
+        Us, it_s, ok_s = ca.SX.sym("U", n * m), ca.SX.sym("iterations"), ca.SX.sym("ok")
+        x0s, sts = ca.SX.sym("x0", m), ca.SX.sym("static", m)
+        B_eff = ca.mtimes(ca.DM(p.B), ca.diag(h))
+        xi, first = x0s, None
+        for i in range(n):
+            xi = self.a * xi + (1.0 - self.a) * Us[i * m:(i + 1) * m]
+            first = xi if first is None else first
+        prediction, reached = ca.mtimes(B_eff, first), ca.mtimes(B_eff, xi)
+        worst = _fmax_of(ca.fabs(v - reached))
+        met = worst <= self.tol * ca.fmax(1.0, _fmax_of(ca.fabs(v)))
+        u = ca.fmin(ca.fmax(Us[:m], lo), hi)
+        ok = ok_s > 0.5
+        memory_next = layout.packed(
+            f, has_x=1, x=x0s, has_plan=ok, plan=Us, has_static=1, static=sts, has_pred=ok,
+            prediction=ca.if_else(ok, prediction, 0))
+        conclude = ca.Function(f"{name}_conclude", [*x.values(), x0s, sts, Us, it_s, ok_s],
+                               [u, ca.mtimes(B_eff, u), it_s,
+                                ca.if_else(ok, ca.if_else(met, 1, 2), 0), memory_next])
+
+        inputs = {key: ca.MX.sym(key, sym.sparsity()) for key, sym in x.items()}
+        inputs = {**{key: inputs[key] for key in ("v", "l_c", "umin", "umax", "u_prev")},
+                  "p": ca.MX.sym("p", stage.nnz_out(0)), "memory": inputs["memory"]}
+        args = [inputs[key] for key in x]
+        p_static = p_plan = inputs["p"]
+        lo_mx, hi_mx = static_bounds(inputs["l_c"])
+        st, _, _, _ = static_solve(inputs["v"], inputs["l_c"], lo_mx, hi_mx, inputs["u_prev"],
+                                   p_static)
+        x0_mx, hold_mx, dem, lt, LOm, HIm, gm = prepare(*args, st)
+        U_mx, it_mx, ok_mx = choose(hold_mx, dem, lt, LOm, HIm, gm, p_plan, st)
+        outputs = conclude(*args, x0_mx, st, U_mx, it_mx, ok_mx)
+        core = ca.Function(f"{name}_core", list(inputs.values()), list(outputs), list(inputs),
+                           [*OUTPUTS, "memory_next"])
+        return stage, guard_non_finite(core, p, f"{name}_step"), advance
 
     def allocate(self, v_d: np.ndarray, u_prev: np.ndarray | None = None) -> AllocationResult:
         """See :meth:`allocation.base.Allocator.allocate`; first advances the lagged-state

@@ -179,16 +179,30 @@ class WLSActiveSet(WeightedObjective, Allocator):
         casadi_stages`): ``{name}_health(l_c) -> gamma_eff``, the error weight of
         :func:`~allocation.rules.error_weight` (a Jacobi eigenvalue solve, about 40 % of a
         warm-started call), and ``{name}_solve(v, l_c, umin, umax, u_prev, gamma)``."""
+        return (self._casadi_health_stage(float32=float32, name=name),
+                self._casadi_solve(float32=float32, name=name, early_exit=early_exit))
+
+    def _casadi_health_stage(self, *, float32: bool = False, name: str) -> ca.Function:
+        """``{name}_health(l_c) -> gamma_eff`` of :meth:`_casadi_split`."""
+        c = Constants.of(self.problem)
+        k, m = c.shape
+        x = symbols(k, m)
+        f = Faulted.build(c, x["v"], x["l_c"], x["umin"], x["umax"])
+        # The weight depends on the health alone (a free symbol would fail here).
+        return ca.Function(f"{name}_health", [x["l_c"]],
+                           [f.error_weight(self.gamma, self.normalize_gamma,
+                                           tolerances(float32).eigen)], ["l_c"], ["gamma"])
+
+    def _casadi_solve(self, *, float32: bool = False, name: str,
+                      early_exit: bool = True) -> ca.Function:
+        """``{name}_solve(v, l_c, umin, umax, u_prev, gamma)`` of :meth:`_casadi_split`
+        (for a caller that knows ``gamma_eff`` otherwise, as the lag-aware plan does)."""
         c = Constants.of(self.problem)
         k, m = c.shape
         tol = tolerances(float32)
         active = SXActiveSet(c, tol, self.max_iter, name)
         x = symbols(k, m, ("u_prev",))
         f = Faulted.build(c, x["v"], x["l_c"], x["umin"], x["umax"])
-        # The weight depends on the health alone (a free symbol would fail here).
-        stage = ca.Function(f"{name}_health", [x["l_c"]],
-                            [f.error_weight(self.gamma, self.normalize_gamma, tol.eigen)],
-                            ["l_c"], ["gamma"])
         gamma = ca.SX.sym("gamma")
         start, working = warm_start(x["u_prev"], f.lo, f.hi, CASADI)
         pre = ca.Function(f"{name}_start", [*x.values(), gamma],
@@ -199,9 +213,8 @@ class WLSActiveSet(WeightedObjective, Allocator):
         gamma_mx = ca.MX.sym("gamma")
         state0, params = pre(*inputs, gamma_mx)
         outputs = post(*inputs, loop(state0, params), gamma_mx)
-        solve = ca.Function(f"{name}_solve", [*inputs, gamma_mx], list(outputs),
-                            [*x, "gamma"], list(OUTPUTS))
-        return stage, solve
+        return ca.Function(f"{name}_solve", [*inputs, gamma_mx], list(outputs),
+                           [*x, "gamma"], list(OUTPUTS))
 
 
 @dataclass(frozen=True)

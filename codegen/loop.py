@@ -10,7 +10,8 @@ SHA-256 of the source, compiler, flags, CasADi version and machine) and loaded w
 Data flow: the caller owns every array. One :class:`LoopIO` record (a C struct, mirrored here
 by :data:`FIELDS`) names the time-tabulated inputs (time, reference, noise, true and reported
 health, disturbances, parameters, stuck motors, actuator noise), the constants, the state
-carried between steps (plant and controller state, previous command) and the output tables
+carried between steps (plant and controller state, previous command, a fault estimator's
+state, an allocator's memory) and the output tables
 (states, commands, logs); ``rotorftc_loop_run`` runs steps ``k0 .. k1 - 1`` on them with no
 allocation beyond its work vectors and no state of its own. A run can therefore be cut in
 chunks (progress), resumed after a step the caller did itself (``RL_FALLBACK``), and
@@ -114,6 +115,9 @@ FIELDS: tuple[tuple[str, str], ...] = (
     ("override_k", "long long"), ("override_u", "const casadi_real*"), ("override_iter", "int"),
     ("fb_v", "casadi_real*"), ("fb_lo", "casadi_real*"), ("fb_hi", "casadi_real*"),
     ("fb_iter", "int"),
+    # The memory an allocator carries from call to call (in at k0, out at the stop), and the
+    # memory its failed call left (committed with the caller's command at override_k).
+    ("am", "casadi_real*"), ("fb_am", "casadi_real*"),
     # Output tables, n rows each.
     ("states", "casadi_real*"), ("commands", "casadi_real*"), ("applied", "casadi_real*"),
     ("invalid", "unsigned char*"), ("diag", "casadi_real*"),
@@ -162,6 +166,8 @@ class LoopLayout:
     nqd: int = 0
     health_at: int = -1
     np: int = 0
+    na: int = 0
+    judged: bool = False
 
 
 def _check_inputs(fn: casadi.Function, what: str, sizes: Sequence[int | None]) -> None:
@@ -176,16 +182,21 @@ def _check_inputs(fn: casadi.Function, what: str, sizes: Sequence[int | None]) -
 
 def layout_of(controller: casadi.Function, plant: casadi.Function,
               allocator: casadi.Function | None, fdi: casadi.Function | None = None,
-              health_at: int = -1, alloc_stage: casadi.Function | None = None) -> LoopLayout:
+              health_at: int = -1, alloc_stage: casadi.Function | None = None,
+              alloc_advance: casadi.Function | None = None,
+              judged: bool = False) -> LoopLayout:
     """The sizes of a loop, checked against the signatures the driver calls.
 
     ``controller(t, y[12], r, s, dt) -> (command, s_next, diagnostics)``,
     ``plant(x, u[m], l_c[m], d, theta, dt) -> x_next``,
-    ``allocator(v[k], l_c[m], umin[m], umax[m][, u_prev[m]][, p]) -> (u[m], v_achieved[k],
-    iterations, converged)`` (``p`` with ``alloc_stage(l_c[m]) -> p``, the allocator's
-    health stage, run once per health segment), ``fdi(t, y[12], r, u_prev[m], reported[m],
-    q) -> (told[m], q_next, diagnostics)``; ``health_at``: where the controller state holds
-    the health it is told (-1: it is not told).
+    ``allocator(v[k], l_c[m], umin[m], umax[m][, u_prev[m]][, p][, a]) -> (u[m],
+    v_achieved[k], iterations, converged[, a_next])`` (``p`` with ``alloc_stage(l_c[m]) ->
+    p``, the allocator's health stage, run once per health segment; ``a`` the memory it
+    carries, with ``alloc_advance(a, u_prev[m], told) -> a`` run every period first),
+    ``fdi(t, y[12], r, u_prev[m], reported[m], q) -> (told[m], q_next, diagnostics)``;
+    ``health_at``: where the controller state holds the health it is told (-1: it is not
+    told); ``judged``: the allocator's ``converged`` is its status (1 optimal, 2 saturated,
+    else the caller's fallback).
     """
     if plant.n_in() != 6 or plant.n_out() != 1:
         raise LoopBuildError(f"plant {plant.name()} must be (x, u, l_c, d, theta, dt) -> x_next")
@@ -202,7 +213,17 @@ def layout_of(controller: casadi.Function, plant: casadi.Function,
         raise LoopBuildError(f"controller {controller.name()} returns {controller.nnz_out(1)} "
                              f"state values, takes {ns}")
     nc = controller.nnz_out(0)
-    k, warm, n_p = 0, False, 0
+    k, warm, n_p, n_a = 0, False, 0, 0
+    if alloc_advance is not None:
+        if allocator is None:
+            raise LoopBuildError("an allocator memory needs an allocator")
+        n_a = alloc_advance.nnz_in(0)
+        if alloc_advance.n_out() != 1 or alloc_advance.nnz_out(0) != n_a:
+            raise LoopBuildError(f"allocator advance {alloc_advance.name()} must be (a, "
+                                 "u_prev, told) -> a_next")
+        _check_inputs(alloc_advance, "allocator advance", (n_a, m, 1))
+    if judged and allocator is None:
+        raise LoopBuildError("a judged status needs an allocator")
     if alloc_stage is not None:
         if allocator is None:
             raise LoopBuildError("a health stage of the allocator needs an allocator")
@@ -212,16 +233,19 @@ def layout_of(controller: casadi.Function, plant: casadi.Function,
         _check_inputs(alloc_stage, "allocator health stage", (m,))
         n_p = alloc_stage.nnz_out(0)
     if allocator is not None:
-        n_in = allocator.n_in() - (alloc_stage is not None)
-        if n_in not in (4, 5) or allocator.n_out() != 4:
+        n_in = allocator.n_in() - (alloc_stage is not None) - (alloc_advance is not None)
+        if n_in not in (4, 5) or allocator.n_out() != 4 + (alloc_advance is not None):
             raise LoopBuildError(f"allocator {allocator.name()} must be (v, l_c, umin, umax"
-                                 "[, u_prev][, p]) -> (u, v_achieved, iterations, converged)")
+                                 "[, u_prev][, p][, a]) -> (u, v_achieved, iterations, "
+                                 "converged[, a_next])")
         k, warm = allocator.nnz_in(0), n_in == 5
         _check_inputs(allocator, "allocator", ((k, m, m, m, m)[:n_in]
-                                               + ((n_p,) if alloc_stage is not None else ())))
-        if [allocator.nnz_out(i) for i in range(4)] != [m, k, 1, 1]:
+                                               + ((n_p,) if alloc_stage is not None else ())
+                                               + ((n_a,) if n_a else ())))
+        sizes = [m, k, 1, 1] + ([n_a] if alloc_advance is not None else [])
+        if [allocator.nnz_out(i) for i in range(allocator.n_out())] != sizes:
             raise LoopBuildError(f"allocator {allocator.name()} outputs must have sizes "
-                                 f"({m}, {k}, 1, 1)")
+                                 f"{tuple(sizes)}")
         if nc != k:
             raise LoopBuildError(f"controller {controller.name()} commands {nc} values, the "
                                  f"allocator takes {k}")
@@ -248,19 +272,23 @@ def layout_of(controller: casadi.Function, plant: casadi.Function,
     return LoopLayout(nx=nx, m=m, nr=nr, ns=ns, nc=nc,
                       nd=controller.nnz_out(2), ndist=plant.nnz_in(3),
                       ntheta=plant.nnz_in(4), k=k, warm=warm, nq=nq, nqd=nqd,
-                      health_at=health_at, np=n_p)
+                      health_at=health_at, np=n_p, na=n_a, judged=bool(judged))
 
 
 def generate_loop_source(controller: casadi.Function, plant: casadi.Function,
                          allocator: casadi.Function | None = None,
                          fdi: casadi.Function | None = None,
                          health_at: int = -1,
-                         alloc_stage: casadi.Function | None = None) -> tuple[str, LoopLayout]:
+                         alloc_stage: casadi.Function | None = None,
+                         alloc_advance: casadi.Function | None = None,
+                         judged: bool = False) -> tuple[str, LoopLayout]:
     """C source of the loop (the functions and the driver) and its layout."""
-    layout = layout_of(controller, plant, allocator, fdi, health_at, alloc_stage)
+    layout = layout_of(controller, plant, allocator, fdi, health_at, alloc_stage,
+                       alloc_advance, judged)
     functions = [controller, *([allocator] if allocator is not None else []), plant,
                  *([fdi] if fdi is not None else []),
-                 *([alloc_stage] if alloc_stage is not None else [])]
+                 *([alloc_stage] if alloc_stage is not None else []),
+                 *([alloc_advance] if alloc_advance is not None else [])]
     names = [fn.name() for fn in functions]
     if len(set(names)) != len(names):
         raise LoopBuildError(f"the loop's functions need distinct names, got {names}")
@@ -304,6 +332,9 @@ def generate_loop_source(controller: casadi.Function, plant: casadi.Function,
         "NP": layout.np,
         "STAGE": alloc_stage.name() if alloc_stage is not None else "rl_no_stage",
         "STAGE_MEM": mem[alloc_stage.name()] if alloc_stage is not None else "0",
+        "NA": layout.na, "JUDGED": int(layout.judged),
+        "ADVANCE": alloc_advance.name() if alloc_advance is not None else "rl_no_advance",
+        "ADVANCE_MEM": mem[alloc_advance.name()] if alloc_advance is not None else "0",
         "MEM_DECL": "\n".join(decl), "MEM_SETUP": "\n".join(setup),
         "MEM_TEARDOWN": "\n".join(teardown),
     })
@@ -396,6 +427,8 @@ def compile_loop(
     fdi: casadi.Function | None = None,
     health_at: int = -1,
     alloc_stage: casadi.Function | None = None,
+    alloc_advance: casadi.Function | None = None,
+    judged: bool = False,
     cache_dir: str | os.PathLike | None = None,
     cflags: Sequence[str] = ("-O2",),
     compiler: str | None = None,
@@ -421,7 +454,15 @@ def compile_loop(
     alloc_stage
         ``stage(l_c) -> p``: the allocator's health stage (what depends on the health only,
         e.g. the normalised gamma of WLS), run at each change of the reported health, its
-        result the allocator's last input; or None.
+        result the allocator's last input (before the memory); or None.
+    alloc_advance
+        ``advance(a, u_prev, told) -> a_next``: what each period does to the memory ``a`` the
+        allocator carries (``told`` 1 at a change of the reported health), run before the
+        allocation, invalid demands included; the memory is then the allocator's last input
+        and its next value a fifth output; or None.
+    judged
+        The allocator's ``converged`` output is its status: 1 "optimal", 2 "saturated"
+        (no demand test), anything else the caller's fallback.
     cache_dir, cflags, compiler
         As for :func:`codegen.compile_function` (same cache, same default flags).
 
@@ -437,7 +478,7 @@ def compile_loop(
         raise LoopBuildError(f"C compiler {compiler or os.environ.get('CC') or 'gcc/cc'!r} "
                              "not found")
     src, layout = generate_loop_source(controller, plant, allocator, fdi, health_at,
-                                       alloc_stage)
+                                       alloc_stage, alloc_advance, judged)
     reentrant = is_reentrant(src)
     stem = "_".join(fn.name() for fn in (controller, allocator, plant, fdi) if fn is not None)
     target = library_path(f"loop_{stem[:80]}", src, cmd, cflags, cache_dir)

@@ -138,9 +138,14 @@ class FlightControlSystem:
 
     def start(self, n_steps: int, t0: float, measurement: np.ndarray, reference: np.ndarray,
               n_motors: int) -> None:
-        """Reset the controller and allocate the log for ``n_steps`` periods."""
+        """Reset the controller and the allocator (what it carries between calls) and
+        allocate the log for ``n_steps`` periods."""
         self._n = int(n_steps)
         self._signals = {}
+        # reset() is optional for an AllocatorLike: a method that carries nothing needs none.
+        reset = getattr(self.allocator, "reset", None)
+        if callable(reset):
+            reset()
         if self.allocator is not None:
             n, m = self._n, int(n_motors)
             self._signals = {

@@ -43,9 +43,17 @@ without an estimator is written the same way at each change. The estimator's sta
 the driver like the controller's. An estimator beside an allocator does not fuse (the
 allocator's data are tabulated per reported-health segment).
 
+An allocator that carries a memory from call to call (the lag-aware allocator: its
+lagged-state estimate, last plan and static command) says so in its
+:class:`~allocation.base.FusedAllocation` (``memory``, ``advance``, ``restore``): the memory
+rides in the driver like the controller's state, ``advance`` runs each period before the
+allocation (with "told" at each new reported-health segment, where the stepwise engine calls
+``set_health``), the allocation takes it and returns the next, and the allocator is left with
+the last one (``restore``). Such a form may judge its status itself (``judges_status``).
+
 A system with a part that is not fusable (a QP solved by OSQP or another Python solver,
-yaw-last, sls, mls, dir, l1, the lag-aware allocator, whose lagged-state estimate the loop
-does not carry, a Python control law or estimator, an estimator beside an allocator) raises
+yaw-last, sls, mls, dir, l1, the lag-aware allocator with rate rows in its plan, a Python
+control law or estimator, an estimator beside an allocator) raises
 :class:`~codegen.loop.NotFusable`;
 :func:`~simulation.simulate` then flies the stepwise engine and says why in
 ``metadata["engine_note"]``.
@@ -203,15 +211,17 @@ def _library(parts: FusedParts, plant: ca.Function) -> tuple[LoopLibrary, float]
     health_at = parts.law.health.start if parts.law.health is not None else -1
     allocation = parts.allocation
     functions = (parts.law.step, None if allocation is None else allocation.function,
-                 plant, fdi, None if allocation is None else allocation.health_stage)
-    key = (*(id(fn) for fn in functions), health_at)
+                 plant, fdi, None if allocation is None else allocation.health_stage,
+                 None if allocation is None else allocation.advance)
+    judged = allocation is not None and allocation.judges_status
+    key = (*(id(fn) for fn in functions), health_at, judged)
     hit = _LIBRARIES.get(key)
     if hit is not None:
         _LIBRARIES.move_to_end(key)
         return hit[1], 0.0
     try:
         lib = compile_loop(parts.law.step, plant, functions[1], fdi=fdi, health_at=health_at,
-                           alloc_stage=functions[4])
+                           alloc_stage=functions[4], alloc_advance=functions[5], judged=judged)
     except LoopBuildError as exc:
         raise NotFusable(str(exc)) from exc
     # The entry keeps the functions alive, so that their ids stay theirs.
@@ -421,6 +431,14 @@ class FusedFlight:
             io.status = ptr(log["alloc_status"], np.int8)
             io.iterations = ptr(log["alloc_iterations"], np.int32)
             io.saturated = ptr(log["alloc_saturated"].view(np.uint8), np.uint8)
+            if allocation.memory is not None:
+                # What the allocator carries, as it stands after start() (its reset).
+                self._am = np.ascontiguousarray(allocation.memory(), dtype=float).copy()
+                if self._am.shape != (layout.na,):
+                    raise NotFusable(f"the allocator's memory has {self._am.size} values, its "
+                                     f"fused form {layout.na}")
+                self._fb_am = np.zeros(layout.na)
+                io.am, io.fb_am = ptr(self._am), ptr(self._fb_am)
 
         self._q = np.zeros(1)
         self.told_log = self.fdi_diag = None
@@ -507,7 +525,8 @@ class FusedFlight:
                 continue
             if code == LoopCode.EVAL_ERROR:
                 what = {1: self._parts.law.step.name(), 3: self._plant_fn.name(),
-                        4: "the fault estimator"}.get(io.fb_iter, "?")
+                        4: "the fault estimator",
+                        5: "the allocator's memory advance"}.get(io.fb_iter, "?")
                 raise RuntimeError(f"evaluation of {what} failed at step {io.stop_k}")
             if code not in _LOSS_CODES:
                 raise RuntimeError(f"the fused loop stopped with code {code}")
@@ -537,6 +556,8 @@ class FusedFlight:
             if allocation is not None and end > 0:
                 allocation.resume(segments.rows[segments.segment[end - 1]],
                                   self.commands[end - 1].copy())
+                if allocation.restore is not None:
+                    allocation.restore(self._am.copy())
             if self._lib.layout.ns:
                 controller.load_state(self._s.copy())
             if parts.estimation is not None:

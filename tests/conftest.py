@@ -17,7 +17,6 @@ machine's fastest kernels.
 from __future__ import annotations
 
 import os
-import platform
 import sys
 from pathlib import Path
 
@@ -39,23 +38,9 @@ pytest.register_assert_rewrite(*(f"tests.{package}" for package in (
     "allocation", "codegen", "controllers", "estimation", "models", "simulation", "studies")))
 
 
-def _cpu_flags() -> set[str]:
-    try:
-        text = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return set()
-    for line in text.splitlines():
-        if line.startswith("flags"):
-            return set(line.partition(":")[2].split())
-    return set()
+from fp_environment import use_baseline_kernels  # noqa: E402 - sys.path first
 
-
-if platform.system() == "Linux" and platform.machine() == "x86_64":
-    _FLAGS = _cpu_flags()
-    if {"avx2", "fma"} <= _FLAGS:
-        os.environ.setdefault("OPENBLAS_CORETYPE", "Haswell")
-    if "avx512f" in _FLAGS:
-        os.environ.setdefault("NPY_DISABLE_CPU_FEATURES", "X86_V4 AVX512_ICL")
+use_baseline_kernels()
 
 # Property tests draw their examples from a seed derived from each test in `make test` (CI
 # proves the README: a red build must mean a change broke something, not a new draw), and at

@@ -24,9 +24,14 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from study_baseline import DATA, environment, precise_rows, read_rows
+# The kernels the tests compare with, asked for before numpy loads (as conftest.py does).
+from fp_environment import use_baseline_kernels
 
-import studies
+use_baseline_kernels()
+
+from study_baseline import DATA, environment, precise_rows, read_rows  # noqa: E402
+
+import studies  # noqa: E402
 
 
 def _csv(rows: list[dict[str, str]]) -> str:

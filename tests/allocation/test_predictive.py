@@ -16,7 +16,7 @@ from hypothesis.extra.numpy import arrays
 
 from allocation import AllocationProblem, LagAwareAllocation, WLSActiveSet, make_allocator
 from allocation.codegen import allocation_cases
-from allocation.predictive import lag_pole, lag_toeplitz
+from allocation.predictive import LagMemory, lag_pole, lag_toeplitz
 from models.vehicle import coaxial_octorotor_vehicle
 
 OCTO = coaxial_octorotor_vehicle().effectiveness
@@ -361,3 +361,87 @@ def test_generated_lag_aware_matches_python_on_1000_cases(horizon):
     errors = [float(np.abs(np.array(compiled.call_flat(x))[:8] - python_lag(x, horizon).u).max())
               for x in lag_cases(1000, seed=0)]
     assert max(errors) < 1e-9
+
+
+# ---- The fused form: the whole call, with what the allocator carries as a memory ---------
+
+def fused_calls(horizon: int, n_calls: int, seed: int):
+    """Python's ``allocate`` and the fused form's ``advance`` + ``step`` (CasADi's virtual
+    machine) on the same calls: demands that jump every 25 calls, a health ramp on motor 1
+    told every 7 calls and motor 4 failed later; yields both commands, the fused form's
+    iterations and verdict, the Python result and both allocators' memories."""
+    problem = AllocationProblem(OCTO, 0.0, 1.0)
+    python = LagAwareAllocation(problem, bandwidth=100.0, horizon=horizon)
+    fused = LagAwareAllocation(problem, bandwidth=100.0, horizon=horizon)
+    form = fused.fused_form()
+    memory = form.memory()
+    rng = np.random.default_rng(seed)
+    u_prev, health, v = np.full(8, 0.4), np.ones(8), 1.5 * HOVER
+    for k in range(n_calls):
+        told = k % 7 == 0
+        if told:
+            health = np.ones(8)
+            health[0] = float(np.clip(1.0 - (k - 100) / 200, 0.0, 1.0))
+            if k > 250:
+                health[3] = 0.0
+            python.set_health(health)
+        if k % 25 == 0:
+            v = 1.5 * HOVER + rng.normal(size=4) * np.array([5.0, 0.5, 0.5, 0.2])
+        result = python.allocate(v, u_prev)
+        memory = np.array(form.advance(memory, u_prev, float(told))).ravel()
+        segment = form.segment(health)
+        lo, hi = segment.lower, segment.upper
+        u0 = np.minimum(np.maximum(u_prev, lo), hi)
+        u, _, iterations, verdict, memory = (
+            np.array(out).ravel() for out in form.function(v, health, lo, hi, u0,
+                                                           form.health_stage(health), memory))
+        yield np.clip(u, lo, hi), int(iterations[0]), float(verdict[0]), result, \
+            python, memory
+        u_prev = result.u
+
+
+@pytest.mark.parametrize("horizon", [1, 3])
+def test_the_fused_form_follows_allocate_call_by_call(horizon):
+    verdicts = {1.0: "optimal", 2.0: "saturated"}
+    seen = set()
+    for u, iterations, verdict, result, python, memory in fused_calls(horizon, 320, seed=4):
+        np.testing.assert_allclose(u, result.u, rtol=0, atol=1e-9)
+        assert iterations == result.iterations
+        assert verdicts.get(verdict, "solver_failed") == result.status
+        # The memory is the Python method's state: estimate, plan, static command, prediction.
+        np.testing.assert_allclose(memory, LagMemory(4, 8, horizon).pack(python), rtol=0,
+                                   atol=1e-8)
+        seen.add(result.status)
+    assert seen == {"optimal", "saturated"}
+
+
+def test_the_memory_round_trips_through_the_python_state():
+    problem = AllocationProblem(OCTO, 0.0, 1.0)
+    lag = LagAwareAllocation(problem, horizon=3)
+    layout = LagMemory(4, 8, 3)
+    empty = layout.pack(lag)
+    assert empty.shape == (layout.size,) and not empty.any()  # every flag None
+    lag.allocate(HOVER, np.full(8, 0.4))
+    lag.allocate(HOVER * 1.2, np.full(8, 0.45))
+    lag.set_lagged_state(np.full(8, 0.5))
+    memory = layout.pack(lag)
+    other = LagAwareAllocation(problem, horizon=3)
+    layout.load(other, memory)
+    np.testing.assert_array_equal(layout.pack(other), memory)
+    np.testing.assert_array_equal(other.lagged_estimate, np.full(8, 0.5))
+    with pytest.raises(ValueError, match="needs 49 values"):
+        layout.load(other, memory[:-1])
+    lag.reset()
+    np.testing.assert_array_equal(layout.pack(lag), empty)
+
+
+def test_a_non_finite_memory_is_forgotten_and_the_call_handed_to_the_fallback():
+    form = LagAwareAllocation(AllocationProblem(OCTO, 0.0, 1.0), horizon=3).fused_form()
+    memory = form.memory()
+    memory[2] = np.nan
+    u, _, iterations, verdict, kept = form.function(
+        HOVER, np.ones(8), np.zeros(8), np.ones(8), np.full(8, 0.3),
+        form.health_stage(np.ones(8)), memory)
+    np.testing.assert_array_equal(np.array(u).ravel(), 0.3)
+    assert float(iterations) == -1 and float(verdict) == 0  # verdict 0: the fallback
+    assert not np.array(kept).any()

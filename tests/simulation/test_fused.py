@@ -7,7 +7,8 @@ is compared to 1e-12 of its size. Covered: every study scenario, the fault onset
 and delayed information, stuck motors, rate limits, noise, disturbances and payload, each
 loss (ground, tilt, envelope, at step 0 too), invalid demands and commands, the allocator's
 Python fallback, the Ch3 motor-output laws and each generated allocator (wpi, rpi, wls, qp);
-and the designs that fall back to the stepwise engine say why.
+the lag-aware allocator, whose memory rides in the loop (to round-off: its two WLS solves run
+as generated code); and the designs that fall back to the stepwise engine say why.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from allocation import AllocationProblem
+from allocation import AllocationProblem, LagAwareAllocation
 from allocation.compiled_allocator import CompiledAllocator
 from codegen import compile_function
 from codegen.loop import FIELDS, LoopBuildError, LoopIO, compile_loop
@@ -320,6 +321,92 @@ def test_a_failed_generated_allocation_takes_the_python_fallback_as_stepwise(cas
     assert "fell back" in fused.metadata["engine_note"]
 
 
+# ---- An allocator that carries a memory: the lag-aware allocator ---------------------------
+
+def lag_aware_system(vehicle, law, **options):
+    a = vehicle.actuators
+    problem = AllocationProblem(vehicle.effectiveness, a.u_min, a.u_max)
+    return FlightControlSystem(CasadiController(law, 1e-3),
+                               LagAwareAllocation(problem, bandwidth=100.0, **options))
+
+
+def assert_same_to_round_off(stepwise, fused, atol: float = 1e-8) -> None:
+    """The lag-aware allocator's fused flight is its stepwise one to round-off (its two WLS
+    solves run as generated code, as compiled-wls does), with the same statuses and
+    iteration counts."""
+    assert stepwise.metadata["engine"] == "stepwise"
+    assert fused.metadata["engine"] == "fused", fused.metadata.get("engine_note")
+    for key in ("completed", "lost_control_at", "lost_control_reason"):
+        assert fused.metadata[key] == stepwise.metadata[key], key
+    np.testing.assert_allclose(fused.state, stepwise.state, rtol=0, atol=atol)
+    np.testing.assert_allclose(fused.command, stepwise.command, rtol=0, atol=atol)
+    for key in ("alloc_status", "alloc_iterations", "alloc_saturated"):
+        np.testing.assert_array_equal(fused.signals[key], stepwise.signals[key], err_msg=key)
+
+
+def test_the_lag_aware_allocator_flies_fused_carrying_its_estimate_and_plan(case2):
+    vehicle, law, conditions = case2
+    system = lag_aware_system(vehicle, law)
+    config = SimulationConfig(duration=15.0)
+    stepwise = simulate(vehicle, system, config, **conditions)
+    after_stepwise = (system.allocator.lagged_estimate, system.allocator.prediction)
+    fused = simulate(vehicle, system, config, engine="fused", **conditions)
+    assert_same_to_round_off(stepwise, fused)
+    assert "round-off" in fused.metadata["engine_note"]
+    statuses = set(np.unique(fused.signals["alloc_status"]))
+    assert statuses >= {0, 1}, statuses  # optimal, and saturated by the lag after the fault
+    # The allocator is left as the stepwise flight leaves it: estimate and prediction.
+    np.testing.assert_allclose(system.allocator.lagged_estimate, after_stepwise[0], atol=1e-8)
+    np.testing.assert_allclose(system.allocator.prediction, after_stepwise[1], atol=1e-6)
+
+
+def test_a_lag_aware_flight_does_not_depend_on_the_flight_before(case2):
+    vehicle, law, conditions = case2
+    system = lag_aware_system(vehicle, law)
+    config = SimulationConfig(duration=0.5)
+    for engine in ("stepwise", "fused"):
+        first = simulate(vehicle, system, config, engine=engine, **conditions)
+        again = simulate(vehicle, system, config, engine=engine, **conditions)
+        np.testing.assert_array_equal(again.state, first.state, err_msg=engine)
+
+
+def test_a_lag_aware_flight_in_chunks_equals_one_call(case2):
+    # The memory crosses the chunks, and "told" is a change of segment, not a new chunk.
+    vehicle, law, conditions = case2
+    system = lag_aware_system(vehicle, law)
+    whole = simulate(vehicle, system, SimulationConfig(duration=16.0), engine="fused",
+                     **conditions)
+    chunked = simulate(vehicle, system, SimulationConfig(duration=16.0, progress=True),
+                       engine="fused", **conditions)
+    for name in ARRAYS:
+        np.testing.assert_array_equal(getattr(chunked, name), getattr(whole, name))
+    for key, value in whole.signals.items():
+        np.testing.assert_array_equal(chunked.signals[key], value)
+
+
+def test_a_failed_lag_aware_plan_takes_the_python_fallback_as_stepwise(case2):
+    # Two active-set iterations are too few for the stacked plan of the faulted vehicle: the
+    # plan fails ("solver_failed"), the base class's fallback takes over, and the memory the
+    # failed call left (plan forgotten) goes on.
+    vehicle, law, conditions = case2
+    system = lag_aware_system(vehicle, law, max_iter=2)
+    stepwise, fused = fly_both(vehicle, system, SimulationConfig(duration=14.5), **conditions)
+    assert_same_to_round_off(stepwise, fused)
+    failed = int((fused.signals["alloc_status"] == 3).sum())
+    assert 0 < failed < fused.signals["alloc_status"].size
+    assert f"{failed} allocation(s) fell back" in fused.metadata["engine_note"]
+
+
+def test_a_lag_aware_allocator_with_rate_rows_says_why_it_does_not_fuse():
+    vehicle = coaxial_octorotor_vehicle()
+    a = vehicle.actuators
+    rated = AllocationProblem(vehicle.effectiveness, a.u_min, a.u_max, rate_limit=20.0,
+                              dt=1e-3)
+    allocator = LagAwareAllocation(rated, horizon=3)
+    with pytest.raises(NotFusable, match="daqp, which is not a CasADi function"):
+        allocator.fused_form()
+
+
 # ---- Losses ---------------------------------------------------------------------------------
 
 def test_lost_by_the_ground_in_closed_loop_with_the_same_first_violation():
@@ -395,7 +482,6 @@ def test_ch3_motor_output_laws(label):
     ("ASMCA/sls", "no CasADi form"),
     ("ASMCA/qp-osqp", "solves with osqp"),
     ("ASMCA/yawlast-wls", "no CasADi form"),
-    ("ASMCA/lagaware-100", "carries a lagged-state estimate"),
 ])
 def test_designs_that_are_not_casadi_functions_fall_back_with_a_note(label, reason):
     scenario = replace(CASE2[0], duration=0.3, quick_duration=0.3)
