@@ -247,6 +247,9 @@ class Allocator(ABC):
     has_casadi_form: ClassVar[bool] = False
     #: The constructor option a label variant sets (``qp-osqp``: ``solver="osqp"``), if any.
     variant_option: ClassVar[str | None] = None
+    #: True if the method carries a state from call to call that :meth:`allocate` advances
+    #: (the lag-aware allocator's estimate): a wrapper that calls only its solve cannot use it.
+    stateful: ClassVar[bool] = False
 
     def __init__(self, problem: AllocationProblem, *, tol: float = 1e-6) -> None:
         require_positive("tol", tol)

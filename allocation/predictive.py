@@ -411,6 +411,7 @@ class LagAwareAllocation(Allocator):
     # and exporter do not pass; casadi_function() builds it all the same.
     has_casadi_form: ClassVar[bool] = False
     variant_option: ClassVar[str] = "bandwidth"
+    stateful: ClassVar[bool] = True
 
     def __init__(self, problem: AllocationProblem, *, bandwidth: float | str = 15.0,
                  horizon: int = 3, dt: float | None = None, gamma: float = 1e6,

@@ -69,6 +69,11 @@ class YawLast(Allocator):
         self.inner_method = method
         self.options = dict(options)
         self._inner = make_method(method, problem, tol=tol, **options)
+        if self._inner.stateful:
+            # Yaw-last calls the inner solve, twice at most per call: the state the inner
+            # method's allocate() advances (the lag-aware estimate) would stand still.
+            raise ValueError(f"yaw-last allocation cannot wrap {method!r}: it carries a state "
+                             "from call to call that only its own allocate() advances")
         soft = np.ones(problem.k)
         soft[YAW] = _SOFT_YAW_WEIGHT
         # gamma used as given: normalised by the smallest singular value of the yaw-deweighted

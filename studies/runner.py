@@ -43,8 +43,9 @@ if TYPE_CHECKING:
 
     from .figures import FigureSet
 
-__all__ = ["FIGURES_FIRST", "PARALLEL_FROM_RUNS", "ROW_FILE", "STUDY_ENGINE", "Comparison",
-           "FlownRun", "ScenarioOutputs", "compile_design", "compile_loops", "compile_run",
+__all__ = ["COMPILE_FIRST", "FIGURES_FIRST", "PARALLEL_FROM_RUNS", "ROW_FILE", "STUDY_ENGINE",
+           "Comparison", "FlownRun", "ScenarioOutputs", "compile_design", "compile_loops",
+           "compile_run",
            "engine_notes", "fly", "fly_run", "identical_notes", "loop_key", "metrics_row",
            "readings_line", "report_compiled", "run_comparison", "run_design", "run_folder",
            "run_identity", "run_priority", "scenario_outputs", "study_figures"]
@@ -244,6 +245,9 @@ def report_compiled(name: str, loops: Sequence[LoopReady], progress: bool = True
 #: Priority of a scenario's figure task: drawn as soon as a worker is free, while later
 #: scenarios fly, so that the study does not end on figures drawn one scenario after another.
 FIGURES_FIRST = 1_000_000
+#: Priority of a loop's compile task: before any run or figure, so that a loop's runs (queued
+#: when it is ready) never wait for a compile queued behind other runs.
+COMPILE_FIRST = 2 * FIGURES_FIRST
 
 
 def run_priority(scenario: int, scenarios: int, fused: bool) -> int:
@@ -472,40 +476,49 @@ def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
                disable=not progress)
     try:
         # Each design's loop is compiled (or found in the cache) once, the designs side by
-        # side, before any run: workers flying the same design do not build it twice. (Runs
-        # made to wait for their loop would not do: Dask hands a worker the runs of a loop
-        # it compiled before the loops still queued.)
-        keys: set[str] = set()
-        fused: dict[str, bool] = {}  # loop key -> whether its runs fly the fused loop
-        if engine == "fused":
-            for i in todo:
-                key = loop_key(*jobs[i])
-                if key not in keys:
-                    keys.add(key)
-                    executor.submit(f"compile-{i}", compile_design, study, jobs[i][0].name,
-                                    jobs[i][1].label, quick, readings)
-            for key, ready in executor.completed():
-                loops.append(ready)
-                fused[loop_key(*jobs[int(key.partition("-")[2])])] = ready.fusable
-                built = sum(1 for done in loops if done.build_seconds > 0)
-                bar.set_postfix_str(f"loops {len(loops)}/{len(keys)}, {built} compiled",
-                                    refresh=True)
-        if study.figures is not None:
-            executor.submit("study-figures", study_figures, study)
+        # side, and a loop's runs are submitted when it is ready: workers flying the same
+        # design do not build it twice, and a design that flies stepwise (its "compile"
+        # only finds it not fusable, at once) flies while the larger loops still compile.
+        # The compile tasks go first whenever a worker is free (COMPILE_FIRST), so that no
+        # loop waits behind runs.
         order = {s.name: j for j, s in enumerate(study.scenarios)}
-        for i in todo:
+        waiting: dict[str, list[int]] = {}  # loop key -> its runs to fly, until it is ready
+        compiles = 0
+
+        def submit_run(i: int, fused_loop: bool) -> None:
             scenario, design = jobs[i]
             runs[i] = executor.submit(f"run-{i}", fly_run, study, scenario.name, design.label,
                                       quick, engine, readings,
                                       priority=run_priority(order[scenario.name],
-                                                            len(study.scenarios),
-                                                            fused.get(loop_key(*jobs[i]), False)))
+                                                            len(study.scenarios), fused_loop))
+
+        if engine == "fused":
+            for i in todo:
+                key = loop_key(*jobs[i])
+                if key not in waiting:
+                    waiting[key] = []
+                    compiles += 1
+                    executor.submit(f"compile-{i}", compile_design, study, jobs[i][0].name,
+                                    jobs[i][1].label, quick, readings, priority=COMPILE_FIRST)
+                waiting[key].append(i)
+        else:
+            for i in todo:
+                submit_run(i, False)
+        if study.figures is not None:
+            executor.submit("study-figures", study_figures, study)
         for scenario in study.scenarios:
             if not pending[scenario.name]:
                 submit_scenario(scenario)
         for key, value in executor.completed():
             kind, _, name = key.partition("-")
-            if kind == "run":
+            if kind == "compile":
+                loops.append(value)
+                for i in waiting.pop(loop_key(*jobs[int(name)])):
+                    submit_run(i, value.fusable)
+                built = sum(1 for done in loops if done.build_seconds > 0)
+                bar.set_postfix_str(f"loops {len(loops)}/{compiles}, {built} compiled",
+                                    refresh=True)
+            elif kind == "run":
                 i = int(name)
                 folder = run_folder(out, *jobs[i])
                 value.result.save(folder)

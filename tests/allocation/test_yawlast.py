@@ -75,6 +75,9 @@ def test_yaw_last_rejects_bad_construction():
     problem = AllocationProblem(QUAD.effectiveness, 0.0, 1.0)
     with pytest.raises(ValueError, match="needs a Python method inside"):
         make_allocator("yawlast-compiled", problem)
+    # Its estimate would stand still: yaw-last calls the inner solve, not allocate().
+    with pytest.raises(ValueError, match="cannot wrap 'lagaware'"):
+        YawLast(problem, method="lagaware")
     with pytest.raises(ValueError, match="4 virtual axes"):
         YawLast(AllocationProblem(np.ones((3, 4)), 0.0, 1.0))
 

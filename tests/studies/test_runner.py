@@ -86,12 +86,13 @@ def test_a_study_flies_fused_by_default_and_lists_the_designs_that_fell_back(tmp
 
 
 def test_run_priority_puts_scenarios_in_order_and_stepwise_runs_first_within_one():
-    from studies.runner import FIGURES_FIRST, run_priority
+    from studies.runner import COMPILE_FIRST, FIGURES_FIRST, run_priority
 
     ranked = sorted(((s, fused) for s in range(3) for fused in (True, False)),
                     key=lambda job: -run_priority(job[0], 3, job[1]))
     assert ranked == [(0, False), (0, True), (1, False), (1, True), (2, False), (2, True)]
     assert FIGURES_FIRST > run_priority(0, 1000, False)
+    assert COMPILE_FIRST > FIGURES_FIRST  # a loop's runs never wait behind other tasks
 
 
 def test_compile_loops_builds_every_loop_side_by_side_and_reports_the_compiler_time(
