@@ -241,12 +241,16 @@ def test_actuator_noise_and_a_stuck_motor_fly_the_same_fused(case2):
     np.testing.assert_array_equal(fused.applied[~stuck], fused.command[~stuck] + noise[~stuck])
 
 
-def test_chunked_runs_with_a_progress_bar_equal_one_call(case2):
+@pytest.mark.parametrize("allocator", ["wpi", "lagaware"])
+def test_chunked_runs_with_a_progress_bar_equal_one_call(case2, allocator):
+    # Past the fault at 14 s; the lag-aware allocator's memory crosses the chunks, and its
+    # "told" is a change of segment, not a new chunk.
     vehicle, law, conditions = case2
-    system = asmca(vehicle, law, "wpi")
-    whole = simulate(vehicle, system, SimulationConfig(duration=5.0), engine="fused",
+    system = (lag_aware_system(vehicle, law) if allocator == "lagaware"
+              else asmca(vehicle, law, allocator))
+    whole = simulate(vehicle, system, SimulationConfig(duration=16.0), engine="fused",
                      **conditions)
-    chunked = simulate(vehicle, system, SimulationConfig(duration=5.0, progress=True),
+    chunked = simulate(vehicle, system, SimulationConfig(duration=16.0, progress=True),
                        engine="fused", **conditions)
     for name in ARRAYS:
         np.testing.assert_array_equal(getattr(chunked, name), getattr(whole, name))
@@ -368,20 +372,6 @@ def test_a_lag_aware_flight_does_not_depend_on_the_flight_before(case2):
         first = simulate(vehicle, system, config, engine=engine, **conditions)
         again = simulate(vehicle, system, config, engine=engine, **conditions)
         np.testing.assert_array_equal(again.state, first.state, err_msg=engine)
-
-
-def test_a_lag_aware_flight_in_chunks_equals_one_call(case2):
-    # The memory crosses the chunks, and "told" is a change of segment, not a new chunk.
-    vehicle, law, conditions = case2
-    system = lag_aware_system(vehicle, law)
-    whole = simulate(vehicle, system, SimulationConfig(duration=16.0), engine="fused",
-                     **conditions)
-    chunked = simulate(vehicle, system, SimulationConfig(duration=16.0, progress=True),
-                       engine="fused", **conditions)
-    for name in ARRAYS:
-        np.testing.assert_array_equal(getattr(chunked, name), getattr(whole, name))
-    for key, value in whole.signals.items():
-        np.testing.assert_array_equal(chunked.signals[key], value)
 
 
 def test_a_failed_lag_aware_plan_takes_the_python_fallback_as_stepwise(case2):
