@@ -383,8 +383,8 @@ def guard_non_finite(core: ca.Function, problem: AllocationProblem, name: str) -
     midpoint), clipped to each finite limit (``u_pref`` where a limit is not finite);
     ``v_achieved = B diag(l_c) u`` with non-finite health entries taken as 0;
     ``iterations = -1`` and ``converged = 0``. A form that carries a memory (an input
-    ``memory``, a fifth output ``memory_next``) keeps it where it is finite and forgets it
-    (zeros: every flag cleared) where it is not.
+    ``memory``, a fifth output ``memory_next``) keeps it if it is finite and forgets it
+    (zeros: every flag cleared) if any entry is not.
     """
     names = [core.name_in(i) for i in range(core.n_in())]
     sx = {n: ca.SX.sym(n, core.sparsity_in(i)) for i, n in enumerate(names)}
@@ -401,8 +401,9 @@ def guard_non_finite(core: ca.Function, problem: AllocationProblem, name: str) -
     hold = ca.fmin(ca.fmax(hold, lo), hi)
     health = ca.if_else(ok["l_c"], sx["l_c"], 0)
     held_v = ca.mtimes(ca.DM(problem.B), health * hold)
-    kept = ([ca.if_else(ok["memory"], sx["memory"], 0)] if core.n_out() == len(OUTPUTS) + 1
-            else [])
+    # One non-finite entry makes the whole memory unusable (a flag could still say "known").
+    kept = ([ca.if_else(all_finite([sx["memory"]]), sx["memory"], 0)]
+            if core.n_out() == len(OUTPUTS) + 1 else [])
     held = ca.Function(f"{name}_hold", list(sx.values()),
                        [hold, held_v, ca.SX(-1), ca.SX(0), *kept], names,
                        [core.name_out(j) for j in range(core.n_out())])

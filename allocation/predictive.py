@@ -31,6 +31,7 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
+from codegen.guards import all_finite as all_finite_sx
 from codegen.loop import NotFusable
 from models.validation import require_positive
 
@@ -550,7 +551,8 @@ class LagAwareAllocation(Allocator):
         functions, with its carried state (:class:`LagMemory`) riding in the loop.
 
         Per period the loop runs ``advance`` (the lag over the period that ended, and the
-        plan forgotten where the health was told, as :meth:`set_health` forgets it), then
+        plan forgotten where the health was told, as
+        :meth:`~allocation.base.Allocator.set_health` forgets it), then
         ``step``: the static WLS command, the hold test, the plan warm-started from the
         shifted last plan, the verdict on the predicted lagged thrust, the next memory. Each
         WLS is the generated form of :class:`~allocation.wls.WLSActiveSet`, so a fused flight
@@ -659,10 +661,11 @@ class LagAwareAllocation(Allocator):
         worst = _fmax_of(ca.fabs(v - reached))
         met = worst <= self.tol * ca.fmax(1.0, _fmax_of(ca.fabs(v)))
         u = ca.fmin(ca.fmax(Us[:m], lo), hi)
-        ok = ok_s > 0.5
+        # A plan that broke down (non-finite) is not kept: the memory stays finite.
+        ok = ca.logic_and(ok_s > 0.5, all_finite_sx([Us]))
         memory_next = layout.packed(
-            f, has_x=1, x=x0s, has_plan=ok, plan=Us, has_static=1, static=sts, has_pred=ok,
-            prediction=ca.if_else(ok, prediction, 0))
+            f, has_x=1, x=x0s, has_plan=ok, plan=ca.if_else(ok, Us, 0), has_static=1,
+            static=sts, has_pred=ok, prediction=ca.if_else(ok, prediction, 0))
         conclude = ca.Function(f"{name}_conclude", [*x.values(), x0s, sts, Us, it_s, ok_s],
                                [u, ca.mtimes(B_eff, u), it_s,
                                 ca.if_else(ok, ca.if_else(met, 1, 2), 0), memory_next])

@@ -196,6 +196,10 @@ def fused_parts(system: Any) -> FusedParts:
         if not isinstance(allocation, FusedAllocation):
             raise NotFusable(f"the allocator's fused form is a {type(allocation).__name__}, "
                              "not an allocation.base.FusedAllocation")
+        if (allocation.memory is None) != (allocation.advance is None):
+            raise NotFusable("the allocator's fused form gives a memory without its advance "
+                             "or an advance without its memory (FusedAllocation: both or "
+                             "neither)")
     notes = law.notes + (allocation.notes if allocation is not None else ()) \
         + (estimation.notes if estimation is not None else ())
     return FusedParts(controller=controller, law=law, allocator=allocator,

@@ -438,7 +438,7 @@ def test_the_memory_round_trips_through_the_python_state():
 def test_a_non_finite_memory_is_forgotten_and_the_call_handed_to_the_fallback():
     form = LagAwareAllocation(AllocationProblem(OCTO, 0.0, 1.0), horizon=3).fused_form()
     memory = form.memory()
-    memory[2] = np.nan
+    memory[0], memory[2] = 1.0, np.nan  # "estimate known", one entry of it NaN
     u, _, iterations, verdict, kept = form.function(
         HOVER, np.ones(8), np.zeros(8), np.ones(8), np.full(8, 0.3),
         form.health_stage(np.ones(8)), memory)

@@ -387,6 +387,15 @@ def test_a_failed_lag_aware_plan_takes_the_python_fallback_as_stepwise(case2):
     assert f"{failed} allocation(s) fell back" in fused.metadata["engine_note"]
 
 
+def test_a_memory_without_its_advance_is_not_fusable(case2):
+    vehicle, law, _ = case2
+    system = lag_aware_system(vehicle, law)
+    broken = replace(system.allocator.fused_form(), advance=None)
+    system.allocator.fused_form = lambda: broken
+    with pytest.raises(NotFusable, match="both or neither"):
+        fused_parts(system)
+
+
 def test_a_lag_aware_allocator_with_rate_rows_says_why_it_does_not_fuse():
     vehicle = coaxial_octorotor_vehicle()
     a = vehicle.actuators
