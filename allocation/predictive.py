@@ -45,7 +45,7 @@ from .status import AllocationStatus
 from .wls import WLSActiveSet
 
 __all__ = ["HOLD_TOL", "SOLVERS", "HorizonData", "LagAwareAllocation", "LagMemory", "lag_pole",
-           "lag_run", "lag_toeplitz", "stage_weights"]
+           "lag_run", "lag_states", "lag_step", "lag_toeplitz", "stage_weights"]
 
 #: Solvers of :class:`LagAwareAllocation` (None picks "active-set" where it applies, else
 #: "daqp").
@@ -77,16 +77,26 @@ def lag_toeplitz(a: float, horizon: int) -> np.ndarray:
     return np.where(j <= i, (1.0 - a) * a ** np.maximum(i - j, 0), 0.0)
 
 
-def lag_run(a: float, horizon: int, x0: np.ndarray, U: np.ndarray) -> np.ndarray:
-    """The lagged commands ``x_1 .. x_N`` (N x m) from ``x_0`` under the plan ``U``
-    (``x_{i+1} = a x_i + (1 - a) u_i``, the command held over each period)."""
-    m = x0.size
-    out = np.empty((horizon, m))
-    x = x0
+def lag_step(x: Any, applied: Any, a: float) -> Any:
+    """The lag over one period with ``applied`` held, ``x + (1 - a) (applied - x)``: the
+    estimate's update (numpy arrays or CasADi SX)."""
+    return x + (1.0 - a) * (applied - x)
+
+
+def lag_states(a: float, horizon: int, x0: Any, U: Any) -> list[Any]:
+    """The lagged commands ``x_1 .. x_N`` under the plan ``U`` (``x_{i+1} = a x_i + (1 - a)
+    u_i``, the command held over each period), for numpy arrays or CasADi SX."""
+    m = x0.shape[0]
+    states, x = [], x0
     for i in range(horizon):
         x = a * x + (1.0 - a) * U[i * m:(i + 1) * m]
-        out[i] = x
-    return out
+        states.append(x)
+    return states
+
+
+def lag_run(a: float, horizon: int, x0: np.ndarray, U: np.ndarray) -> np.ndarray:
+    """:func:`lag_states` as an (N x m) array."""
+    return np.array(lag_states(a, horizon, x0, U))
 
 
 @dataclass(frozen=True)
@@ -267,14 +277,6 @@ class _OSQPHorizon:
             return None, iterations
         U = np.array(result.x[:self._n * self._m], dtype=float)
         return (U if np.isfinite(U).all() else None), iterations
-
-
-def _fmax_of(x: ca.SX) -> ca.SX:
-    """The largest entry of ``x`` (numpy's ``max``)."""
-    out = x[0]
-    for i in range(1, x.numel()):
-        out = ca.fmax(out, x[i])
-    return out
 
 
 @dataclass(frozen=True)
@@ -544,7 +546,7 @@ class LagAwareAllocation(Allocator):
         if applied is None:
             return
         applied = np.minimum(np.maximum(applied, self.problem.umin), self.problem.umax)
-        self._xhat = self._xhat + (1.0 - self.a) * (applied - self._xhat)
+        self._xhat = lag_step(self._xhat, applied, self.a)
 
     def fused_form(self) -> FusedAllocation:
         """This allocator for the fused loop: the whole of :meth:`allocate` as CasADi
@@ -605,7 +607,7 @@ class LagAwareAllocation(Allocator):
             ca.SX.sym("told")
         f = layout.fields(mem)
         applied = ca.fmin(ca.fmax(u_prev, ca.DM(p.umin)), ca.DM(p.umax))
-        moved = f["x"] + (1.0 - self.a) * (applied - f["x"])
+        moved = lag_step(f["x"], applied, self.a)
         run = ca.logic_and(f["has_x"], ca.logic_not(f["skip"]))
         advance = ca.Function(f"{name}_advance", [mem, u_prev, told], [layout.packed(
             f, has_x=f["has_x"], skip=ca.if_else(f["has_x"], 0, f["skip"]),
@@ -622,16 +624,14 @@ class LagAwareAllocation(Allocator):
                                    ca.DM(p.u_pref), CASADI)
         static = ca.SX.sym("static", m)
         x0 = ca.if_else(f["has_x"], f["x"], u0)
-        hold = _fmax_of(ca.fabs(x0 - static)) <= HOLD_TOL * _fmax_of(ca.fmax(1.0, hi_s - lo_s))
+        hold = ca.mmax(ca.fabs(x0 - static)) <= HOLD_TOL * ca.mmax(ca.fmax(1.0, hi_s - lo_s))
         later_lo, later_hi = ca.if_else(healthy, lo_s, lo), ca.if_else(healthy, hi_s, hi)
         LO = ca.vertcat(lo, ca.repmat(later_lo, n - 1))
         HI = ca.vertcat(hi, ca.repmat(later_hi, n - 1))
         shifted = ca.vertcat(f["plan"][m:], f["plan"][-m:]) if n > 1 else f["plan"]
         guess = ca.if_else(f["has_plan"], shifted, ca.repmat(static, n))
         guess = ca.fmin(ca.fmax(guess, LO), HI)
-        lagged_v = ca.mtimes(ca.mtimes(ca.DM(p.B), ca.diag(h)), x0)
-        demands = ca.vertcat(*[v - float(power) * lagged_v
-                               for power in self.a ** np.arange(1, n + 1)])
+        demands = self._stacked_demands(v, ca.mtimes(ca.mtimes(ca.DM(p.B), ca.diag(h)), x0))
         static_bounds = ca.Function(f"{name}_bounds", [h], [lo_s, hi_s])
         prepare = ca.Function(f"{name}_prepare", [*x.values(), static],
                               [x0, hold, demands, ca.repmat(h, n), LO, HI, guess])
@@ -653,13 +653,10 @@ class LagAwareAllocation(Allocator):
         Us, it_s, ok_s = ca.SX.sym("U", n * m), ca.SX.sym("iterations"), ca.SX.sym("ok")
         x0s, sts = ca.SX.sym("x0", m), ca.SX.sym("static", m)
         B_eff = ca.mtimes(ca.DM(p.B), ca.diag(h))
-        xi, first = x0s, None
-        for i in range(n):
-            xi = self.a * xi + (1.0 - self.a) * Us[i * m:(i + 1) * m]
-            first = xi if first is None else first
-        prediction, reached = ca.mtimes(B_eff, first), ca.mtimes(B_eff, xi)
-        worst = _fmax_of(ca.fabs(v - reached))
-        met = worst <= self.tol * ca.fmax(1.0, _fmax_of(ca.fabs(v)))
+        lagged = lag_states(self.a, n, x0s, Us)
+        prediction, reached = ca.mtimes(B_eff, lagged[0]), ca.mtimes(B_eff, lagged[-1])
+        worst = ca.mmax(ca.fabs(v - reached))
+        met = worst <= self.tol * ca.fmax(1.0, ca.mmax(ca.fabs(v)))
         u = ca.fmin(ca.fmax(Us[:m], lo), hi)
         # A plan that broke down (non-finite) is not kept: the memory stays finite.
         ok = ca.logic_and(ok_s > 0.5, all_finite_sx([Us]))
@@ -670,16 +667,17 @@ class LagAwareAllocation(Allocator):
                                [u, ca.mtimes(B_eff, u), it_s,
                                 ca.if_else(ok, ca.if_else(met, 1, 2), 0), memory_next])
 
-        inputs = {key: ca.MX.sym(key, sym.sparsity()) for key, sym in x.items()}
-        inputs = {**{key: inputs[key] for key in ("v", "l_c", "umin", "umax", "u_prev")},
-                  "p": ca.MX.sym("p", stage.nnz_out(0)), "memory": inputs["memory"]}
+        # The inputs in the loop's order: the health stage's p before the memory.
+        inputs = {key: ca.MX.sym(key, sym.sparsity()) for key, sym in x.items()
+                  if key != "memory"}
+        inputs["p"] = ca.MX.sym("p", stage.nnz_out(0))
+        inputs["memory"] = ca.MX.sym("memory", layout.size)
         args = [inputs[key] for key in x]
-        p_static = p_plan = inputs["p"]
         lo_mx, hi_mx = static_bounds(inputs["l_c"])
         st, _, _, _ = static_solve(inputs["v"], inputs["l_c"], lo_mx, hi_mx, inputs["u_prev"],
-                                   p_static)
+                                   inputs["p"])
         x0_mx, hold_mx, dem, lt, LOm, HIm, gm = prepare(*args, st)
-        U_mx, it_mx, ok_mx = choose(hold_mx, dem, lt, LOm, HIm, gm, p_plan, st)
+        U_mx, it_mx, ok_mx = choose(hold_mx, dem, lt, LOm, HIm, gm, inputs["p"], st)
         outputs = conclude(*args, x0_mx, st, U_mx, it_mx, ok_mx)
         core = ca.Function(f"{name}_core", list(inputs.values()), list(outputs), list(inputs),
                            [*OUTPUTS, "memory_next"])
@@ -780,6 +778,11 @@ class LagAwareAllocation(Allocator):
         # = tile(v, N) - kron(a^(i+1), B_eff x_0), without kron's reshaping (per call).
         return (v - self._powers[:, None] * (self._B_eff @ x0)).ravel()
 
+    def _stacked_demands(self, v: ca.SX, lagged_v: ca.SX) -> ca.SX:
+        """:meth:`stage_demands` in SX, ``lagged_v = B_eff x_0``."""
+        return ca.vertcat(*[v - float(power) * lagged_v
+                            for power in self.a ** np.arange(1, self.horizon + 1)])
+
     def _result(self, u: np.ndarray, v_d: np.ndarray | None, iterations: int,
                 status: AllocationStatus, start: float, lo: np.ndarray,
                 hi: np.ndarray) -> AllocationResult:
@@ -852,8 +855,7 @@ class LagAwareAllocation(Allocator):
         l_c = x["l_c"]
         B_eff = ca.mtimes(ca.DM(p.B), ca.diag(l_c))
         lagged_v = ca.mtimes(B_eff, x["x_lag"])
-        demands = ca.vertcat(*[x["v"] - float(power) * lagged_v
-                               for power in self.a ** np.arange(1, n + 1)])
+        demands = self._stacked_demands(x["v"], lagged_v)
         healthy, failed = working_motors(l_c, CASADI)
         lo, hi = pinned_bounds(healthy, failed, x["umin"], x["umax"], ca.DM(p.u_pref), CASADI)
         tile = ca.Function(f"{name}_stack", list(x.values()),
