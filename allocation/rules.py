@@ -70,6 +70,12 @@ class Backend:
         selects (``np.where``), SX multiplies by the 0/1 masks (exact: one term is 0).
     smallest
         ``smallest(x, initial)``: the least entry of ``x`` and ``initial``.
+    const
+        A constant array as an operand of the backend: ``np.asarray`` or ``casadi.DM``.
+    absolute
+        Elementwise ``np.abs`` or ``fabs``.
+    largest
+        The largest entry: ``np.max`` or ``mmax``.
     """
 
     name: str
@@ -81,6 +87,9 @@ class Backend:
     complement: Callable[[Array], Array]
     merge: Callable[[Array, Array, Array, Array], Array]
     smallest: Callable[[Array, float], Array]
+    const: Callable[[np.ndarray], Array]
+    absolute: Callable[[Array], Array]
+    largest: Callable[[Array], Array]
 
 
 def _fold_fmin(x: ca.SX, initial: float) -> ca.SX:
@@ -96,6 +105,7 @@ NUMPY = Backend(
     logical_and=np.logical_and, complement=np.logical_not,
     merge=lambda mask, complement, a, b: np.where(mask, a, b),
     smallest=lambda x, initial: x.min(initial=initial),
+    const=np.asarray, absolute=np.abs, largest=np.max,
 )
 
 #: The rules on CasADi SX expressions: what the generated code computes.
@@ -105,6 +115,7 @@ CASADI = Backend(
     complement=lambda mask: 1 - mask,
     merge=lambda mask, complement, a, b: mask * a + complement * b,
     smallest=_fold_fmin,
+    const=ca.DM, absolute=ca.fabs, largest=ca.mmax,
 )
 
 

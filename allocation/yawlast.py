@@ -6,32 +6,164 @@ motor 1 at 50 %, hover with yaw held needs 13.7 N that the zero-moment thrust (1
 give, but with yaw free up to 18 N of thrust is attainable and the vehicle hovers in a steady
 yaw spin. :class:`YawLast` wraps any Python allocator: a demand the inner method meets is
 returned as it is; otherwise the yaw demand is moved to the nearest attainable value for the
-demanded thrust, roll and pitch (the interval of attainable yaw, from the affine solution of a
-square effectiveness matrix or from two linear programmes otherwise), and if thrust, roll and
-pitch themselves are unattainable the allocator minimises their error with yaw weighted 1e-4.
-This is what PX4's sequential desaturation does by construction (yaw desaturated first); here
-the optimal methods keep their optimality on the axes that are kept. No CasADi form.
+demanded thrust, roll and pitch (the interval of attainable yaw, :func:`attainable_yaw`), and if
+thrust, roll and pitch themselves are unattainable the allocator minimises their error with yaw
+weighted 1e-4. This is what PX4's sequential desaturation does by construction (yaw desaturated
+first); here the optimal methods keep their optimality on the axes that are kept.
+
+The interval is read off the facets of the attainable moment set (a zonotope, Durham 1994), not
+solved as two linear programmes: a hyperplane's support over the box is a weighted sum of
+``|n' b_j|``, so the ends of the interval are a minimum and a maximum over the facets, the same
+arithmetic in numpy and in SX. With an inner method that has a CasADi form (wls, rpi, ...) the
+whole call therefore has one, which the fused loop flies (:meth:`YawLast.fused_form`).
 """
 
 from __future__ import annotations
 
+import itertools
+import math
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
+import casadi as ca
 import numpy as np
-from scipy.optimize import linprog
 
-from .base import Allocator
+from codegen.loop import NotFusable
+
+from .base import Allocator, FusedAllocation
+from .casadi_problem import OUTPUTS, guard_non_finite, symbols
+from .direct import MAX_FACET_SUBSETS, facet_normals
 from .methods import make_method
 from .problem import AllocationProblem
+from .rules import CASADI, NUMPY, SINGULAR_VALUE_FLOOR, Backend, pinned_bounds, working_motors
 from .status import AllocationStatus
 
-__all__ = ["YawLast"]
+__all__ = ["YawGeometry", "YawLast", "attainable_yaw"]
 
 YAW = 3
-#: Round-off allowed at the edge of the attainable set, N m.
-_EDGE = 1e-9
+#: Round-off allowed at the edge of the attainable set, in the units of the row-scaled
+#: effectiveness (:attr:`YawGeometry.scale`: one motor's largest contribution to an axis is 1).
+EDGE = 1e-9
+#: A facet whose unit normal has a yaw component below this is parallel to the yaw axis (a
+#: coaxial pair's: the pair's difference is a pure yaw moment) and bounds no yaw.
+PARALLEL_TO_YAW = 1e-9
 #: Weight of the yaw error when thrust, roll and pitch cannot all be met.
 _SOFT_YAW_WEIGHT = 1e-4
+
+
+@dataclass(frozen=True)
+class YawGeometry:
+    """The constant geometry of the attainable set of a 4-axis effectiveness ``B`` (6-4).
+
+    ``B_eff = B diag(l_c)`` scales each column by a health ``l_c >= 0``, so the facet
+    directions of every zonotope ``{B_eff u : lo <= u <= hi}`` are among those of ``B``'s
+    column subsets (:func:`~allocation.direct.facet_normals`), whatever the health and the
+    limits, and a direction's support is ``sum_j |n' b_j| l_j (hi_j - lo_j) / 2``: the
+    constants below, per call only products with ``l_c (hi - lo)``.
+
+    Attributes
+    ----------
+    scale
+        (4,) row scales, ``1 / max_j |B_ij|``: the facets are found and tested on
+        ``diag(scale) B``, whose axes are comparable (thrust in N, moments in N m).
+    B
+        (4, m) ``diag(scale) B``.
+    pair_normals, pair_support
+        (P, 3) unit normals of the planes spanned by two columns of the thrust, roll and pitch
+        rows (the facets of their attainable set, both signs) and (P, m) ``|n' b_j|``.
+    yaw_normals, yaw_support
+        (T, 4) unit normals of the hyperplanes spanned by three columns, each with a positive
+        yaw component above :data:`PARALLEL_TO_YAW` (one of each sign pair), and (T, m) their
+        supports.
+    spanning
+        (S, 3) motor triples whose thrust, roll and pitch columns are independent: the
+        interval is exact when the motors that can move include one.
+    """
+
+    scale: np.ndarray
+    B: np.ndarray
+    pair_normals: np.ndarray
+    pair_support: np.ndarray
+    yaw_normals: np.ndarray
+    yaw_support: np.ndarray
+    spanning: np.ndarray
+
+    @classmethod
+    def of(cls, B: np.ndarray) -> YawGeometry:
+        """The geometry of ``B`` (4 x m).
+
+        Raises
+        ------
+        ValueError
+            With more motors than :data:`~allocation.direct.MAX_FACET_SUBSETS` triples allow.
+        """
+        B = np.asarray(B, dtype=float)
+        m = B.shape[1]
+        if math.comb(m, 3) > MAX_FACET_SUBSETS:
+            raise ValueError(f"yaw-last allocation enumerates the facets of the attainable set: "
+                             f"at most {MAX_FACET_SUBSETS} motor triples, got m = {m}")
+        largest = np.abs(B).max(axis=1)
+        scale = 1.0 / np.where(largest > 0, largest, 1.0)
+        Bs = scale[:, None] * B
+        pairs = facet_normals(Bs[:YAW])
+        pairs = np.zeros((0, YAW)) if pairs is None else pairs
+        triples = facet_normals(Bs)
+        triples = np.zeros((0, 4)) if triples is None else triples
+        triples = triples[triples[:, YAW] > PARALLEL_TO_YAW]
+        subsets = [s for s in itertools.combinations(range(m), 3) if _independent(Bs[:YAW, s])]
+        return cls(scale=scale, B=Bs, pair_normals=pairs, pair_support=np.abs(pairs @ Bs[:YAW]),
+                   yaw_normals=triples, yaw_support=np.abs(triples @ Bs),
+                   spanning=np.array(subsets, dtype=int).reshape(-1, 3))
+
+
+def _independent(columns: np.ndarray) -> bool:
+    s = np.linalg.svd(columns, compute_uv=False)
+    return bool(s[0] > 0.0 and s[-1] > SINGULAR_VALUE_FLOOR * s[0])
+
+
+def attainable_yaw(g: YawGeometry, health: Any, v: Any, lo: Any, hi: Any,
+                   ops: Backend) -> tuple[Any, Any, Any]:
+    """The attainable yaw moments for the demanded thrust, roll and pitch ``v[:3]``.
+
+    The interval of ``(B_eff u)[3]`` over ``{lo <= u <= hi : (B_eff u)[:3] = v[:3]}`` from the
+    facets of the attainable set (:class:`YawGeometry`), the dual of the two linear programmes
+    ``min/max (B_eff u)[3]``: ``(T, L, M)`` is attainable iff it is within every facet of the
+    attainable set of the first three rows (up to :data:`EDGE`), and then each facet of the
+    whole set with a yaw component bounds the yaw moment on one side. Exact when the motors
+    that can move (``l_c (hi - lo) > 0``) include three with independent thrust, roll and
+    pitch columns; otherwise (thrust, roll and pitch not independently attainable) the result
+    says "not attainable". One rule for numpy (:data:`~allocation.rules.NUMPY`) and the CasADi
+    form (:data:`~allocation.rules.CASADI`).
+
+    Returns
+    -------
+    lower, upper, attainable
+        The ends of the interval in N m (equal, their midpoint, where round-off crossed them
+        at the edge of the attainable set) and whether ``v[:3]`` is attainable.
+    """
+    if not (len(g.spanning) and len(g.yaw_normals)):
+        return 0.0, 0.0, False  # no three motors move thrust, roll and pitch independently
+    const = ops.const
+    half = 0.5 * health * (hi - lo)
+    centre = const(g.B) @ (0.5 * health * (hi + lo))
+    offset = const(g.scale) * v - centre
+    # (T, L, M) within every facet of its attainable set.
+    outside = ops.absolute(const(g.pair_normals) @ offset[:YAW]) - const(g.pair_support) @ half
+    inside = ops.largest(outside) <= EDGE
+    # Each facet with a yaw component a: |n3' offset3 + a (y - c_y)| <= support.
+    reach = const(g.yaw_support) @ half
+    along = const(g.yaw_normals[:, :YAW]) @ offset[:YAW]
+    slope = const(g.yaw_normals[:, YAW])
+    lower = ops.largest((-reach - along) / slope) + centre[YAW]
+    upper = -ops.largest((along - reach) / slope) + centre[YAW]
+    moving = half > 0
+    t = g.spanning.T.tolist()
+    spans = ops.largest(moving[t[0]] * moving[t[1]] * moving[t[2]]) > 0
+    attainable = ops.logical_and(ops.logical_and(inside, spans), lower <= upper + EDGE)
+    middle = 0.5 * (lower + upper)
+    crossed = lower > upper
+    return (ops.where(crossed, middle, lower) / g.scale[YAW],
+            ops.where(crossed, middle, upper) / g.scale[YAW], attainable)
 
 
 class YawLast(Allocator):
@@ -48,6 +180,12 @@ class YawLast(Allocator):
         See :class:`~allocation.base.Allocator`; also the inner allocator's.
     **options
         Options of the inner allocator.
+
+    Raises
+    ------
+    ValueError
+        For a problem without the 4 axes, a wrapped or stateful inner method, or more motors
+        than the facet enumeration allows (:meth:`YawGeometry.of`).
 
     Notes
     -----
@@ -74,6 +212,7 @@ class YawLast(Allocator):
             # method's allocate() advances (the lag-aware estimate) would stand still.
             raise ValueError(f"yaw-last allocation cannot wrap {method!r}: it carries a state "
                              "from call to call that only its own allocate() advances")
+        self.geometry = YawGeometry.of(problem.B)
         soft = np.ones(problem.k)
         soft[YAW] = _SOFT_YAW_WEIGHT
         # gamma used as given: normalised by the smallest singular value of the yaw-deweighted
@@ -88,41 +227,15 @@ class YawLast(Allocator):
     def _configure(self) -> None:
         self._inner.set_health(self._health)
         self._soft.set_health(self._health)
-        B = self._B_eff
-        self._square = B.shape[0] == B.shape[1] and np.linalg.matrix_rank(B) == B.shape[0]
-        if self._square:
-            inverse = np.linalg.inv(B)
-            # u(y) = base(v) + y * slope: the command for (U_z, U_phi, U_theta, y).
-            self._base_gain, self._slope = inverse[:, :YAW], inverse[:, YAW]
 
     def yaw_interval(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray
                      ) -> tuple[float, float] | None:
         """The attainable yaw moments for the demanded thrust, roll and pitch ``v[:3]`` within
-        ``[lo, hi]``; None if those three are not attainable together."""
-        if self._square:
-            base = self._base_gain @ v[:YAW]
-            lower, upper = -np.inf, np.inf
-            for b, s, a, c in zip(base, self._slope, lo, hi, strict=True):
-                if s == 0.0:
-                    if not a - 1e-12 <= b <= c + 1e-12:
-                        return None
-                    continue
-                y1, y2 = (a - b) / s, (c - b) / s
-                lower, upper = max(lower, min(y1, y2)), min(upper, max(y1, y2))
-            if lower > upper + _EDGE:
-                return None
-            # At the edge of the attainable set the interval is a point, up to round-off.
-            return (lower, upper) if lower <= upper else ((lower + upper) / 2,) * 2
-        B = self._B_eff
-        bounds = list(zip(lo, hi, strict=True))
-        ends = []
-        for sign in (1.0, -1.0):
-            res = linprog(sign * B[YAW], A_eq=B[:YAW], b_eq=v[:YAW], bounds=bounds,
-                          method="highs")
-            if res.status != 0:
-                return None
-            ends.append(sign * res.fun)
-        return ends[0], ends[1]
+        ``[lo, hi]`` at the current health (:func:`attainable_yaw`); None if those three are
+        not attainable together."""
+        lower, upper, attainable = attainable_yaw(self.geometry, self._health,
+                                                  np.asarray(v, dtype=float), lo, hi, NUMPY)
+        return (float(lower), float(upper)) if attainable else None
 
     def _solve(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                u0: np.ndarray | None) -> tuple[np.ndarray, int, AllocationStatus]:
@@ -142,3 +255,117 @@ class YawLast(Allocator):
     def settings(self) -> dict[str, Any]:
         """The inner method and its options."""
         return {"inner": self.inner_method, **self.options}
+
+    # -- the fused loop ---------------------------------------------------------------------
+
+    def fused_form(self) -> FusedAllocation:
+        """This allocator for the fused loop: the whole call as CasADi functions.
+
+        The inner method's generated form; where it misses the demand, :func:`attainable_yaw`
+        in SX and the inner form again on the kept demand, or the soft WLS, each behind a
+        ``Switch`` so that a met demand costs one inner solve. Equal to the Python method to
+        round-off, as the inner method's generated form is (a note says so).
+
+        Raises
+        ------
+        codegen.loop.NotFusable
+            For an inner method without a CasADi form, a heuristic one (not ``exact``), or
+            one set to solve with an external solver.
+        """
+        label = f"{self.method}-{self.inner_method}"
+        if not self._inner.has_casadi_form:
+            raise NotFusable(f"allocator {label} is not a CasADi function: its inner method "
+                             f"{self.inner_method} has no CasADi form")
+        if not self._inner.exact:
+            # Every kept demand lies on the boundary of the attainable set, where a
+            # heuristic's branches (rpi's redistribution) turn on round-off: the generated
+            # and the Python forms would part there, not only to round-off.
+            raise NotFusable(f"allocator {label} flies stepwise: its inner method "
+                             f"{self.inner_method} is a heuristic, whose answer on the boundary "
+                             "of the attainable set (where every kept demand lies) turns on "
+                             "round-off")
+        solver = self._inner.settings().get("solver")
+        if solver is not None:
+            raise NotFusable(f"allocator {label}: its inner method solves with {solver}, which "
+                             "is not a CasADi function")
+        if self._fused_function is None:
+            self._fused_function = self._fused_functions()
+        stage, fn = self._fused_function
+        note = (f"allocator {label} ran as its generated CasADi form (its inner method as "
+                f"compiled-{self.inner_method}; equal to the Python {label} to round-off, not "
+                "bit for bit)")
+        return self._fused_allocation(fn, (note,), stage)
+
+    def _fused_functions(self) -> tuple[ca.Function, ca.Function]:
+        """``(stage, call)`` of :meth:`fused_form`: ``stage(l_c) -> p`` stacks the inner
+        method's health stage (if it has one) on the soft WLS's, ``call(v, l_c, umin, umax,
+        u_prev, p)`` is guarded as :meth:`~allocation.base.Allocator.casadi_stages` is."""
+        p = self.problem
+        k, m = p.k, p.m
+        name = f"fused_{self.method}"
+        inner = _split_form(self._inner, f"{name}_inner")
+        soft = _split_form(self._soft, f"{name}_soft")
+        sizes = [0 if form[0] is None else form[0].nnz_out(0) for form in (inner, soft)]
+        l_c = ca.MX.sym("l_c", m)
+        stage = ca.Function(f"{name}_health", [l_c],
+                            [ca.vertcat(*(form[0](l_c) for form in (inner, soft)
+                                          if form[0] is not None))], ["l_c"], ["p"])
+
+        # The interval and the kept demand (SX), and the test of the first solve.
+        x = symbols(k, m, ("u_prev",))
+        v, h = x["v"], x["l_c"]
+        working, failed = working_motors(h, CASADI)
+        lo, hi = pinned_bounds(working, failed, x["umin"], x["umax"], ca.DM(p.u_pref), CASADI)
+        lower, upper, attainable = attainable_yaw(self.geometry, h, v, lo, hi, CASADI)
+        kept = ca.vertcat(v[:YAW], ca.fmin(ca.fmax(v[YAW], lower), upper))
+        kept_fn = ca.Function(f"{name}_kept", [v, h, x["umin"], x["umax"]], [kept, attainable])
+        u1, ok1 = ca.SX.sym("u", m), ca.SX.sym("converged")
+        achieved = ca.mtimes(ca.mtimes(ca.DM(p.B), ca.diag(h)), ca.fmin(ca.fmax(u1, lo), hi))
+        error = ca.mmax(ca.fabs(v - achieved))
+        met = ca.logic_and(ok1 > 0.5, error <= self.tol * ca.fmax(1.0, ca.mmax(ca.fabs(v))))
+        met_fn = ca.Function(f"{name}_met", [v, h, x["umin"], x["umax"], u1, ok1], [met])
+
+        # The composition: a Switch on "met", then one on "attainable", so that a met demand
+        # costs one inner solve and a missed one two (or one and the soft solve).
+        args = {key: ca.MX.sym(key, sym.sparsity()) for key, sym in x.items()}
+        q = ca.MX.sym("p", sum(sizes))
+        q_inner, q_soft = q[:sizes[0]], q[sizes[0]:]
+        given = [*args.values(), q]
+        first = [ca.MX.sym(key, m if key == "u" else k if key == "v_achieved" else 1)
+                 for key in OUTPUTS]
+        kept_in = ca.MX.sym("kept", k)
+        second = _call(inner, args, kept_in, q_inner)
+        again = ca.Function(f"{name}_again", [*given, *first, kept_in],
+                            [second[0], second[1], first[2] + second[2], second[3]])
+        given_up = ca.Function(f"{name}_give_up", [*given, *first, kept_in],
+                               _call(soft, args, args["v"], q_soft))
+        which = ca.Function.if_else(f"{name}_which", again, given_up)
+        kept_mx, attainable_mx = kept_fn(args["v"], args["l_c"], args["umin"], args["umax"])
+        retry = ca.Function(f"{name}_retry", [*given, *first],
+                            which(attainable_mx, *given, *first, kept_mx))
+        keep = ca.Function(f"{name}_keep", [*given, *first], first)
+        choose = ca.Function.if_else(f"{name}_choose", keep, retry)
+        solved = _call(inner, args, args["v"], q_inner)
+        outputs = choose(met_fn(args["v"], args["l_c"], args["umin"], args["umax"], solved[0],
+                                solved[3]), *given, *solved)
+        core = ca.Function(f"{name}_core", [*args.values(), q], list(outputs), [*x, "p"],
+                           list(OUTPUTS))
+        return stage, guard_non_finite(core, p, f"{name}_call")
+
+
+def _split_form(method: Allocator, name: str) -> tuple[ca.Function | None, ca.Function]:
+    """``(stage or None, core)``: a method's unguarded CasADi form, split at the health where
+    it splits (the inner call of :class:`YawLast`'s fused form)."""
+    split = method._casadi_split(name=name)
+    return (None, method._casadi_form(name=name)) if split is None else split
+
+
+def _call(form: tuple[ca.Function | None, ca.Function], args: dict[str, ca.MX], v: ca.MX,
+          q: ca.MX) -> list[ca.MX]:
+    """``core`` of ``form`` on demand ``v`` and the named inputs it takes (``q``: its health
+    stage's output, the last input of a split form)."""
+    stage, core = form
+    names = [core.name_in(i) for i in range(core.n_in())]
+    given = {**args, "v": v}
+    inputs = [given[n] for n in (names[:-1] if stage is not None else names)]
+    return list(core(*inputs, *([q] if stage is not None else [])))

@@ -1,6 +1,8 @@
 """Yaw given up first (:class:`allocation.YawLast`): the Qball-X4 with half a motor lost, which WLS
-cannot hover with yaw held, keeps thrust, roll and pitch; the yaw interval against two linear
-programmes, the octorotor's interval from the linear programmes, and bad construction."""
+cannot hover with yaw held, keeps thrust, roll and pitch; the yaw interval from the facets of the
+attainable set against two linear programmes (scipy's HiGHS, an independent reference) on the
+Qball-X4 and the octorotor, the fused form call by call against the Python method, and bad
+construction."""
 
 from __future__ import annotations
 
@@ -11,9 +13,12 @@ from hypothesis import strategies as st
 from scipy.optimize import linprog
 
 from allocation import AllocationProblem, YawLast, make_allocator
+from allocation.yawlast import YawGeometry
 from models.vehicle import coaxial_octorotor_vehicle, qball_x4
+from simulation.fused import NotFusable
 
 QUAD = qball_x4()
+OCTO = coaxial_octorotor_vehicle()
 HOVER = np.array([QUAD.body.mass * QUAD.body.gravity, 0.0, 0.0, 0.0])
 
 
@@ -44,31 +49,133 @@ def test_with_yaw_free_the_damaged_quad_can_give_18_newtons_of_level_thrust():
     assert allocator.yaw_interval(np.array([18.01, 0, 0, 0]), np.zeros(4), np.ones(4)) is None
 
 
+def linear_programmes(B, v, lo, hi):
+    """The yaw interval as two LPs (None if thrust, roll and pitch are unattainable)."""
+    ends = [linprog(sign * B[3], A_eq=B[:3], b_eq=v[:3], bounds=list(zip(lo, hi, strict=True)),
+                    method="highs") for sign in (1.0, -1.0)]
+    if any(end.status != 0 for end in ends):
+        return None
+    return ends[0].fun, -ends[1].fun
+
+
 @settings(max_examples=60, deadline=None)
 @given(thrust=st.floats(2.0, 30.0), roll=st.floats(-1.0, 1.0), pitch=st.floats(-1.0, 1.0),
        health=st.lists(st.floats(0.2, 1.0), min_size=4, max_size=4))
-def test_the_yaw_interval_matches_two_linear_programmes(thrust, roll, pitch, health):
-    """The closed form for a square effectiveness against scipy's LP (an independent
-    reference)."""
+def test_the_quad_yaw_interval_matches_two_linear_programmes(thrust, roll, pitch, health):
     allocator = YawLast(AllocationProblem(QUAD.effectiveness, 0.0, 1.0))
     allocator.set_health(np.array(health))
     v = np.array([thrust, roll, pitch, 0.0])
-    B = QUAD.effectiveness * np.array(health)
-    ends = [linprog(sign * B[3], A_eq=B[:3], b_eq=v[:3], bounds=[(0, 1)] * 4, method="highs")
-            for sign in (1.0, -1.0)]
+    expected = linear_programmes(QUAD.effectiveness * np.array(health), v, np.zeros(4),
+                                 np.ones(4))
     interval = allocator.yaw_interval(v, np.zeros(4), np.ones(4))
-    if any(end.status != 0 for end in ends):
+    if expected is None:
         assert interval is None or interval[1] - interval[0] < 1e-9
     else:
-        assert interval == pytest.approx((ends[0].fun, -ends[1].fun), abs=1e-7)
+        assert interval == pytest.approx(expected, abs=1e-12)
 
 
-def test_the_octorotor_interval_uses_the_linear_programmes():
-    octo = coaxial_octorotor_vehicle()
-    allocator = YawLast(AllocationProblem(octo.effectiveness, 0.0, 1.0))
+@settings(max_examples=80, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), failed=st.sampled_from([None, 0, 3, 6]),
+       on_box=st.booleans(), narrowed=st.booleans())
+def test_the_octorotor_yaw_interval_matches_two_linear_programmes(seed, failed, on_box,
+                                                                  narrowed):
+    """Random health (a failed motor pinned or not), limits narrowed as a rate limit narrows
+    them, and demands on the box's image (many at its vertices) or anywhere."""
+    rng = np.random.default_rng(seed)
+    health = rng.uniform(0.2, 1.0, 8)
+    if failed is not None:
+        health[failed] = 0.0
+    allocator = YawLast(AllocationProblem(OCTO.effectiveness, 0.0, 1.0))
+    allocator.set_health(health)
+    lo, hi = (np.where(health > 0, 0.0, 0.5), np.where(health > 0, 1.0, 0.5))
+    if narrowed:
+        a, b = rng.uniform(0.0, 1.0, (2, 8))
+        lo, hi = np.where(lo < hi, np.minimum(a, b), lo), np.where(lo < hi, np.maximum(a, b), hi)
+    B = OCTO.effectiveness * health
+    if on_box:
+        u = np.where(rng.random(8) < 0.5, np.where(rng.random(8) < 0.5, lo, hi),
+                     rng.uniform(lo, hi))
+        v = B @ u
+    else:
+        v = np.array([rng.uniform(0.0, 48.0), *rng.uniform(-2.0, 2.0, 3)])
+    expected = linear_programmes(B, v, lo, hi)
+    interval = allocator.yaw_interval(v, lo, hi)
+    if on_box:
+        assert interval is not None
+    if expected is None:
+        assert interval is None
+    else:
+        assert interval == pytest.approx(expected, abs=1e-12)
+
+
+def test_the_octorotor_facets_leave_out_the_coaxial_pairs():
+    """A coaxial pair's columns differ in yaw alone: the facets they span are parallel to the
+    yaw axis and bound no yaw; the triples of motors on three different arms do."""
+    geometry = YawGeometry.of(OCTO.effectiveness)
+    assert np.all(geometry.yaw_normals[:, 3] > 0)
+    assert len(geometry.spanning) == 32  # 3 of the 4 arms, either motor of each
+    allocator = YawLast(AllocationProblem(OCTO.effectiveness, 0.0, 1.0))
     allocator.set_health([0, 1, 1, 1, 0, 1, 1, 1])
     low, high = allocator.yaw_interval(np.array([16.66, 0, 0, 0]), np.zeros(8), np.ones(8))
     assert low < 0.0 < high
+
+
+def test_motors_that_cannot_move_thrust_roll_and_pitch_give_no_interval():
+    """With two motors left moving no three move thrust, roll and pitch independently: the
+    interval is not used ("not attainable"), and the soft problem answers."""
+    allocator = YawLast(AllocationProblem(QUAD.effectiveness, 0.0, 1.0))
+    allocator.set_health([0.0, 0.0, 1.0, 1.0])
+    lo, hi = np.array([0.5, 0.5, 0.0, 0.0]), np.array([0.5, 0.5, 1.0, 1.0])
+    assert allocator.yaw_interval(np.array([6.0, 0.0, 0.0, 0.0]), lo, hi) is None
+    result = allocator.allocate(np.array([6.0, 0.0, 0.0, 0.0]))
+    assert np.all(np.isfinite(result.u)) and result.status != "optimal"
+
+
+def fused_call(form, v, health, u_prev):
+    """One call of a fused form as the loop makes it (CasADi's virtual machine)."""
+    segment = form.segment(health)
+    lo, hi = segment.lower, segment.upper
+    u, _, iterations, converged = form.function(
+        v, health, lo, hi, np.clip(u_prev, lo, hi), form.health_stage(health))
+    return np.array(u).ravel(), int(iterations), int(converged)
+
+
+@pytest.mark.parametrize("vehicle", [QUAD, OCTO], ids=["qball_x4", "octorotor"])
+def test_the_fused_form_equals_the_python_method_call_by_call(vehicle):
+    """Demands met as given, met with yaw moved, and beyond thrust, roll and pitch (the soft
+    solve), with and without a failed motor: the same command to round-off and the same
+    iterations and status as :meth:`YawLast.allocate`."""
+    rng = np.random.default_rng(7)
+    B, m = vehicle.effectiveness, vehicle.effectiveness.shape[1]
+    allocator = YawLast(AllocationProblem(B, 0.0, 1.0))
+    form = allocator.fused_form()
+    paths = set()
+    for _ in range(150):
+        health = rng.uniform(0.3, 1.0, m)
+        if rng.random() < 0.4:
+            health[rng.integers(m)] = 0.0
+        allocator.set_health(health)
+        v = np.array([rng.uniform(0.3, 1.1) * 0.6 * (B[0] * health).sum(),
+                      *rng.uniform(-1.0, 1.0, 2), rng.uniform(-0.5, 0.5)])
+        u_prev = rng.uniform(0.0, 1.0, m)
+        expected = allocator.allocate(v, u_prev)
+        u, iterations, converged = fused_call(form, v, health, u_prev)
+        np.testing.assert_allclose(u, expected.u, rtol=0, atol=1e-8)
+        assert iterations == expected.iterations and converged == 1
+        segment = form.segment(health)
+        paths.add("met" if expected.status == "optimal" else "soft" if allocator.yaw_interval(
+            v, segment.lower, segment.upper) is None else "kept")
+    assert paths == {"met", "kept", "soft"}
+
+
+def test_yaw_last_flies_stepwise_with_a_heuristic_or_a_python_only_inner_method():
+    problem = AllocationProblem(OCTO.effectiveness, 0.0, 1.0)
+    with pytest.raises(NotFusable, match="rpi is a heuristic"):
+        YawLast(problem, method="rpi").fused_form()
+    with pytest.raises(NotFusable, match="sls has no CasADi form"):
+        YawLast(problem, method="sls").fused_form()
+    with pytest.raises(NotFusable, match="solves with osqp"):
+        YawLast(problem, method="qp").fused_form()
 
 
 def test_yaw_last_rejects_bad_construction():
@@ -80,6 +187,9 @@ def test_yaw_last_rejects_bad_construction():
         YawLast(problem, method="lagaware")
     with pytest.raises(ValueError, match="4 virtual axes"):
         YawLast(AllocationProblem(np.ones((3, 4)), 0.0, 1.0))
+    wide = np.random.default_rng(0).uniform(-1.0, 1.0, (4, 60))
+    with pytest.raises(ValueError, match="at most 20000 motor triples, got m = 60"):
+        YawLast(AllocationProblem(wide, 0.0, 1.0))
 
 
 def test_an_unattainable_thrust_is_infeasible_not_a_solver_failure():

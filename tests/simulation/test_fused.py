@@ -335,9 +335,9 @@ def lag_aware_system(vehicle, law, **options):
 
 
 def assert_same_to_round_off(stepwise, fused, atol: float = 1e-8) -> None:
-    """The lag-aware allocator's fused flight is its stepwise one to round-off (its two WLS
-    solves run as generated code, as compiled-wls does), with the same statuses and
-    iteration counts."""
+    """A fused flight whose allocator solves WLS as generated code (the lag-aware allocator's
+    two solves, yaw-last's inner and soft ones, as compiled-wls does) is its stepwise one to
+    round-off, with the same statuses and iteration counts."""
     assert stepwise.metadata["engine"] == "stepwise"
     assert fused.metadata["engine"] == "fused", fused.metadata.get("engine_note")
     for key in ("completed", "lost_control_at", "lost_control_reason"):
@@ -475,12 +475,33 @@ def test_ch3_motor_output_laws(label):
                     run_design(scenario, design, engine="fused"))
 
 
+# ---- Yaw given up first: two solves and the facets of the attainable set, in the loop -------
+
+@pytest.mark.parametrize(("study", "scenario", "label"), [
+    ("ch6-allocators", "limits", "ASMCA/yawlast-wls"),
+    ("ch3-case2-yaw-last", "lag100", "NSMCv/yawlast-wls"),
+])
+def test_yaw_last_flies_fused_as_stepwise_to_round_off(study, scenario, label):
+    """Demands met as given, met with yaw moved after the fault, and (Qball-X4) the steady yaw
+    spin: the same flight to round-off (its WLS solves run as generated code, as compiled-wls
+    does), with the same statuses and iteration counts."""
+    flight = short(next(s for s in STUDIES[study].scenarios if s.name == scenario),
+                   after_fault=1.5)
+    design = parse_design(label)
+    stepwise = run_design(flight, design, engine="stepwise")
+    fused = run_design(flight, design, engine="fused")
+    assert_same_to_round_off(stepwise, fused)
+    assert "round-off" in fused.metadata["engine_note"]
+    statuses = set(np.unique(fused.signals["alloc_status"]))
+    assert len(statuses) > 1, statuses  # the fault makes yaw give way
+
+
 # ---- What falls back, and what the fused engine changes --------------------------------------
 
 @pytest.mark.parametrize(("label", "reason"), [
     ("ASMCA/sls", "no CasADi form"),
     ("ASMCA/qp-osqp", "solves with osqp"),
-    ("ASMCA/yawlast-wls", "no CasADi form"),
+    ("ASMCA/yawlast-rpi", "rpi is a heuristic"),
 ])
 def test_designs_that_are_not_casadi_functions_fall_back_with_a_note(label, reason):
     scenario = replace(CASE2[0], duration=0.3, quick_duration=0.3)
