@@ -14,8 +14,8 @@ first); here the optimal methods keep their optimality on the axes that are kept
 The interval is read off the facets of the attainable moment set (a zonotope, Durham 1994), not
 solved as two linear programmes: a hyperplane's support over the box is a weighted sum of
 ``|n' b_j|``, so the ends of the interval are a minimum and a maximum over the facets, the same
-arithmetic in numpy and in SX. With an inner method that has a CasADi form (wls, rpi, ...) the
-whole call therefore has one, which the fused loop flies (:meth:`YawLast.fused_form`).
+arithmetic in numpy and in SX. Around WLS the whole call therefore has a CasADi form, which the
+fused loop flies (:meth:`YawLast.fused_form`).
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ from .problem import AllocationProblem
 from .rules import CASADI, NUMPY, SINGULAR_VALUE_FLOOR, Backend, pinned_bounds, working_motors
 from .status import AllocationStatus
 
-__all__ = ["YawGeometry", "YawLast", "attainable_yaw"]
+__all__ = ["FUSED_INNER", "YawGeometry", "YawLast", "attainable_yaw"]
 
 YAW = 3
 #: Round-off allowed at the edge of the attainable set, in the units of the row-scaled
@@ -49,6 +49,10 @@ EDGE = 1e-9
 PARALLEL_TO_YAW = 1e-9
 #: Weight of the yaw error when thrust, roll and pitch cannot all be met.
 _SOFT_YAW_WEIGHT = 1e-4
+#: Inner methods around which yaw-last flies fused: those whose generated form equals the
+#: Python method to round-off on every demand (the WLS active set; dyn's equals it to ~1e-7,
+#: qp's is another solver, the heuristics' branches turn on round-off at the boundary).
+FUSED_INNER: tuple[str, ...] = ("wls",)
 
 
 @dataclass(frozen=True)
@@ -269,27 +273,33 @@ class YawLast(Allocator):
         Raises
         ------
         codegen.loop.NotFusable
-            For an inner method without a CasADi form, a heuristic one (not ``exact``), or
-            one set to solve with an external solver.
+            For an inner method without a CasADi form, one set to solve with an external
+            solver, or one not in :data:`FUSED_INNER` (a heuristic, or dyn).
         """
         label = f"{self.method}-{self.inner_method}"
+        inner = self.inner_method
         if not self._inner.has_casadi_form:
             raise NotFusable(f"allocator {label} is not a CasADi function: its inner method "
-                             f"{self.inner_method} has no CasADi form")
-        if not self._inner.exact:
-            # Every kept demand lies on the boundary of the attainable set, where a
-            # heuristic's branches (rpi's redistribution) turn on round-off: the generated
-            # and the Python forms would part there, not only to round-off.
-            raise NotFusable(f"allocator {label} flies stepwise: its inner method "
-                             f"{self.inner_method} is a heuristic, whose answer on the boundary "
-                             "of the attainable set (where every kept demand lies) turns on "
-                             "round-off")
+                             f"{inner} has no CasADi form")
         solver = self._inner.settings().get("solver")
         if solver is not None:
             raise NotFusable(f"allocator {label}: its inner method solves with {solver}, which "
                              "is not a CasADi function")
+        if self._inner.method not in FUSED_INNER:
+            # Every kept demand lies on the boundary of the attainable set, where a
+            # heuristic's branches (rpi's redistribution) turn on round-off, and a form that
+            # equals its method to a tolerance only (dyn's, ~1e-7) can change the answer.
+            why = ("is a heuristic, whose answer on the boundary of the attainable set (where "
+                   "every kept demand lies) turns on round-off" if not self._inner.exact else
+                   f"has a generated form equal to the Python {inner} to a tolerance, not to "
+                   "round-off, which on the boundary of the attainable set (where every kept "
+                   "demand lies) can change the answer")
+            raise NotFusable(f"allocator {label} flies stepwise: its inner method {inner} {why}")
         if self._fused_function is None:
-            self._fused_function = self._fused_functions()
+            try:
+                self._fused_function = self._fused_functions()
+            except (NotImplementedError, ValueError) as exc:
+                raise NotFusable(f"allocator {label} has no usable CasADi form: {exc}") from exc
         stage, fn = self._fused_function
         note = (f"allocator {label} ran as its generated CasADi form (its inner method as "
                 f"compiled-{self.inner_method}; equal to the Python {label} to round-off, not "

@@ -13,7 +13,8 @@ from hypothesis import strategies as st
 from scipy.optimize import linprog
 
 from allocation import AllocationProblem, YawLast, make_allocator
-from allocation.yawlast import YawGeometry
+from allocation.direct import facet_normals
+from allocation.yawlast import PARALLEL_TO_YAW, YawGeometry
 from models.vehicle import coaxial_octorotor_vehicle, qball_x4
 from simulation.fused import NotFusable
 
@@ -80,7 +81,8 @@ def test_the_quad_yaw_interval_matches_two_linear_programmes(thrust, roll, pitch
 def test_the_octorotor_yaw_interval_matches_two_linear_programmes(seed, failed, on_box,
                                                                   narrowed):
     """Random health (a failed motor pinned or not), limits narrowed as a rate limit narrows
-    them, and demands on the box's image (many at its vertices) or anywhere."""
+    them, and demands on the box's image (inside it, on its boundary, on the boundary of the
+    (T, L, M) set) or anywhere."""
     rng = np.random.default_rng(seed)
     health = rng.uniform(0.2, 1.0, 8)
     if failed is not None:
@@ -93,8 +95,13 @@ def test_the_octorotor_yaw_interval_matches_two_linear_programmes(seed, failed, 
         lo, hi = np.where(lo < hi, np.minimum(a, b), lo), np.where(lo < hi, np.maximum(a, b), hi)
     B = OCTO.effectiveness * health
     if on_box:
-        u = np.where(rng.random(8) < 0.5, np.where(rng.random(8) < 0.5, lo, hi),
-                     rng.uniform(lo, hi))
+        # The box's image: a random point, or the boundary point of a random direction in
+        # all four axes (yaw at an end of its interval) or in (T, L, M) alone (the interval
+        # a point: the edge of the attainable set).
+        u, kind = rng.uniform(lo, hi), rng.integers(3)
+        if kind:
+            d = rng.normal(size=4 if kind == 1 else 3)
+            u = np.where(d @ B[:len(d)] > 0, hi, lo)
         v = B @ u
     else:
         v = np.array([rng.uniform(0.0, 48.0), *rng.uniform(-2.0, 2.0, 3)])
@@ -102,6 +109,10 @@ def test_the_octorotor_yaw_interval_matches_two_linear_programmes(seed, failed, 
     interval = allocator.yaw_interval(v, lo, hi)
     if on_box:
         assert interval is not None
+        if kind == 1:
+            assert min(abs(v[3] - end) for end in interval) <= 1e-12
+        if kind == 2:
+            assert interval[1] - interval[0] <= 1e-9
     if expected is None:
         assert interval is None
     else:
@@ -112,7 +123,13 @@ def test_the_octorotor_facets_leave_out_the_coaxial_pairs():
     """A coaxial pair's columns differ in yaw alone: the facets they span are parallel to the
     yaw axis and bound no yaw; the triples of motors on three different arms do."""
     geometry = YawGeometry.of(OCTO.effectiveness)
-    assert np.all(geometry.yaw_normals[:, 3] > 0)
+    every = facet_normals(geometry.B)
+    parallel = every[np.abs(every[:, 3]) <= PARALLEL_TO_YAW]
+    assert len(parallel) > 0  # the coaxial pairs' facets exist ...
+    kept = {tuple(np.round(n, 9)) for n in geometry.yaw_normals}
+    assert not kept & {tuple(np.round(n, 9)) for n in parallel}  # ... and bound no yaw
+    # One of each sign pair of the other facets is kept, with its yaw component positive.
+    assert len(geometry.yaw_normals) == (len(every) - len(parallel)) // 2
     assert len(geometry.spanning) == 32  # 3 of the 4 arms, either motor of each
     allocator = YawLast(AllocationProblem(OCTO.effectiveness, 0.0, 1.0))
     allocator.set_health([0, 1, 1, 1, 0, 1, 1, 1])
@@ -126,9 +143,11 @@ def test_motors_that_cannot_move_thrust_roll_and_pitch_give_no_interval():
     allocator = YawLast(AllocationProblem(QUAD.effectiveness, 0.0, 1.0))
     allocator.set_health([0.0, 0.0, 1.0, 1.0])
     lo, hi = np.array([0.5, 0.5, 0.0, 0.0]), np.array([0.5, 0.5, 1.0, 1.0])
-    assert allocator.yaw_interval(np.array([6.0, 0.0, 0.0, 0.0]), lo, hi) is None
-    result = allocator.allocate(np.array([6.0, 0.0, 0.0, 0.0]))
-    assert np.all(np.isfinite(result.u)) and result.status != "optimal"
+    v = np.array([6.0, 0.0, 0.0, 0.1])  # attainable but for yaw (motors 3 and 4 at 0.5)
+    assert allocator.yaw_interval(v, lo, hi) is None
+    result = allocator.allocate(v)
+    assert result.status == "infeasible_demand"
+    np.testing.assert_allclose(result.v[:3], v[:3], atol=1e-6)
 
 
 def fused_call(form, v, health, u_prev):
@@ -168,7 +187,7 @@ def test_the_fused_form_equals_the_python_method_call_by_call(vehicle):
     assert paths == {"met", "kept", "soft"}
 
 
-def test_yaw_last_flies_stepwise_with_a_heuristic_or_a_python_only_inner_method():
+def test_yaw_last_flies_stepwise_around_any_inner_method_but_wls():
     problem = AllocationProblem(OCTO.effectiveness, 0.0, 1.0)
     with pytest.raises(NotFusable, match="rpi is a heuristic"):
         YawLast(problem, method="rpi").fused_form()
@@ -176,6 +195,10 @@ def test_yaw_last_flies_stepwise_with_a_heuristic_or_a_python_only_inner_method(
         YawLast(problem, method="sls").fused_form()
     with pytest.raises(NotFusable, match="solves with osqp"):
         YawLast(problem, method="qp").fused_form()
+    # dyn's generated form equals the Python dyn to ~1e-7: at the boundary, not enough.
+    with pytest.raises(NotFusable, match="dyn has a generated form equal to the Python dyn to "
+                                         "a tolerance"):
+        YawLast(problem, method="dyn").fused_form()
 
 
 def test_yaw_last_rejects_bad_construction():
