@@ -23,7 +23,8 @@ from .command_line import CommandError, OneLineParser, number, output_directory,
 from .fdd_commands import add_fdd_parser, run_fdd
 from .readings import READINGS, parse_readings
 from .registry import STUDIES, get_study
-from .runner import STUDY_ENGINE
+from .runner import PARALLEL_FROM_RUNS, STUDY_ENGINE
+from .study import Study
 from .vehicle_commands import add_vehicle_parser, run_vehicle
 
 __all__ = ["main"]
@@ -45,6 +46,11 @@ def _run_and_report(names: Sequence[str], out: Path, quick: bool,
     with open_executor(workers, scheduler, tag=f"study-{uuid4().hex}") as executor:
         if not executor.in_process:  # started only for a study with enough runs
             print(f"parallel runs: {executor.description}", file=sys.stderr)
+            if auto and any(_planned_runs(get_study(name)) >= PARALLEL_FROM_RUNS
+                            for name in names):
+                # A first small study flies here while the workers start (the demo's
+                # ch6-case2 before ch6-allocators).
+                executor.prepare()
         for name in names:
             start = time.perf_counter()
             written = get_study(name).run(out, quick=quick, engine=engine, readings=readings,
@@ -58,6 +64,12 @@ def _run_and_report(names: Sequence[str], out: Path, quick: bool,
             for path in figures:
                 print(f"  {path}")
             print(f"{name}: {time.perf_counter() - start:.1f} s")
+
+
+def _planned_runs(study: Study) -> int:
+    """The runs of a comparison study (scenarios times designs; 0 for a study with its own
+    runner), stored ones included."""
+    return 0 if study.runner is not None else len(study.scenarios) * len(study.designs)
 
 
 def _workers(text: str | None, scheduler: str | None) -> int:

@@ -13,7 +13,8 @@ needs no shared file system.
   :meth:`Executor.completed` reaches it, in submission order (nothing to start).
 - ``workers=N``: a :class:`distributed.LocalCluster` of N processes, one thread each, listening
   on 127.0.0.1 only, with no dashboard unless asked, started when the first task is submitted
-  (an executor that is never given a task costs nothing). Starting it costs about 1.5 s on
+  (an executor that is never given a task costs nothing), or in a background thread by
+  :meth:`Executor.prepare` for a caller that has other work first. Starting it costs about 1.5 s on
   this kind of machine (the workers import the toolkit).
 - ``scheduler="tcp://HOST:PORT"``: the cluster behind that scheduler.
 """
@@ -23,6 +24,7 @@ from __future__ import annotations
 import logging
 import os
 import socket
+import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
@@ -116,6 +118,7 @@ class Executor:
     _queue: deque = field(default_factory=deque)
     _keys: dict = field(default_factory=dict)
     _ac: Any = None
+    _starting: tuple[threading.Thread, dict[str, Any]] | None = None
 
     @property
     def local(self) -> bool:
@@ -137,9 +140,7 @@ class Executor:
         in this process tasks run in the order submitted (one after another, so the order
         changes no wall time)."""
         if self._start is not None:
-            self._client, self._cluster = self._start()
-            self._start = None
-            self.workers = len(self._client.scheduler_info().get("workers", {}))
+            self._started()
         if self._client is None:
             task = _Pending(key, fn, args)
             self._queue.append(task)
@@ -153,6 +154,42 @@ class Executor:
             self._ac = as_completed()
         self._ac.add(future)
         return future
+
+    def prepare(self) -> None:
+        """Start the local cluster now, in a background thread, for a caller that knows tasks
+        will come but has other work first (the demo flies a small study in this process
+        while the workers start and import the toolkit); the first :meth:`submit` waits for
+        it. Nothing for an executor without a cluster to start, or one started already."""
+        if self._start is None or self._starting is not None:
+            return
+        start, box = self._start, {}
+
+        def run() -> None:
+            try:
+                box["value"] = start()
+            except BaseException as exc:  # re-raised by the first submit
+                box["error"] = exc
+
+        thread = threading.Thread(target=run, name="rotorftc-cluster-start", daemon=True)
+        thread.start()
+        self._starting = (thread, box)
+
+    def _started(self) -> None:
+        """Start the local cluster (or wait for :meth:`prepare`'s start) and count its
+        workers."""
+        if self._starting is not None:
+            thread, box = self._starting
+            thread.join()
+            self._starting = None
+            if "error" in box:
+                self._start = None
+                raise box["error"]
+            self._client, self._cluster = box["value"]
+        else:
+            assert self._start is not None
+            self._client, self._cluster = self._start()
+        self._start = None
+        self.workers = len(self._client.scheduler_info().get("workers", {}))
 
     def completed(self) -> Iterator[tuple[str, Any]]:
         """``(key, result)`` of each task as it finishes, until none is left (tasks submitted
@@ -215,6 +252,11 @@ class Executor:
     def close(self) -> None:
         """Stop what was started (the local cluster); leave a cluster by address running."""
         self._queue.clear()
+        if self._starting is not None:  # prepared, never used: stop what it started
+            try:
+                self._started()
+            except Exception:  # it failed to start: nothing to stop
+                pass
         self._start = None
         if self._client is None:
             return

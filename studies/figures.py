@@ -424,31 +424,48 @@ class FigureSet:
         """Write the study-level figures into ``out``; return their paths."""
         return [path for figure in self.once for path in figure(out)]
 
+    def parts(self) -> int:
+        """How many independent parts :meth:`draw_part` draws a scenario's figures in (one
+        figure each, or a signal's, which may be none): tasks that may run side by side."""
+        return 5 + self.virtual + len(self.signals)
+
     def draw(self, scenario: Scenario, results: Mapping[str, SimulationResult],
              out: Path) -> list[Path]:
         """Write the figures of ``scenario`` into ``out``; return their paths."""
+        return [path for part in range(self.parts())
+                for path in self.draw_part(part, scenario, results, out)]
+
+    def draw_part(self, part: int, scenario: Scenario,
+                  results: Mapping[str, SimulationResult], out: Path) -> list[Path]:
+        """Write part ``part`` (``0 <= part <`` :meth:`parts`) of the figures of ``scenario``
+        into ``out``: tracking, the scenario's motors, all motors, the sliding variables, the
+        adaptive parameter, the virtual control (if drawn), then each signal's figure."""
+        if not 0 <= part < self.parts():
+            raise ValueError(f"figure part {part} out of range 0..{self.parts() - 1}")
         title = f"{scenario.name}: {scenario.description or self.title}"
         t_f = scenario.fault_time
         motors = scenario.motors
         motors_name = ("motor_" if len(motors) == 1 else "motors_") \
             + "_".join(map(str, motors)) + ".png"
-        written = [
-            plot_tracking(results, scenario.channels, out / "tracking.png", title=title,
-                          fault_time=t_f),
-            plot_motor_commands(results, out / motors_name, title=title, motors=motors,
-                                fault_time=t_f),
-            plot_motor_commands(results, out / "motors_all.png", title=title, fault_time=t_f),
-            plot_sliding(results, self.sliding_labels, out / "sliding.png", title=title,
-                         fault_time=t_f, layer_key=self.layer_key),
-            plot_adaptive(results, self.adaptive_key, self.adaptive_labels,
-                          out / "adaptive.png", title=title, fault_time=t_f),
+        drawers = [
+            lambda: [plot_tracking(results, scenario.channels, out / "tracking.png",
+                                   title=title, fault_time=t_f)],
+            lambda: [plot_motor_commands(results, out / motors_name, title=title,
+                                         motors=motors, fault_time=t_f)],
+            lambda: [plot_motor_commands(results, out / "motors_all.png", title=title,
+                                         fault_time=t_f)],
+            lambda: [plot_sliding(results, self.sliding_labels, out / "sliding.png",
+                                  title=title, fault_time=t_f, layer_key=self.layer_key)],
+            lambda: [plot_adaptive(results, self.adaptive_key, self.adaptive_labels,
+                                   out / "adaptive.png", title=title, fault_time=t_f)],
         ]
         if self.virtual:
-            written.append(plot_virtual(results, out / "virtual.png", title=title,
-                                        fault_time=t_f))
-        for signal in self.signals:
-            written += signal.draw(results, out, title=title, fault_time=t_f)
-        return written
+            drawers.append(lambda: [plot_virtual(results, out / "virtual.png", title=title,
+                                                 fault_time=t_f)])
+        drawers += [(lambda signal=signal: signal.draw(results, out, title=title,
+                                                       fault_time=t_f))
+                    for signal in self.signals]
+        return drawers[part]()
 
 
 #: Chapter 3 laws (NSMC, ASMC): six sliding variables with the layer ``Phi``, and the entry

@@ -358,18 +358,25 @@ def fly_run(study: Comparison, scenario: str, design: str, quick: bool, engine: 
 
 
 def scenario_outputs(study: Comparison, scenario: str, labels: Sequence[str],
-                     runs: Sequence[FlownRun | SimulationResult]) -> ScenarioOutputs:
+                     runs: Sequence[FlownRun | SimulationResult],
+                     part: int | None = None) -> ScenarioOutputs:
     """The figures of one scenario of ``study`` (drawn here, returned as bytes) and its notes
     (:func:`identical_notes`, :func:`engine_notes`), from its runs in design order (``labels``:
-    the designs' shown names)."""
+    the designs' shown names). With ``part``, only that part of the figures
+    (:meth:`studies.figures.FigureSet.draw_part`; the notes with part 0): the parts of a
+    scenario are tasks that run side by side."""
     results = {label: getattr(run, "result", run) for label, run in zip(labels, runs,
                                                                         strict=True)}
     files: dict[str, bytes] = {}
     if study.figures is not None:
         chosen = next(s for s in study.scenarios if s.name == scenario)
         with tempfile.TemporaryDirectory(prefix="rotorftc-figures-") as tmp:
-            for path in study.figures.draw(chosen, results, Path(tmp)):
+            drawn = (study.figures.draw(chosen, results, Path(tmp)) if part is None else
+                     study.figures.draw_part(part, chosen, results, Path(tmp)))
+            for path in drawn:
                 files[path.relative_to(tmp).as_posix()] = path.read_bytes()
+    if part:
+        return ScenarioOutputs(files=files, identical=[], stepwise={})
     return ScenarioOutputs(files=files, identical=identical_notes(study, {scenario: results}),
                            stepwise=engine_notes({scenario: results}))
 
@@ -463,14 +470,21 @@ def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
     once: dict[str, bytes] = {}
     loops: list[LoopReady] = []  # the compile tasks' results
 
+    # A scenario's figures are drawn in parts, one task each (the last scenario's figures
+    # would otherwise keep one worker busy while the others wait at the end of the study).
+    parts = 1 if study.figures is None else study.figures.parts()
+    drawn: dict[str, dict[int, ScenarioOutputs]] = {s.name: {} for s in study.scenarios}
+
     def submit_scenario(scenario: Scenario) -> None:
         members = [i for i, (s, _) in enumerate(jobs) if s is scenario]
         for i in members:  # runs found finished: read back for the figures and notes
             if i not in runs:
                 runs[i] = SimulationResult.load(run_folder(out, *jobs[i]))
-        executor.submit(f"scenario-{scenario.name}", scenario_outputs, study, scenario.name,
-                        [jobs[i][1].shown for i in members], [runs[i] for i in members],
-                        priority=FIGURES_FIRST)
+        for part in range(parts):
+            executor.submit(f"scenario-{part}-{scenario.name}", scenario_outputs, study,
+                            scenario.name, [jobs[i][1].shown for i in members],
+                            [runs[i] for i in members],
+                            None if study.figures is None else part, priority=FIGURES_FIRST)
 
     bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc=study.name, unit="run",
                disable=not progress)
@@ -531,7 +545,16 @@ def run_comparison(study: Comparison, out_dir: Path, *, quick: bool = False,
                 if not pending[scenario.name]:
                     submit_scenario(scenario)
             elif kind == "scenario":
-                figures[name] = value
+                part, _, name = name.partition("-")
+                drawn[name][int(part)] = value
+                if len(drawn[name]) < parts:
+                    continue
+                # The parts in order, whatever order they finished in: the same files.
+                first = drawn[name][0]
+                figures[name] = ScenarioOutputs(
+                    files={key: data for j in range(parts)
+                           for key, data in drawn[name][j].files.items()},
+                    identical=first.identical, stepwise=first.stepwise)
                 for i, (s, _) in enumerate(jobs):  # the scenario's runs are no longer needed
                     if s.name == name and i in todo:
                         executor.release(runs[i])

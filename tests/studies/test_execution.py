@@ -114,3 +114,30 @@ def test_a_cluster_starts_queued_tasks_of_higher_priority_first():
         executor.close()
     assert order.index("high") < order.index("low-3")
     assert order.index("high") <= 2  # after "busy" and at most one task already handed over
+
+
+def test_a_prepared_cluster_starts_in_the_background_and_runs_the_tasks_given_later():
+    # Issue 20: the demo flies ch6-case2 in this process while the workers start.
+    import operator
+
+    executor = open_executor(2, tag="prepared")
+    executor.prepare()
+    executor.prepare()  # once only
+    assert not executor.in_process and executor.local
+    try:
+        first = executor.submit("a", operator.add, 1, 2)  # waits for the start
+        executor.submit("b", operator.mul, first, 10)
+        assert dict(executor.completed()) == {"a": 3, "b": 30}
+        assert executor.workers == 2
+    finally:
+        executor.close()
+
+
+def test_a_prepared_cluster_that_is_never_used_is_stopped_on_close():
+    executor = open_executor(2, tag="unused")
+    executor.prepare()
+    executor.close()
+    assert executor._client is None and executor._cluster is None
+    with open_executor(1) as here:
+        here.prepare()  # nothing to start in this process
+        assert here.in_process
