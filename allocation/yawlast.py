@@ -38,7 +38,7 @@ from .problem import AllocationProblem
 from .rules import CASADI, NUMPY, SINGULAR_VALUE_FLOOR, Backend, pinned_bounds, working_motors
 from .status import AllocationStatus
 
-__all__ = ["FUSED_INNER", "YawGeometry", "YawLast", "attainable_yaw"]
+__all__ = ["EDGE", "FUSED_INNER", "PARALLEL_TO_YAW", "YawGeometry", "YawLast", "attainable_yaw"]
 
 YAW = 3
 #: Round-off allowed at the edge of the attainable set, in the units of the row-scaled
