@@ -308,18 +308,17 @@ class YawLast(Allocator):
 
     def _fused_functions(self) -> tuple[ca.Function, ca.Function]:
         """``(stage, call)`` of :meth:`fused_form`: ``stage(l_c) -> p`` stacks the inner
-        method's health stage (if it has one) on the soft WLS's, ``call(v, l_c, umin, umax,
-        u_prev, p)`` is guarded as :meth:`~allocation.base.Allocator.casadi_stages` is."""
+        WLS's health stage on the soft WLS's, ``call(v, l_c, umin, umax, u_prev, p)`` is
+        guarded as :meth:`~allocation.base.Allocator.casadi_stages` is."""
         p = self.problem
         k, m = p.k, p.m
         name = f"fused_{self.method}"
-        inner = _split_form(self._inner, f"{name}_inner")
-        soft = _split_form(self._soft, f"{name}_soft")
-        sizes = [0 if form[0] is None else form[0].nnz_out(0) for form in (inner, soft)]
+        # Both are WLSActiveSet (FUSED_INNER), whose form splits at the health.
+        inner_stage, inner = self._inner._casadi_split(name=f"{name}_inner")
+        soft_stage, soft = self._soft._casadi_split(name=f"{name}_soft")
         l_c = ca.MX.sym("l_c", m)
         stage = ca.Function(f"{name}_health", [l_c],
-                            [ca.vertcat(*(form[0](l_c) for form in (inner, soft)
-                                          if form[0] is not None))], ["l_c"], ["p"])
+                            [ca.vertcat(inner_stage(l_c), soft_stage(l_c))], ["l_c"], ["p"])
 
         # The interval and the kept demand (SX), and the test of the first solve.
         x = symbols(k, m, ("u_prev",))
@@ -338,8 +337,8 @@ class YawLast(Allocator):
         # The composition: a Switch on "met", then one on "attainable", so that a met demand
         # costs one inner solve and a missed one two (or one and the soft solve).
         args = {key: ca.MX.sym(key, sym.sparsity()) for key, sym in x.items()}
-        q = ca.MX.sym("p", sum(sizes))
-        q_inner, q_soft = q[:sizes[0]], q[sizes[0]:]
+        q = ca.MX.sym("p", stage.nnz_out(0))
+        q_inner, q_soft = q[:inner_stage.nnz_out(0)], q[inner_stage.nnz_out(0):]
         given = [*args.values(), q]
         first = [ca.MX.sym(key, m if key == "u" else k if key == "v_achieved" else 1)
                  for key in OUTPUTS]
@@ -363,19 +362,8 @@ class YawLast(Allocator):
         return stage, guard_non_finite(core, p, f"{name}_call")
 
 
-def _split_form(method: Allocator, name: str) -> tuple[ca.Function | None, ca.Function]:
-    """``(stage or None, core)``: a method's unguarded CasADi form, split at the health where
-    it splits (the inner call of :class:`YawLast`'s fused form)."""
-    split = method._casadi_split(name=name)
-    return (None, method._casadi_form(name=name)) if split is None else split
-
-
-def _call(form: tuple[ca.Function | None, ca.Function], args: dict[str, ca.MX], v: ca.MX,
-          q: ca.MX) -> list[ca.MX]:
-    """``core`` of ``form`` on demand ``v`` and the named inputs it takes (``q``: its health
-    stage's output, the last input of a split form)."""
-    stage, core = form
-    names = [core.name_in(i) for i in range(core.n_in())]
+def _call(core: ca.Function, args: dict[str, ca.MX], v: ca.MX, q: ca.MX) -> list[ca.MX]:
+    """A split WLS form's ``core`` on demand ``v``, the named inputs it takes and its health
+    stage's output ``q`` (its last input)."""
     given = {**args, "v": v}
-    inputs = [given[n] for n in (names[:-1] if stage is not None else names)]
-    return list(core(*inputs, *([q] if stage is not None else [])))
+    return list(core(*(given[core.name_in(i)] for i in range(core.n_in() - 1)), q))
