@@ -154,7 +154,8 @@ class L1Programme:
 
 class _HighsModel:
     """A persistent HiGHS model of an :class:`L1Programme`: each call updates the bounds and
-    re-solves from the previous basis (dual simplex)."""
+    re-solves from the previous basis (dual simplex); a health change updates the entries of
+    the programme that changed (:meth:`update`), so the basis carries over it too."""
 
     def __init__(self, lp: L1Programme, k: int) -> None:
         import highspy
@@ -177,10 +178,42 @@ class _HighsModel:
         model.a_matrix_.value_ = lp.A.T.ravel()
         h.passModel(model)
         self._h = h
+        self._lp = lp
         self._cols = np.arange(n, dtype=np.int32)
         self._rows = np.arange(k, dtype=np.int32)
         self._inf = highspy.kHighsInf
         self._columns: tuple[np.ndarray, np.ndarray] | None = None
+
+    def update(self, lp: L1Programme) -> bool:
+        """Make the model ``lp``, a programme of the same form, by changing the entries that
+        differ (under a changing health, the ``Wv B_eff`` blocks, the effort weights and the
+        error weight); False, changing nothing, if ``lp`` has another form or size.
+
+        Rebuilding the model at every health change cost twice the solve under a ramping
+        fault (and an estimator changes the health at every period) and threw the basis
+        away, so each solve after it started cold."""
+        old = self._lp
+        if lp.split != old.split or lp.A.shape != old.A.shape:
+            return False
+        h = self._h
+        rows, cols = np.nonzero(lp.A != old.A)
+        for row, col, value in zip(rows.tolist(), cols.tolist(), lp.A[rows, cols].tolist(),
+                                   strict=True):
+            h.changeCoeff(row, col, value)
+        changed = np.flatnonzero(lp.cost != old.cost).astype(np.int32)
+        if changed.size:
+            h.changeColsCost(changed.size, changed, lp.cost[changed])
+        if not (np.array_equal(lp.row_lo, old.row_lo) and np.array_equal(lp.row_hi, old.row_hi)):
+            k = self._rows.size
+            effort = np.arange(k, k + lp.row_lo.size, dtype=np.int32)
+            h.changeRowsBounds(effort.size, effort, _finite(lp.row_lo, self._inf),
+                               _finite(lp.row_hi, self._inf))
+        self._lp = lp
+        return True
+
+    def forget(self) -> None:
+        """Drop the basis (a new run starts cold, as from a new model)."""
+        self._h.clearSolver()
 
     def solve(self, target: np.ndarray, col_lo: np.ndarray,
               col_hi: np.ndarray) -> tuple[np.ndarray | None, int]:
@@ -297,13 +330,23 @@ class L1Allocation(Allocator):
         self._gamma_eff = l1_error_weight(self.gamma, self._G, self._healthy,
                                           self.normalize_gamma)
         self._lp = L1Programme.build(self._G, self._W1, p.u_pref, self._gamma_eff)
-        self._model: _HighsModel | None = None
-        if self.solver == "highs":
+        model = getattr(self, "_model", None)  # none yet on the first call, from __init__
+        if model is not None and not model.update(self._lp):
+            model = None
+        if model is None and self.solver == "highs":
             try:
-                self._model = _HighsModel(self._lp, p.k)
+                model = _HighsModel(self._lp, p.k)
             except (ImportError, AttributeError):  # pragma: no cover - highspy comes with cvxpy
-                self._model = None
+                model = None
+        self._model: _HighsModel | None = model
         self._static_columns = self._lp.columns(*self._static_bounds, p.u_pref)
+
+    def reset(self) -> None:
+        """Forget the last command and the LP's basis (a new run starts as a new allocator
+        would)."""
+        super().reset()
+        if self._model is not None:
+            self._model.forget()
 
     def _solve(self, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                u0: np.ndarray | None) -> tuple[np.ndarray | None, int, AllocationStatus]:

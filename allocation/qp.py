@@ -21,7 +21,6 @@ from typing import Any, ClassVar, Protocol
 import casadi as ca
 import numpy as np
 import scipy.sparse as sp
-from scipy.linalg import block_diag
 
 from models.validation import require_positive
 
@@ -52,6 +51,16 @@ _DATA_LIMIT = 1e15
 
 #: Iteration cap of the active-set finish after OSQP (each step frees or fixes one motor).
 FINISH_MAX_ITER = 100
+
+
+def _block_diag(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``[[a, 0], [0, b]]`` for two square blocks (SciPy's ``block_diag`` costs more than the
+    solve it sets up when the health changes at every period)."""
+    n = a.shape[0]
+    out = np.zeros((n + b.shape[0], n + b.shape[0]), dtype=np.result_type(a, b))
+    out[:n, :n] = a
+    out[n:, n:] = b
+    return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,7 +106,7 @@ class LiftedQP:
 
     def hessian(self) -> np.ndarray:
         """Dense ``P = blkdiag(W, gamma I_k)`` ((m + k) square)."""
-        return block_diag(self.W, self.gamma * np.eye(self.shape[0]))
+        return _block_diag(self.W, self.gamma * np.eye(self.shape[0]))
 
     def linear(self) -> np.ndarray:
         """``q = (-W u_pref, 0)``."""
@@ -161,7 +170,7 @@ def osqp_patterns(k: int, m: int) -> tuple[CscPattern, CscPattern]:
     ``A = [[Wv B_eff, -I_k], [I_m, 0]]``, the first rows the error definition, the others the
     bounds, with the full ``Wv B_eff`` block.
     """
-    p_mask = block_diag(np.triu(np.ones((m, m))), np.eye(k)) > 0
+    p_mask = _block_diag(np.triu(np.ones((m, m))), np.eye(k)) > 0
     a_mask = np.block([[np.ones((k, m)), np.eye(k)], [np.eye(m), np.zeros((m, k))]]) > 0
     return csc_pattern(p_mask), csc_pattern(a_mask)
 
@@ -217,7 +226,7 @@ def reduced_dense_qp(
     u_pinned = lo[pinned]
     q_f = data.q_u[free] + data.W[np.ix_(free, pinned)] @ u_pinned
     qp = {
-        "P": block_diag(data.W[np.ix_(free, free)], data.gamma * np.eye(k)),
+        "P": _block_diag(data.W[np.ix_(free, free)], data.gamma * np.eye(k)),
         "q": np.concatenate((q_f, np.zeros(k))),
         "A": np.hstack((data.wv_b[:, free], -np.eye(k))),
         "b": data.target(v) - data.wv_b[:, pinned] @ u_pinned,

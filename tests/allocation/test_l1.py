@@ -137,6 +137,60 @@ def test_l1_fault_updated_weights_follow_set_health():
     assert result.status == "optimal" and result.u[0] == U_HOVER[0]
 
 
+def _highs_lp(allocator: L1Allocation) -> tuple[np.ndarray, ...]:
+    """The programme the allocator's HiGHS model holds: dense A, costs and the bounds of the
+    effort rows (those of the first k rows, the error's, are set by each call's demand)."""
+    lp = allocator._model._h.getLp()
+    A = np.zeros((lp.num_row_, lp.num_col_))
+    start, index, value = (np.asarray(x) for x in (lp.a_matrix_.start_, lp.a_matrix_.index_,
+                                                   lp.a_matrix_.value_))
+    for col in range(lp.num_col_):
+        A[index[start[col]:start[col + 1]], col] = value[start[col]:start[col + 1]]
+    k = allocator.problem.k
+    return A, np.asarray(lp.col_cost_), np.asarray(lp.row_lower_)[k:], np.asarray(
+        lp.row_upper_)[k:]
+
+
+@pytest.mark.parametrize("full_weighting", [False, True], ids=["diagonal", "full"])
+def test_l1_health_changes_update_the_highs_model_to_the_programme_a_new_one_holds(
+        full_weighting):
+    # The model is updated in place (its basis carries over the change); what it holds must
+    # be what a model built for the new health holds, entry for entry.
+    rng = np.random.default_rng(5)
+    Wu = np.eye(8) + 0.2 * rng.normal(size=(8, 8)) if full_weighting else None
+    kwargs = {} if Wu is None else {"Wu": Wu}
+    allocator = l1_for(HEALTHY, **kwargs)
+    assert allocator.programme.split is not full_weighting
+    for health in (CASE_2, np.linspace(1.0, 0.3, 8), HEALTHY, CASE_2 * 0.5):
+        allocator.allocate(demands(1, 1.0, seed=9)[0])  # a basis to carry over
+        allocator.set_health(health)
+        fresh = l1_for(health, **kwargs)
+        for got, want in zip(_highs_lp(allocator), _highs_lp(fresh), strict=True):
+            np.testing.assert_array_equal(got, want)
+        for v in demands(5, 2.0, seed=11):
+            a, b = allocator.allocate(v), fresh.allocate(v)
+            assert np.abs(a.v_error).sum() == pytest.approx(np.abs(b.v_error).sum(), abs=1e-9)
+            assert effort_of(allocator, a.u) == pytest.approx(effort_of(fresh, b.u), abs=1e-9)
+
+
+def test_l1_a_health_ramp_keeps_the_basis_and_reset_starts_cold():
+    allocator, fresh = l1_for(HEALTHY), l1_for(HEALTHY)
+    v = demands(1, 1.0, seed=3)[0]
+    first = allocator.allocate(v).iterations
+    assert first > 0
+    # A slow ramp leaves the optimal basis optimal: no pivots after the first solve.
+    pivots = 0
+    for level in np.linspace(1.0, 0.7, 30):
+        allocator.set_health(np.r_[1.0, 1.0, 1.0, 1.0, level, 1.0, 1.0, 1.0])
+        pivots += allocator.allocate(v).iterations
+    assert pivots <= 2
+    # A new run (reset) solves as a new allocator: from no basis.
+    allocator.set_health(HEALTHY)
+    allocator.reset()
+    again = allocator.allocate(v)
+    assert again.iterations == first == fresh.allocate(v).iterations
+
+
 def test_l1_concentrates_the_effort_on_few_motors_where_wls_spreads_it():
     problem = AllocationProblem(OCTO, 0.0, 1.0, u_pref=U_HOVER)
     l1, wls = L1Allocation(problem), WLSActiveSet(problem)
