@@ -172,6 +172,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     previous complete results in place (every file is written atomically).
     """
     args = _parser().parse_args(argv)
+    from .execution import keep_freed_memory
+
+    keep_freed_memory()
     try:
         return _dispatch(args)
     except (CommandError, ValueError) as exc:

@@ -3,7 +3,9 @@ is refused in one line and within seconds, never a hang or a traceback."""
 
 from __future__ import annotations
 
+import os
 import socket
+import sys
 import threading
 from collections.abc import Iterator
 
@@ -127,7 +129,13 @@ def test_a_prepared_cluster_starts_in_the_background_and_runs_the_tasks_given_la
     try:
         first = executor.submit("a", operator.add, 1, 2)  # waits for the start
         executor.submit("b", operator.mul, first, 10)
-        assert dict(executor.completed()) == {"a": 3, "b": 30}
+        for name in execution.MALLOC_ENVIRON:  # read in a worker
+            executor.submit(name, os.getenv, name)
+        done = dict(executor.completed())
+        assert {key: done[key] for key in ("a", "b")} == {"a": 3, "b": 30}
+        # The workers' allocator keeps freed time series (not Dask's trimming default).
+        assert {name: done[name] for name in execution.MALLOC_ENVIRON} == {
+            name: os.environ.get(name, value) for name, value in execution.MALLOC_ENVIRON.items()}
         assert executor.workers == 2
     finally:
         executor.close()
@@ -141,3 +149,20 @@ def test_a_prepared_cluster_that_is_never_used_is_stopped_on_close():
     with open_executor(1) as here:
         here.prepare()  # nothing to start in this process
         assert here.in_process
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
+def test_keep_freed_memory_sets_the_allocator_of_this_process_on_glibc(monkeypatch):
+    assert execution.keep_freed_memory()
+    # A setting the user made in the environment is theirs: not overridden, still True.
+    monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "131072")
+    assert execution.keep_freed_memory()
+
+
+def test_keep_freed_memory_is_false_without_mallopt(monkeypatch):
+    class NoMallopt:
+        def __init__(self, name: object) -> None:
+            pass
+
+    monkeypatch.setattr(execution.ctypes, "CDLL", NoMallopt)
+    assert execution.keep_freed_memory() is False
