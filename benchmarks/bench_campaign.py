@@ -7,6 +7,7 @@ files, results.csv, figures) with 1 worker (in this process) and 2 local Dask wo
 run. Also ``simulation.batch.simulate_batch`` alone on 32 of those flights with 1 and 2 threads
 (the compiled loops of one process in parallel), and the peak memory of an in-process campaign
 of 100 flights and then of all ``N`` (results streamed to disk per chunk: it should stay flat).
+This process keeps freed memory as ``rotorftc`` does (:func:`studies.execution.keep_freed_memory`).
 Prints flights per second and the ratios.
 Run with ``make bench`` or ``python benchmarks/bench_campaign.py [N]``.
 """
@@ -27,6 +28,7 @@ from simulation.flight_control import FlightControlSystem
 from studies.campaign import run_campaign
 from studies.campaign_spec import parse_spec
 from studies.designs import parse_design
+from studies.execution import keep_freed_memory
 
 
 def spec(n: int) -> dict:
@@ -69,6 +71,7 @@ def batch(threads: int, n: int = 32) -> float:
 
 def main() -> None:
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 1000
+    keep_freed_memory()  # as the rotorftc command does: the in-process runs measure that
     campaign(4, 1)  # compiles and caches the loop
     b1, b2 = batch(1), batch(2)
     print(f"simulate_batch, 32 flights of 30 s: 1 thread {32 / b1:.1f} flights/s, 2 threads "
