@@ -27,8 +27,10 @@ that ``min w'(p + q) + gamma 1'(e+ + e-)`` subject to
 within its limits (``k`` rows); for a full ``W1`` the effort is bounded by ``t``,
 ``-t <= W1 (u - u_pref) <= t``, and ``min 1't + gamma 1'(e+ + e-)`` (``k + 2m`` rows). Solved by
 HiGHS's dual simplex: a persistent ``highspy`` model (``solver="highs"``) whose bounds are
-updated at each call and whose basis warm-starts the next, or SciPy's ``linprog``
-(``"linprog"``, stateless). Both return vertex solutions.
+updated at each call, whose entries are updated at a health change, and whose basis
+warm-starts the next call across both (a new run starts cold: :meth:`L1Allocation.reset`), or
+SciPy's ``linprog`` (``"linprog"``, stateless). Both return vertex solutions; where the
+optimum is not a unique vertex, the one reached depends on the basis it started from.
 
 A vertex solution moves at most ``k`` motors off their preferred command and off their limits:
 the effort is concentrated on few motors, where the 2-norm methods spread it over all. LP
