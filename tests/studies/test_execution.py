@@ -118,10 +118,15 @@ def test_a_cluster_starts_queued_tasks_of_higher_priority_first():
     assert order.index("high") <= 2  # after "busy" and at most one task already handed over
 
 
-def test_a_prepared_cluster_starts_in_the_background_and_runs_the_tasks_given_later():
+def test_a_prepared_cluster_starts_in_the_background_and_runs_the_tasks_given_later(
+        monkeypatch):
     # Issue 20: the demo flies ch6-case2 in this process while the workers start.
     import operator
 
+    # An earlier cluster of this process (Dask copies its workers' settings into os.environ)
+    # must not stand in for the user's environment.
+    for name in execution.MALLOC_ENVIRON:
+        monkeypatch.delenv(name, raising=False)
     executor = open_executor(2, tag="prepared")
     executor.prepare()
     executor.prepare()  # once only
@@ -134,8 +139,8 @@ def test_a_prepared_cluster_starts_in_the_background_and_runs_the_tasks_given_la
         done = dict(executor.completed())
         assert {key: done[key] for key in ("a", "b")} == {"a": 3, "b": 30}
         # The workers' allocator keeps freed time series (not Dask's trimming default).
-        assert {name: done[name] for name in execution.MALLOC_ENVIRON} == {
-            name: os.environ.get(name, value) for name, value in execution.MALLOC_ENVIRON.items()}
+        assert {name: done[name] for name in execution.MALLOC_ENVIRON} == \
+            execution.MALLOC_ENVIRON
         assert executor.workers == 2
     finally:
         executor.close()
