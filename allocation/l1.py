@@ -308,6 +308,7 @@ class L1Allocation(Allocator):
         self.solver = solver
         self.gamma = float(gamma)
         self.normalize_gamma = bool(normalize_gamma)
+        self._model: _HighsModel | None = None  # built by the first _configure
         super().__init__(problem, tol=tol)
 
     @property
@@ -332,7 +333,7 @@ class L1Allocation(Allocator):
         self._gamma_eff = l1_error_weight(self.gamma, self._G, self._healthy,
                                           self.normalize_gamma)
         self._lp = L1Programme.build(self._G, self._W1, p.u_pref, self._gamma_eff)
-        model = getattr(self, "_model", None)  # none yet on the first call, from __init__
+        model = self._model
         if model is not None and not model.update(self._lp):
             model = None
         if model is None and self.solver == "highs":
@@ -340,7 +341,7 @@ class L1Allocation(Allocator):
                 model = _HighsModel(self._lp, p.k)
             except (ImportError, AttributeError):  # pragma: no cover - highspy comes with cvxpy
                 model = None
-        self._model: _HighsModel | None = model
+        self._model = model
         self._static_columns = self._lp.columns(*self._static_bounds, p.u_pref)
 
     def reset(self) -> None:
