@@ -31,11 +31,17 @@ import shutil
 import subprocess
 import tempfile
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 import casadi
 import numpy as np
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - Windows
+    fcntl = None  # type: ignore[assignment]
 
 from .files import atomic_write_text, publish, sha256_of
 from .options import code_generator, render_template
@@ -45,6 +51,7 @@ __all__ = [
     "CompiledFunction",
     "VirtualMachineFunction",
     "build_library",
+    "build_lock",
     "cached_entry_intact",
     "compile_function",
     "default_cache_dir",
@@ -443,6 +450,29 @@ def library_path(name: str, src: str, cmd: Sequence[str], cflags: Sequence[str],
     return cache / f"{name}_{key[:24]}{LIB_SUFFIX}"
 
 
+@contextmanager
+def build_lock(target: Path) -> Iterator[None]:
+    """Hold the exclusive build lock of the cache entry ``target`` (``<target>.lock``, an
+    advisory ``flock``).
+
+    Builders of one function at the same time (the threads of a study's compile phase, Dask
+    or pytest-xdist workers sharing the cache) then compile it once: the others wait here and
+    find the entry built when they get the lock, so they check the cache again inside it.
+    Where ``fcntl`` does not exist (Windows) there is no lock: concurrent builders each
+    compile and the last atomic replace wins, as before.
+    """
+    target.parent.mkdir(parents=True, exist_ok=True)
+    if fcntl is None:  # pragma: no cover - not on POSIX
+        yield
+        return
+    with open(target.with_name(target.name + ".lock"), "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
 def build_library(src: str, cmd: Sequence[str], cflags: Sequence[str], target: Path) -> None:
     """Compile ``src`` into the shared library ``target`` atomically (temporary files, then
     ``os.replace``), keeping the source beside it and writing its manifest last.
@@ -544,23 +574,39 @@ def compile_function(
     except RuntimeError as exc:
         return _fallback(fn, f"code generation failed: {exc}", float32)
     target = library_path(fn.name(), src, cmd, cflags, cache_dir)
-    if target.exists():
-        # Loading a damaged library can kill the process (a truncated .so raises SIGBUS in
-        # the dynamic loader), so the entry is checked against its manifest first.
-        if cached_entry_intact(target):
-            try:
-                return CompiledFunction(fn, target, float32=float32)
-            except (OSError, RuntimeError):
-                pass  # unusable cache entry: rebuild it below
-        else:
-            warnings.warn(f"compiled-function cache entry {target} does not match its manifest "
-                          "(damaged, incomplete or from an older rotorftc); rebuilding it",
-                          RuntimeWarning, stacklevel=2)
+    cached = _cached_function(fn, target, float32, warn=True)
+    if cached is not None:
+        return cached
     try:
-        build_library(src, cmd, cflags, target)
+        with build_lock(target):
+            # Another builder may have finished while this one waited for the lock.
+            cached = _cached_function(fn, target, float32, warn=False)
+            if cached is not None:
+                return cached
+            build_library(src, cmd, cflags, target)
         return CompiledFunction(fn, target, float32=float32)
     except (OSError, RuntimeError) as exc:
         return _fallback(fn, f"build failed: {exc}", float32)
+
+
+def _cached_function(fn: casadi.Function, target: Path, float32: bool,
+                     warn: bool) -> CompiledFunction | None:
+    """The cache entry ``target`` loaded, or None if it is missing or unusable (``warn``: say
+    so for an entry that does not match its manifest)."""
+    if not target.exists():
+        return None
+    # Loading a damaged library can kill the process (a truncated .so raises SIGBUS in the
+    # dynamic loader), so the entry is checked against its manifest first.
+    if cached_entry_intact(target):
+        try:
+            return CompiledFunction(fn, target, float32=float32)
+        except (OSError, RuntimeError):
+            return None  # unusable cache entry: rebuilt by the caller
+    if warn:
+        warnings.warn(f"compiled-function cache entry {target} does not match its manifest "
+                      "(damaged, incomplete or from an older rotorftc); rebuilding it",
+                      RuntimeWarning, stacklevel=3)
+    return None
 
 
 def _manifest_path(target: Path) -> Path:

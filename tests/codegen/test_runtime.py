@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import os
+import threading
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 
 import casadi as ca
 import numpy as np
@@ -278,6 +280,33 @@ assert isinstance(f, CompiledFunction), type(f)
 print(float(f([0.5, 1.0])[1]))
 print(sum("does not match its manifest" in str(w.message) for w in caught))
 """
+
+
+def test_builders_of_one_function_at_the_same_time_compile_it_once(tmp_path, monkeypatch):
+    # A study's compile threads (or Dask / xdist workers) asking for one function at once:
+    # the lock makes the second wait and load the first's build. Without it both builds
+    # meet at the barrier and each compiles.
+    from codegen import runtime
+
+    real = runtime.build_library
+    built = []
+    barrier = threading.Barrier(2)
+
+    def build(src, cmd, cflags, target):
+        built.append(target)
+        try:
+            barrier.wait(timeout=1.0)
+        except threading.BrokenBarrierError:
+            pass
+        real(src, cmd, cflags, target)
+
+    monkeypatch.setattr(runtime, "build_library", build)
+    fn = _sx_multi()
+    with ThreadPoolExecutor(2) as pool:
+        a, b = pool.map(lambda _: compile_function(fn, cache_dir=tmp_path), range(2))
+    assert len(built) == 1
+    assert isinstance(a, CompiledFunction) and isinstance(b, CompiledFunction)
+    assert a.library_path == b.library_path
 
 
 def test_a_truncated_cached_library_is_rebuilt_with_a_warning(tmp_path):
