@@ -29,6 +29,7 @@ controller, Kalman baseline, data and studies").
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -43,7 +44,8 @@ from models.vehicle import Vehicle
 
 from .base import FusedEstimator
 
-__all__ = ["KalmanEstimator", "KalmanSettings", "kalman_step_function"]
+__all__ = ["KalmanEstimator", "KalmanSettings", "kalman_parameter_count", "kalman_parameters",
+           "kalman_step_function"]
 
 
 def _std_vector(name: str, value: float | Sequence[float], size: int) -> tuple[float, ...]:
@@ -147,55 +149,80 @@ def _model_uncertain(vehicle: Vehicle, model_uncertain: Sequence[float] | None) 
     return theta
 
 
-def kalman_step_function(vehicle: Vehicle, settings: KalmanSettings | None = None, *,
-                         model_uncertain: Sequence[float] | None = None) -> ca.Function:
-    """The filter's predict-update cycle as one CasADi function.
+def kalman_parameters(vehicle: Vehicle, settings: KalmanSettings | None = None, *,
+                      model_uncertain: Sequence[float] | None = None) -> np.ndarray:
+    """The parameter input ``c`` of :func:`kalman_step_function` for a filter.
 
-    ``ekf(X, P, u, y, dt) -> (X_next, P_next, innovation)`` with ``X`` the augmented state
-    (16 + m), ``P`` its covariance (dense, column-major), ``u`` the command applied over the
-    period, ``y`` the 12 measured rigid-body states at its end and ``dt`` the period. The
-    prediction uses ``vehicle.step(1)`` at the mass and inertia ``model_uncertain``
-    (``[m, I_xx, I_yy, I_zz]``; the nominal ones if None) and its CasADi Jacobian; the update
-    processes the measurements one by one.
+    ``c = [theta (4), q^2 (16 + m), r (12), command_noise_std, lo, hi]``: the mass and inertia
+    ``[m, I_xx, I_yy, I_zz]`` the model predicts with (``model_uncertain``, else the vehicle's
+    nominal ones), the squared process-noise densities
+    (:meth:`KalmanSettings.process_density`), the measurement variances, the assumed command
+    noise and the health bounds.
     """
     settings = settings if settings is not None else KalmanSettings()
+    m = vehicle.n_motors
+    return np.concatenate([_model_uncertain(vehicle, model_uncertain),
+                           settings.process_density(m) ** 2,
+                           np.asarray(settings.measurement_std, dtype=float) ** 2,
+                           [settings.command_noise_std, *settings.health_bounds]])
+
+
+def kalman_parameter_count(vehicle: Vehicle) -> int:
+    """Length of :func:`kalman_parameters` for ``vehicle``."""
+    return 4 + vehicle.n_states + vehicle.n_motors + 12 + 3
+
+
+def kalman_step_function(vehicle: Vehicle) -> ca.Function:
+    """The filter's predict-update cycle as one CasADi function.
+
+    ``ekf(X, P, u, y, dt, c) -> (X_next, P_next, innovation)`` with ``X`` the augmented state
+    (16 + m), ``P`` its covariance (dense, column-major), ``u`` the command applied over the
+    period, ``y`` the 12 measured rigid-body states at its end, ``dt`` the period and ``c`` the
+    filter's model and noise (:func:`kalman_parameters`). The prediction uses
+    ``vehicle.step(1)`` at the mass and inertia of ``c`` and its CasADi Jacobian; the update
+    processes the measurements one by one.
+
+    The model and the noise are an input, not constants of the function, so that one compiled
+    function serves every filter of a vehicle: an oracle told each plant's own mass, a filter
+    tuned otherwise (a cold cache builds this function, about 20 s of compiler time, once per
+    vehicle instead of once per filter). On the same values the result is the one the
+    constants gave, bit for bit: the operations and their order are the same.
+    """
     m = vehicle.n_motors
     nx = vehicle.n_states
     n = nx + m
     xa, u, y = ca.SX.sym("X", n), ca.SX.sym("u", m), ca.SX.sym("y", 12)
     p_flat, dt = ca.SX.sym("P", n * n), ca.SX.sym("dt")
+    c = ca.SX.sym("c", kalman_parameter_count(vehicle))
+    theta, q, r = c[:4], c[4:4 + n], c[4 + n:16 + n]
+    command_noise, lo, hi = c[16 + n], c[17 + n], c[18 + n]
     P = ca.reshape(p_flat, n, n)
     x, l_c = xa[:nx], xa[nx:]
-    theta0 = ca.DM(_model_uncertain(vehicle, model_uncertain))
-    x_next = vehicle.step(1)(x, u, l_c, ca.DM.zeros(6), theta0, dt)
+    x_next = vehicle.step(1)(x, u, l_c, ca.DM.zeros(6), theta, dt)
     pred = ca.vertcat(x_next, l_c)
     F = ca.jacobian(pred, xa)
-    q = ca.DM(settings.process_density(m) ** 2)
-    Q = q * dt
-    if settings.command_noise_std > 0.0:
-        # Actuator noise through the lag over one period: (1 - exp(-omega dt)) sigma_u on u*.
-        passed = (1.0 - ca.exp(-vehicle.actuators.bandwidth * dt)) * settings.command_noise_std
-        lag = ca.DM.zeros(n)
-        lag[12:nx] = 1.0
-        Q = Q + lag * passed ** 2
+    # Actuator noise through the lag over one period: (1 - exp(-omega dt)) sigma_u on u*
+    # (zero, exactly, for sigma_u = 0).
+    passed = (1.0 - ca.exp(-vehicle.actuators.bandwidth * dt)) * command_noise
+    lag = ca.DM.zeros(n)
+    lag[12:nx] = 1.0
+    Q = q * dt + lag * passed ** 2
     P = ca.mtimes([F, P, F.T]) + ca.diag(Q)
     X = pred
-    r = np.asarray(settings.measurement_std) ** 2
     innovation = []
     for i in range(12):
         # Sequential scalar update: independent measurement noise makes it the batch update.
-        s = P[i, i] + float(r[i])
+        s = P[i, i] + r[i]
         gain = P[:, i] / s
         residual = y[i] - X[i]
         innovation.append(residual)
         X = X + gain * residual
         P = P - ca.mtimes(gain, P[i, :])
     P = 0.5 * (P + P.T)
-    lo, hi = settings.health_bounds
     X = ca.vertcat(X[:nx], ca.fmin(ca.fmax(X[nx:], lo), hi))
-    return ca.Function(f"{vehicle.name}_health_ekf", [xa, p_flat, u, y, dt],
+    return ca.Function(f"{vehicle.name}_health_ekf", [xa, p_flat, u, y, dt, c],
                        [X, ca.reshape(P, n * n, 1), ca.vertcat(*innovation)],
-                       ["X", "P", "u", "y", "dt"], ["X_next", "P_next", "innovation"])
+                       ["X", "P", "u", "y", "dt", "c"], ["X_next", "P_next", "innovation"])
 
 
 class KalmanEstimator:
@@ -232,16 +259,18 @@ class KalmanEstimator:
         self.vehicle = vehicle
         self.settings = settings if settings is not None else KalmanSettings()
         self.model_uncertain = _model_uncertain(vehicle, model_uncertain)
-        fn = kalman_step_function(vehicle, self.settings, model_uncertain=self.model_uncertain)
+        fn = kalman_step_function(vehicle)
+        self._c = kalman_parameters(vehicle, self.settings, model_uncertain=self.model_uncertain)
         self._compiled = bool(compiled)
         # Built at the first step(): a flight of the fused loop runs fused_form() and never
-        # this function, whose compilation cost a cold cache about 6 s per filter.
+        # this function, whose compilation costs a cold cache about 20 s (once per vehicle).
         self._fn: Any = None
         self._m = vehicle.n_motors
         self._nx = vehicle.n_states
         self._n = self._nx + self._m
         self._trim_lag = hover_trim(vehicle).state[12:]
         self._flat = np.empty(fn.nnz_in())
+        self._flat[-self._c.size:] = self._c
         self._x = np.zeros(self._n)
         self._p = np.zeros((self._n, self._n))
         self._t: float | None = None
@@ -296,7 +325,7 @@ class KalmanEstimator:
             flat[n:n + n * n] = self._p.reshape(-1, order="F")
             flat[n + n * n:n + n * n + m] = u
             flat[n + n * n + m:n + n * n + m + 12] = y
-            flat[-1] = dt
+            flat[n + n * n + m + 12] = dt
             out = self.prepare().call_flat(flat)
             x_new, p_new = out[:n], out[n:n + n * n]
             if np.isfinite(x_new.dot(np.ones(n))) and np.isfinite(p_new.dot(np.ones(n * n))):
@@ -313,12 +342,17 @@ class KalmanEstimator:
     def fused_form(self) -> FusedEstimator:
         """The period as the fused loop runs it (:class:`estimation.base.FusedEstimator`),
         the checks and holds of :meth:`step` included; the state is ``[X, P (column-major),
-        t_prev, has_t]`` (``has_t`` 0 before the first cycle)."""
+        t_prev, has_t, c]`` (``has_t`` 0 before the first cycle; ``c`` the filter's
+        :func:`kalman_parameters`, carried unchanged). With the model and the noise in the
+        state rather than in the function, every filter of a vehicle has the same fused form,
+        so the loops of an oracle and of a fair filter, or of oracles told different plants,
+        are one build."""
         if self._fused is None:
-            n, m, nx = self._n, self._m, self._nx
+            n, m, nx, k = self._n, self._m, self._nx, self._c.size
             t, y, r = ca.SX.sym("t"), ca.SX.sym("y", 12), ca.SX.sym("r", 18)
-            u, e = ca.SX.sym("u_prev", m), ca.SX.sym("e", n + n * n + 2)
+            u, e = ca.SX.sym("u_prev", m), ca.SX.sym("e", n + n * n + 2 + k)
             x, p, t_prev, has_t = e[:n], e[n:n + n * n], e[n + n * n], e[n + n * n + 1]
+            c = e[n + n * n + 2:]
             dt = ca.if_else(has_t, t - t_prev, 0.0)
             big = np.finfo(float).max
 
@@ -326,9 +360,9 @@ class KalmanEstimator:
                 return ca.fabs(ca.sum1(v)) <= big
 
             valid = finite(y) * finite(u) * (ca.fabs(dt) <= big) * (dt >= 0.0)
-            x_new, p_new, _ = self._cycle(x, p, u, y, dt)
+            x_new, p_new, _ = self._cycle(x, p, u, y, dt, c)
             valid = valid * finite(x_new) * finite(p_new)
-            e_next = ca.if_else(valid, ca.vertcat(x_new, p_new, t, 1.0), e)
+            e_next = ca.if_else(valid, ca.vertcat(x_new, p_new, t, 1.0, c), e)
             x_kept, p_kept = e_next[:n], ca.reshape(e_next[n:n + n * n], n, n)
             l_raw = x_kept[nx:]
             std = ca.sqrt(ca.fmax(ca.diag(p_kept)[nx:], 0.0))
@@ -340,10 +374,10 @@ class KalmanEstimator:
         return self._fused
 
     def fused_state(self) -> np.ndarray:
-        """The state of :meth:`fused_form`: ``[X, P (column-major), t_prev, has_t]``."""
+        """The state of :meth:`fused_form`: ``[X, P (column-major), t_prev, has_t, c]``."""
         has_t = self._t is not None
         return np.concatenate([self._x, self._p.reshape(-1, order="F"),
-                               [self._t if has_t else 0.0, float(has_t)]])
+                               [self._t if has_t else 0.0, float(has_t)], self._c])
 
     def load_fused_state(self, state: np.ndarray) -> None:
         """Continue from a state of :meth:`fused_form`."""
@@ -352,6 +386,13 @@ class KalmanEstimator:
         self._x = state[:n].copy()
         self._p = state[n:n + n * n].reshape(n, n, order="F").copy()
         self._t = float(state[n + n * n]) if state[n + n * n + 1] else None
+
+    def form_key(self) -> str:
+        """What the compiled cycle (:meth:`prepare`) and the fused form depend on: the vehicle
+        alone, since the model and the noise are inputs (:func:`kalman_parameters`). Filters
+        with equal keys share their compiled code; :meth:`describe` tells them apart."""
+        return json.dumps({"type": "kalman", "vehicle": self.vehicle.describe()},
+                          sort_keys=True, default=str)
 
     def describe(self) -> dict[str, Any]:
         """JSON-able description for run metadata."""

@@ -424,13 +424,14 @@ def _flight_system(scenario: Scenario, design: Ch5Design, *, quick: bool, contro
 
 def prepare_filters(name: str, estimators: Iterable[Any]) -> None:
     """Compile the stepwise cycles of the Kalman filters among ``estimators`` side by side
-    (:func:`studies.execution.side_by_side`), each distinct filter once, before the replays
-    of ``ch5-estimation`` step them (a cold cache compiled them one after another)."""
+    (:func:`studies.execution.side_by_side`), each distinct cycle once
+    (:meth:`~estimation.kalman_estimator.KalmanEstimator.form_key`: one per vehicle), before
+    the replays of ``ch5-estimation`` step them (a cold cache compiled them one after
+    another)."""
     filters: dict[str, KalmanEstimator] = {}
     for estimator in estimators:
         if isinstance(estimator, KalmanEstimator):
-            filters.setdefault(json.dumps(estimator.describe(), sort_keys=True, default=str),
-                               estimator)
+            filters.setdefault(estimator.form_key(), estimator)
     side_by_side([filter_.prepare for filter_ in filters.values()],
                  desc=f"{name}: Kalman filters", unit="filter")
 
@@ -440,8 +441,10 @@ def compile_active_loops(study: Study, jobs: Sequence[tuple[Scenario, Ch5Design]
                          readings: Mapping[str, str]) -> None:
     """Compile the fused loops of ``jobs`` side by side before they fly
     (:func:`studies.runner.compile_loops`), each once: a loop is told apart by the vehicle,
-    the design, the rates and its estimator's description (the oracle Kalman filter's model
-    is each scenario's plant)."""
+    the design, the rates and what its estimator's code depends on (a Kalman filter's
+    :meth:`~estimation.kalman_estimator.KalmanEstimator.form_key`: its model and noise are in
+    its state, so the oracle told each scenario's plant and the fair filter share one loop;
+    another estimator's description)."""
     systems = {}
     for scenario, design in jobs:
         vehicle, system, config = _flight_system(scenario, design, quick=quick,
@@ -449,9 +452,10 @@ def compile_active_loops(study: Study, jobs: Sequence[tuple[Scenario, Ch5Design]
                                                  duration=None, readings=readings)
         estimator = system.estimator
         # Not the duration: the loop is the same code however long it flies.
+        code = (None if estimator is None else estimator.form_key()
+                if isinstance(estimator, KalmanEstimator) else estimator.describe())
         key = json.dumps([scenario.describe()["vehicle"], design.name, config.control_rate,
-                          config.substeps, None if estimator is None else estimator.describe()],
-                         sort_keys=True, default=str)
+                          config.substeps, code], sort_keys=True, default=str)
         systems.setdefault(key, (vehicle, system, config))
     compile_loops({key: (lambda parts=parts: prepare_fused(*parts))
                    for key, parts in systems.items()}, name=study.name)

@@ -2,12 +2,18 @@
 abrupt loss it was never told about within a few seconds while the healthy motors stay above
 0.9, and a bad value in the loop is held, never a NaN."""
 
+import casadi as ca
 import numpy as np
 import pytest
 
 from controllers.base import CasadiController
 from controllers.ch5_smc import Ch5Controller, asmc5_law
-from estimation.kalman_estimator import KalmanEstimator, KalmanSettings, kalman_step_function
+from estimation.kalman_estimator import (
+    KalmanEstimator,
+    KalmanSettings,
+    kalman_parameters,
+    kalman_step_function,
+)
 from estimation.metrics import estimation_metrics
 from models.fault_information import NoInformation
 from models.faults import FaultSchedule
@@ -52,8 +58,8 @@ def test_the_prediction_is_the_plant_step_and_its_casadi_jacobian(vehicle):
     x_pred = np.asarray(plant(trim.state, u, x[16:], np.zeros(6), vehicle.nominal_uncertain,
                               dt)).reshape(-1)
     # With a huge measurement noise the update does (almost) nothing: X_next is the prediction.
-    huge = kalman_step_function(vehicle, KalmanSettings(measurement_std=1e6))
-    x_next, _, innovation = huge(x, 1e-6 * np.eye(n).reshape(-1), u, x_pred[:12], dt)
+    huge = kalman_parameters(vehicle, KalmanSettings(measurement_std=1e6))
+    x_next, _, innovation = fn(x, 1e-6 * np.eye(n).reshape(-1), u, x_pred[:12], dt, huge)
     assert np.allclose(np.asarray(x_next).reshape(-1)[:16], x_pred, atol=1e-12)
     assert np.allclose(np.asarray(innovation), 0.0, atol=1e-12)
     assert fn.name() == f"{vehicle.name}_health_ekf"
@@ -123,9 +129,10 @@ def test_the_model_can_be_another_mass_and_inertia(vehicle):
     heavier = np.asarray(vehicle.nominal_uncertain) * 1.1
     plant = vehicle.step(1)
     x_pred = np.asarray(plant(trim.state, u, np.ones(4), np.zeros(6), heavier, 1e-3)).reshape(-1)
-    huge = kalman_step_function(vehicle, KalmanSettings(measurement_std=1e6),
-                                model_uncertain=heavier)
-    x_next = np.asarray(huge(x, 1e-6 * np.eye(n).reshape(-1), u, x_pred[:12], 1e-3)[0])
+    huge = kalman_parameters(vehicle, KalmanSettings(measurement_std=1e6),
+                             model_uncertain=heavier)
+    x_next = np.asarray(kalman_step_function(vehicle)(x, 1e-6 * np.eye(n).reshape(-1), u,
+                                                      x_pred[:12], 1e-3, huge)[0])
     assert np.allclose(x_next.reshape(-1)[:16], x_pred, atol=1e-12)
     est = KalmanEstimator(vehicle, model_uncertain=heavier, compiled=False)
     assert est.describe()["model_uncertain"] == pytest.approx(heavier.tolist())
@@ -140,10 +147,11 @@ def test_actuator_noise_adds_the_lag_s_share_to_the_lagged_commands(vehicle):
     p0 = np.zeros((n, n)).reshape(-1)
     y = trim.state[:12]
     covariances = []
+    fn = kalman_step_function(vehicle)
     for sigma in (0.0, 0.05):
-        fn = kalman_step_function(vehicle, KalmanSettings(command_noise_std=sigma,
-                                                          measurement_std=1e6))
-        covariances.append(np.asarray(fn(x, p0, trim.command, y, 1e-3)[1]).reshape(n, n))
+        c = kalman_parameters(vehicle, KalmanSettings(command_noise_std=sigma,
+                                                      measurement_std=1e6))
+        covariances.append(np.asarray(fn(x, p0, trim.command, y, 1e-3, c)[1]).reshape(n, n))
     extra = covariances[1] - covariances[0]
     passed = (1.0 - np.exp(-vehicle.actuators.bandwidth * 1e-3)) * 0.05
     np.testing.assert_allclose(np.diag(extra)[12:16], passed ** 2, rtol=1e-6)
@@ -175,7 +183,7 @@ def test_the_filter_compiles_its_stepwise_cycle_at_the_first_step_not_when_built
     assert len(built) == 1
 
 
-def test_the_estimation_study_prepares_each_distinct_filter_once(monkeypatch):
+def test_the_estimation_study_prepares_the_one_cycle_its_filters_share(monkeypatch):
     from studies import ch5
 
     calls = []
@@ -185,4 +193,36 @@ def test_the_estimation_study_prepares_each_distinct_filter_once(monkeypatch):
     same = [ch5.kalman_estimator(vehicle, "oracle") for _ in range(3)]
     other = ch5.kalman_estimator(vehicle, "fair")
     ch5.prepare_filters("ch5-estimation", [*same, other, object()])
-    assert calls == [("ch5-estimation: Kalman filters", 2)]
+    # Oracle and fair filters differ in model and noise, inputs of one cycle per vehicle.
+    assert calls == [("ch5-estimation: Kalman filters", 1)]
+
+
+def test_the_model_and_noise_as_inputs_give_the_bits_of_them_as_constants(vehicle):
+    # What the function computed when they were constants: the same function with them
+    # substituted (CasADi folds constant operands as the old construction did).
+    fn = kalman_step_function(vehicle)
+    c = kalman_parameters(vehicle, KalmanSettings(command_noise_std=0.03),
+                          model_uncertain=np.asarray(vehicle.nominal_uncertain) * 1.1)
+    args = [ca.SX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in() - 1)]
+    baked = ca.Function("baked", args, fn(*args, ca.DM(c)))
+    rng = np.random.default_rng(5)
+    trim = hover_trim(vehicle)
+    n = vehicle.n_states + vehicle.n_motors
+    for _ in range(3):
+        x = np.concatenate([trim.state, np.ones(4)]) + 1e-3 * rng.standard_normal(n)
+        root = rng.standard_normal((n, n))
+        p = (1e-4 * (root @ root.T + np.eye(n))).reshape(-1, order="F")
+        u, y = trim.command + 0.01 * rng.standard_normal(4), trim.state[:12]
+        for got, want in zip(fn(x, p, u, y, 1e-3, c), baked(x, p, u, y, 1e-3), strict=True):
+            assert np.array_equal(np.asarray(got), np.asarray(want))
+
+
+def test_every_filter_of_a_vehicle_has_one_fused_form(vehicle):
+    oracle = KalmanEstimator(vehicle, KalmanSettings(command_noise_std=0.02),
+                             model_uncertain=np.asarray(vehicle.nominal_uncertain) * 1.2)
+    fair = KalmanEstimator(vehicle)
+    assert oracle.form_key() == fair.form_key()
+    assert oracle.describe() != fair.describe()
+    assert oracle.fused_form().step.serialize() == fair.fused_form().step.serialize()
+    # The difference is in the state the loop carries.
+    assert not np.array_equal(oracle.fused_state(), fair.fused_state())

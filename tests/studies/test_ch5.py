@@ -209,7 +209,8 @@ def test_the_active_study_compiles_each_loop_once_before_it_flies(monkeypatch):
     ((name, keys),) = seen
     assert name == "ch5-active-ftc"
     designs = [json.loads(key)[1] for key in keys]
-    # One loop per design, and a second oracle filter for the scenario whose plant is off.
-    assert sorted(set(designs)) == sorted(d.name for d in ACTIVE_DESIGNS)
+    # One loop per design: the oracle told the plant of the uncertain scenario flies the
+    # loop of the others, its model being in the filter's state (the KF designs' loops are
+    # one source, built once under the cache's build lock).
+    assert sorted(designs) == sorted(d.name for d in ACTIVE_DESIGNS)
     assert len(keys) < len(jobs)
-    assert designs.count("AFTC-KF-oracle") == 2 and designs.count("SMC") == 1
