@@ -161,17 +161,16 @@ def test_actuator_noise_adds_the_lag_s_share_to_the_lagged_commands(vehicle):
         KalmanSettings(command_noise_std=-1.0)
 
 
-def test_the_filter_compiles_its_stepwise_cycle_at_the_first_step_not_when_built(monkeypatch):
+def test_the_filter_compiles_its_stepwise_cycle_at_the_first_step_not_when_built(
+        vehicle, monkeypatch):
     # Issue 20: a fused flight runs the filter's fused form; compiling the stepwise cycle in
-    # the constructor cost a cold cache about 6 s per filter for nothing.
+    # the constructor cost a cold cache about 20 s per vehicle for nothing.
     from estimation import kalman_estimator
-    from models.vehicle import qball_x4
 
     built = []
     real = kalman_estimator.compile_function
     monkeypatch.setattr(kalman_estimator, "compile_function",
                         lambda fn: built.append(fn.name()) or real(fn))
-    vehicle = qball_x4()
     filter_ = KalmanEstimator(vehicle)
     assert built == []
     trim = hover_trim(vehicle)

@@ -24,6 +24,7 @@ from simulation.flight import SimulationConfig
 from simulation.flight_control import ESTIMATE_SIGNAL, FlightControlSystem
 from simulation.fused import NotFusable, fused_parts
 from simulation.simulator import simulate
+from studies.fdd_data import PLANT
 
 
 def _bank(seed: int = 0) -> RNNBank:
@@ -36,8 +37,9 @@ def _bank(seed: int = 0) -> RNNBank:
 
 def _fly_both(system_of, *, information=None, duration: float = 1.5):
     """The same Qball-X4 flight (pitch steps, 30 % loss on motor 1 at 0.5 s, sensor and
-    actuator noise) by both engines, each with a fresh system."""
-    vehicle = qball_x4()
+    actuator noise) by both engines, each with a fresh system. The plant is the Chapter 5
+    studies' (whose filter and loops other tests build too: one build each on a cold cache)."""
+    vehicle = PLANT.build()
     conditions = {
         "reference": Reference(theta=Constant(0.05)),
         "faults": FaultSchedule.from_text(["loe:motor=1,loss=0.3,start=0.5"], 4),
