@@ -458,19 +458,30 @@ def build_lock(target: Path) -> Iterator[None]:
     Builders of one function at the same time (the threads of a study's compile phase, Dask
     or pytest-xdist workers sharing the cache) then compile it once: the others wait here and
     find the entry built when they get the lock, so they check the cache again inside it.
-    Where ``fcntl`` does not exist (Windows) there is no lock: concurrent builders each
-    compile and the last atomic replace wins, as before.
+    Where there is no lock to take (no ``fcntl`` on Windows, a lock file another user owns in
+    a shared cache, a file system without ``flock``) the build goes ahead unlocked, as it did
+    before locks: concurrent builders each compile and the last atomic replace wins. On NFS,
+    Linux emulates ``flock`` with per-process locks, so there only processes exclude each
+    other, not the threads of one.
     """
     target.parent.mkdir(parents=True, exist_ok=True)
-    if fcntl is None:  # pragma: no cover - not on POSIX
-        yield
-        return
-    with open(target.with_name(target.name + ".lock"), "a") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
+    fd = -1
+    if fcntl is not None:
         try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
+            # Read-only is enough for flock, and opens a lock file another user created.
+            fd = os.open(target.with_name(target.name + ".lock"), os.O_RDONLY | os.O_CREAT,
+                         0o644)
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        except OSError:
+            if fd >= 0:
+                os.close(fd)
+            fd = -1
+    try:
+        yield
+    finally:
+        if fd >= 0:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            os.close(fd)
 
 
 def build_library(src: str, cmd: Sequence[str], cflags: Sequence[str], target: Path) -> None:
@@ -574,13 +585,15 @@ def compile_function(
     except RuntimeError as exc:
         return _fallback(fn, f"code generation failed: {exc}", float32)
     target = library_path(fn.name(), src, cmd, cflags, cache_dir)
-    cached = _cached_function(fn, target, float32, warn=True)
+    # Quietly outside the lock: another builder may be between its library and its
+    # manifest. Inside it, an entry that does not match is damaged and said so.
+    cached = _cached_function(fn, target, float32, warn=False)
     if cached is not None:
         return cached
     try:
         with build_lock(target):
             # Another builder may have finished while this one waited for the lock.
-            cached = _cached_function(fn, target, float32, warn=False)
+            cached = _cached_function(fn, target, float32, warn=True)
             if cached is not None:
                 return cached
             build_library(src, cmd, cflags, target)

@@ -124,7 +124,7 @@ class KalmanSettings:
         object.__setattr__(self, "command_noise_std", float(noise))
 
     def process_density(self, n_motors: int) -> np.ndarray:
-        """(16 + m,) process-noise densities: position, velocity, angles, rates, u*, l."""
+        """(12 + 2 m,) process-noise densities: position, velocity, angles, rates, u*, l."""
         a_lin, a_rot = self.acceleration_std
         k = self.kinematic_std
         return np.concatenate([np.full(3, k), np.full(3, a_lin), np.full(3, k),
@@ -153,7 +153,7 @@ def kalman_parameters(vehicle: Vehicle, settings: KalmanSettings | None = None, 
                       model_uncertain: Sequence[float] | None = None) -> np.ndarray:
     """The parameter input ``c`` of :func:`kalman_step_function` for a filter.
 
-    ``c = [theta (4), q^2 (16 + m), r (12), command_noise_std, lo, hi]``: the mass and inertia
+    ``c = [theta (4), q^2 (12 + 2 m), r (12), command_noise_std, lo, hi]``: the mass and inertia
     ``[m, I_xx, I_yy, I_zz]`` the model predicts with (``model_uncertain``, else the vehicle's
     nominal ones), the squared process-noise densities
     (:meth:`KalmanSettings.process_density`), the measurement variances, the assumed command
@@ -176,7 +176,7 @@ def kalman_step_function(vehicle: Vehicle) -> ca.Function:
     """The filter's predict-update cycle as one CasADi function.
 
     ``ekf(X, P, u, y, dt, c) -> (X_next, P_next, innovation)`` with ``X`` the augmented state
-    (16 + m), ``P`` its covariance (dense, column-major), ``u`` the command applied over the
+    (12 + 2 m), ``P`` its covariance (dense, column-major), ``u`` the command applied over the
     period, ``y`` the 12 measured rigid-body states at its end, ``dt`` the period and ``c`` the
     filter's model and noise (:func:`kalman_parameters`). The prediction uses
     ``vehicle.step(1)`` at the mass and inertia of ``c`` and its CasADi Jacobian; the update
@@ -380,7 +380,8 @@ class KalmanEstimator:
                                [self._t if has_t else 0.0, float(has_t)], self._c])
 
     def load_fused_state(self, state: np.ndarray) -> None:
-        """Continue from a state of :meth:`fused_form`."""
+        """Continue from a state of :meth:`fused_form` (its ``c`` is this filter's own
+        parameters, carried unchanged, and is not read back)."""
         n = self._n
         state = np.asarray(state, dtype=float)
         self._x = state[:n].copy()

@@ -309,6 +309,23 @@ def test_builders_of_one_function_at_the_same_time_compile_it_once(tmp_path, mon
     assert a.library_path == b.library_path
 
 
+def test_a_build_goes_ahead_unlocked_where_no_lock_can_be_taken(tmp_path, monkeypatch):
+    # A file system without flock (ENOLCK): the function is still compiled, not handed to
+    # the virtual machine.
+    import errno
+
+    from codegen import runtime
+
+    def no_lock(fd, operation):
+        raise OSError(errno.ENOLCK, "no locks available")
+
+    monkeypatch.setattr(runtime.fcntl, "flock", no_lock)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        compiled = compile_function(_sx_multi(), cache_dir=tmp_path)
+    assert isinstance(compiled, CompiledFunction)
+
+
 def test_a_truncated_cached_library_is_rebuilt_with_a_warning(tmp_path):
     """Loading a truncated .so kills the process with SIGBUS: the cache must notice first."""
     import subprocess
