@@ -29,7 +29,6 @@ import ctypes
 import os
 import re
 import shlex
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,13 +37,7 @@ import casadi
 import numpy as np
 
 from .options import code_generator, render_template
-from .runtime import (
-    build_library,
-    build_lock,
-    cached_entry_intact,
-    find_compiler,
-    library_path,
-)
+from .runtime import build_library, cached_or_built, find_compiler, library_path
 
 __all__ = [
     "FIELDS",
@@ -488,28 +481,10 @@ def compile_loop(
     reentrant = is_reentrant(src)
     stem = "_".join(fn.name() for fn in (controller, allocator, plant, fdi) if fn is not None)
     target = library_path(f"loop_{stem[:80]}", src, cmd, cflags, cache_dir)
-    cached = _cached_loop(target, layout, reentrant)
-    if cached is not None:
-        return cached
     try:
-        with build_lock(target):
-            # Another builder may have finished while this one waited for the lock.
-            cached = _cached_loop(target, layout, reentrant)
-            if cached is not None:
-                return cached
-            start = time.perf_counter()
-            build_library(src, cmd, cflags, target)
-            return LoopLibrary(target, layout, reentrant=reentrant,
-                               build_seconds=time.perf_counter() - start)
+        return cached_or_built(
+            target, lambda seconds: LoopLibrary(target, layout, reentrant=reentrant,
+                                                build_seconds=seconds),
+            lambda: build_library(src, cmd, cflags, target))
     except (OSError, RuntimeError) as exc:
         raise LoopBuildError(f"building the loop failed: {exc}") from exc
-
-
-def _cached_loop(target: Path, layout: LoopLayout, reentrant: bool) -> LoopLibrary | None:
-    """The cache entry ``target`` loaded, or None if it is missing or unusable."""
-    if target.exists() and cached_entry_intact(target):
-        try:
-            return LoopLibrary(target, layout, reentrant=reentrant)
-        except (OSError, LoopBuildError):
-            return None  # unusable cache entry: rebuilt by the caller
-    return None

@@ -30,10 +30,12 @@ import shlex
 import shutil
 import subprocess
 import tempfile
+import time
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TypeVar
 
 import casadi
 import numpy as np
@@ -53,6 +55,7 @@ __all__ = [
     "build_library",
     "build_lock",
     "cached_entry_intact",
+    "cached_or_built",
     "compile_function",
     "default_cache_dir",
     "find_compiler",
@@ -484,6 +487,49 @@ def build_lock(target: Path) -> Iterator[None]:
             os.close(fd)
 
 
+T = TypeVar("T")
+
+
+def cached_or_built(target: Path, load: Callable[[float], T], build: Callable[[], None], *,
+                    damaged: Callable[[], None] | None = None) -> T:
+    """The cache entry ``target`` loaded, built first if it is missing or unusable.
+
+    ``load(build_seconds)`` loads the entry (0 when it was in the cache) and raises
+    ``OSError`` or ``RuntimeError`` for an unusable one; ``build()`` writes it
+    (:func:`build_library`). The cache is checked quietly, then again under
+    :func:`build_lock` (another builder may have finished meanwhile, or have been between its
+    library and its manifest at the first check), where an entry that does not match its
+    manifest is damaged: ``damaged()`` is called once before it is rebuilt. The errors of
+    ``build`` and of the ``load`` after it propagate.
+    """
+    loaded = _load_intact(target, load)
+    if loaded is not None:
+        return loaded
+    with build_lock(target):
+        loaded = _load_intact(target, load, damaged)
+        if loaded is not None:
+            return loaded
+        start = time.perf_counter()
+        build()
+        return load(time.perf_counter() - start)
+
+
+def _load_intact(target: Path, load: Callable[[float], T],
+                 damaged: Callable[[], None] | None = None) -> T | None:
+    if not target.exists():
+        return None
+    # Loading a damaged library can kill the process (a truncated .so raises SIGBUS in the
+    # dynamic loader), so the entry is checked against its manifest first.
+    if cached_entry_intact(target):
+        try:
+            return load(0.0)
+        except (OSError, RuntimeError):
+            return None  # unusable cache entry: rebuilt by the caller
+    if damaged is not None:
+        damaged()
+    return None
+
+
 def build_library(src: str, cmd: Sequence[str], cflags: Sequence[str], target: Path) -> None:
     """Compile ``src`` into the shared library ``target`` atomically (temporary files, then
     ``os.replace``), keeping the source beside it and writing its manifest last.
@@ -585,41 +631,18 @@ def compile_function(
     except RuntimeError as exc:
         return _fallback(fn, f"code generation failed: {exc}", float32)
     target = library_path(fn.name(), src, cmd, cflags, cache_dir)
-    # Quietly outside the lock: another builder may be between its library and its
-    # manifest. Inside it, an entry that does not match is damaged and said so.
-    cached = _cached_function(fn, target, float32, warn=False)
-    if cached is not None:
-        return cached
-    try:
-        with build_lock(target):
-            # Another builder may have finished while this one waited for the lock.
-            cached = _cached_function(fn, target, float32, warn=True)
-            if cached is not None:
-                return cached
-            build_library(src, cmd, cflags, target)
-        return CompiledFunction(fn, target, float32=float32)
-    except (OSError, RuntimeError) as exc:
-        return _fallback(fn, f"build failed: {exc}", float32)
 
-
-def _cached_function(fn: casadi.Function, target: Path, float32: bool,
-                     warn: bool) -> CompiledFunction | None:
-    """The cache entry ``target`` loaded, or None if it is missing or unusable (``warn``: say
-    so for an entry that does not match its manifest)."""
-    if not target.exists():
-        return None
-    # Loading a damaged library can kill the process (a truncated .so raises SIGBUS in the
-    # dynamic loader), so the entry is checked against its manifest first.
-    if cached_entry_intact(target):
-        try:
-            return CompiledFunction(fn, target, float32=float32)
-        except (OSError, RuntimeError):
-            return None  # unusable cache entry: rebuilt by the caller
-    if warn:
+    def damaged() -> None:
         warnings.warn(f"compiled-function cache entry {target} does not match its manifest "
                       "(damaged, incomplete or from an older rotorftc); rebuilding it",
-                      RuntimeWarning, stacklevel=3)
-    return None
+                      RuntimeWarning, stacklevel=5)
+
+    try:
+        return cached_or_built(target, lambda _: CompiledFunction(fn, target, float32=float32),
+                               lambda: build_library(src, cmd, cflags, target),
+                               damaged=damaged)
+    except (OSError, RuntimeError) as exc:
+        return _fallback(fn, f"build failed: {exc}", float32)
 
 
 def _manifest_path(target: Path) -> Path:

@@ -44,8 +44,7 @@ from models.vehicle import Vehicle
 
 from .base import FusedEstimator
 
-__all__ = ["KalmanEstimator", "KalmanSettings", "kalman_parameter_count", "kalman_parameters",
-           "kalman_step_function"]
+__all__ = ["KalmanEstimator", "KalmanSettings", "kalman_parameters", "kalman_step_function"]
 
 
 def _std_vector(name: str, value: float | Sequence[float], size: int) -> tuple[float, ...]:
@@ -167,11 +166,6 @@ def kalman_parameters(vehicle: Vehicle, settings: KalmanSettings | None = None, 
                            [settings.command_noise_std, *settings.health_bounds]])
 
 
-def kalman_parameter_count(vehicle: Vehicle) -> int:
-    """Length of :func:`kalman_parameters` for ``vehicle``."""
-    return 4 + vehicle.n_states + vehicle.n_motors + 12 + 3
-
-
 def kalman_step_function(vehicle: Vehicle) -> ca.Function:
     """The filter's predict-update cycle as one CasADi function.
 
@@ -193,7 +187,7 @@ def kalman_step_function(vehicle: Vehicle) -> ca.Function:
     n = nx + m
     xa, u, y = ca.SX.sym("X", n), ca.SX.sym("u", m), ca.SX.sym("y", 12)
     p_flat, dt = ca.SX.sym("P", n * n), ca.SX.sym("dt")
-    c = ca.SX.sym("c", kalman_parameter_count(vehicle))
+    c = ca.SX.sym("c", kalman_parameters(vehicle).size)  # its layout is defined there
     theta, q, r = c[:4], c[4:4 + n], c[4 + n:16 + n]
     command_noise, lo, hi = c[16 + n], c[17 + n], c[18 + n]
     P = ca.reshape(p_flat, n, n)
