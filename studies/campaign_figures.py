@@ -11,15 +11,15 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 
 from .campaign_spec import CampaignSpec
-from .output import save_figure
+from .output import pyplot, save_figure
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = ["atlas_figures", "atlas_grid"]
 
@@ -98,16 +98,16 @@ def atlas_figures(spec: CampaignSpec, rows: Sequence[Mapping[str, str]], out_dir
         else:
             fig = _curves(spec, rows, column, axes, title, unit)
         written.append(save_figure(fig, out_dir / f"atlas_{column}.png"))
-        plt.close(fig)
+        pyplot().close(fig)
     return written
 
 
 def _maps(spec: CampaignSpec, rows: Sequence[Mapping[str, str]], column: str,
-          axes: Sequence[str], title: str, unit: str) -> plt.Figure:
+          axes: Sequence[str], title: str, unit: str) -> Figure:
     n = len(spec.designs)
     cols = min(n, 4)
     nrows = -(-n // cols)
-    fig, grid = plt.subplots(nrows, cols, figsize=(3.6 * cols, 3.2 * nrows), squeeze=False,
+    fig, grid = pyplot().subplots(nrows, cols, figsize=(3.6 * cols, 3.2 * nrows), squeeze=False,
                              constrained_layout=True)
     vmax = 1.0 if column == "completed" else None
     values = {d: atlas_grid(spec, rows, d, column, axes) for d in spec.designs}
@@ -135,8 +135,8 @@ def _maps(spec: CampaignSpec, rows: Sequence[Mapping[str, str]], column: str,
 
 
 def _curves(spec: CampaignSpec, rows: Sequence[Mapping[str, str]], column: str,
-            axes: Sequence[str], title: str, unit: str) -> plt.Figure:
-    fig, ax = plt.subplots(figsize=(6.4, 4.0), constrained_layout=True)
+            axes: Sequence[str], title: str, unit: str) -> Figure:
+    fig, ax = pyplot().subplots(figsize=(6.4, 4.0), constrained_layout=True)
     for design in spec.designs:
         data, labels = atlas_grid(spec, rows, design, column, axes)
         if axes:

@@ -29,10 +29,6 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 from tqdm import tqdm
 
@@ -62,7 +58,7 @@ from .metrics import (
     AfterFaultHighFrequencyChattering,
     AfterFaultRMSE,
 )
-from .output import format_markdown_table, save_figure, write_table
+from .output import format_markdown_table, pyplot, save_figure, write_table
 from .runner import (
     compile_loops,
     compile_run,
@@ -321,7 +317,7 @@ def _markdown(rows: Sequence[Mapping[str, Any]], verdicts: Mapping[str, Verdict]
 def _plot_summary(table: MetricsTable, path: Path, weight: float) -> Path:
     """Post-fault pitch RMSE and chattering against the limit, per design and plant; a cross
     marks a lost run, a dot a completed one."""
-    fig, axes = plt.subplots(1, 2, figsize=(13, 4.8), sharex=True)
+    fig, axes = pyplot().subplots(1, 2, figsize=(13, 4.8), sharex=True)
     groups = [(f"case 2 {p}", {lim: CASE2_SCENARIOS[lim, p].name for lim in LIMITS})
               for p in PLANTS]
     groups.append((f"case 3 {CIRCLE_PLANT}",
@@ -355,7 +351,7 @@ def _plot_summary(table: MetricsTable, path: Path, weight: float) -> Path:
     try:
         return save_figure(fig, path)
     finally:
-        plt.close(fig)
+        pyplot().close(fig)
 
 
 @dataclass(frozen=True)
@@ -377,7 +373,7 @@ class _PitchTrace:
 def _plot_pitch(traces: Mapping[str, Mapping[str, _PitchTrace]], plant: str,
                 path: Path) -> Path:
     """Pitch tracking error of case 2 on ``plant`` at every limit, one panel per design."""
-    fig, axes = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True)
+    fig, axes = pyplot().subplots(2, 1, figsize=(11, 6.5), sharex=True)
     for ax, design in zip(axes, ("NSMC", "ASMC"), strict=True):
         for j, limit in enumerate(LIMITS):
             trace = traces[CASE2_SCENARIOS[limit, plant].name][design]
@@ -395,7 +391,7 @@ def _plot_pitch(traces: Mapping[str, Mapping[str, _PitchTrace]], plant: str,
     try:
         return save_figure(fig, path)
     finally:
-        plt.close(fig)
+        pyplot().close(fig)
 
 
 def run_thrust_margin(study: Study, out_dir: Path, quick: bool = False, *,

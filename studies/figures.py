@@ -14,20 +14,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
-from matplotlib.lines import Line2D
 
 from models.geometry import VIRTUAL_AXES
 from simulation.results import SimulationResult
 
 from .metrics import identical_runs
-from .output import save_figure
+from .output import pyplot, save_figure
 
 if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
     from .scenario import Scenario
 
 __all__ = [
@@ -55,7 +53,7 @@ def _scale(channel: str) -> float:
     return float(np.degrees(1.0)) if channel in _ANGLES else 1.0
 
 
-def _mark(ax: plt.Axes, fault_time: float | None) -> None:
+def _mark(ax: Axes, fault_time: float | None) -> None:
     if fault_time is not None:
         ax.axvline(fault_time, color="k", lw=0.8, ls=":", label="_fault")
     ax.grid(True, alpha=0.3)
@@ -86,13 +84,13 @@ def _lost_note(result: SimulationResult) -> str:
     return f", lost ({reason}) at {result.metadata['lost_control_at']:.2f} s"
 
 
-def _mark_loss(ax: plt.Axes, result: SimulationResult, y: np.ndarray, color: str) -> None:
+def _mark_loss(ax: Axes, result: SimulationResult, y: np.ndarray, color: str) -> None:
     """A cross where a lost run ended."""
     if not result.metadata.get("completed", True) and result.t.size:
         ax.plot(result.t[-1], y[-1], "x", color=color, ms=8, mew=2, label="_lost")
 
 
-def _legend(ax: plt.Axes, **kwargs: object) -> None:
+def _legend(ax: Axes, **kwargs: object) -> None:
     """The legend beside the axes, so that it covers no data (none without labelled lines)."""
     if not ax.get_legend_handles_labels()[0]:
         return
@@ -104,7 +102,7 @@ def plot_tracking(results: Mapping[str, SimulationResult], channels: Sequence[st
                   *, title: str, fault_time: float | None = None) -> Path:
     """Reference and response (top) and tracking error (bottom) for each channel; a cross
     marks where a lost run ended."""
-    fig, axes = plt.subplots(2, len(channels), figsize=(4.5 * len(channels) + 3, 6),
+    fig, axes = pyplot().subplots(2, len(channels), figsize=(4.5 * len(channels) + 3, 6),
                              squeeze=False, sharex=True)
     first = max(results.values(), key=lambda r: r.t.size)
     styles = _styles(results)
@@ -135,7 +133,7 @@ def plot_motor_commands(results: Mapping[str, SimulationResult], path: Path, *, 
                         fault_time: float | None = None) -> Path:
     """Commands of the given motors (1-based; all by default), one panel per design, with the
     command cap where it is below 1."""
-    fig, axes = plt.subplots(len(results), 1, figsize=(10, 2.6 * len(results)), squeeze=False,
+    fig, axes = pyplot().subplots(len(results), 1, figsize=(10, 2.6 * len(results)), squeeze=False,
                              sharex=True)
     for ax, (label, result) in zip(axes[:, 0], results.items(), strict=True):
         chosen = motors if motors is not None else range(1, result.n_motors + 1)
@@ -171,7 +169,7 @@ def plot_sliding(results: Mapping[str, SimulationResult], labels: Sequence[str],
     usable = {k: r for k, r in results.items() if "sigma" in r.signals}
     styles = _styles(usable)
     n = len(labels)
-    fig, axes = plt.subplots(n, 1, figsize=(10, 2.4 * n), squeeze=False, sharex=True)
+    fig, axes = pyplot().subplots(n, 1, figsize=(10, 2.4 * n), squeeze=False, sharex=True)
     for i, name in enumerate(labels):
         ax = axes[i, 0]
         for label, result in usable.items():
@@ -198,7 +196,7 @@ def plot_adaptive(results: Mapping[str, SimulationResult], key: str, labels: Seq
     common boundary layer) is drawn in every panel."""
     usable = {k: r for k, r in results.items() if key in r.signals}
     styles = _styles(usable)
-    fig, axes = plt.subplots(len(labels), 1, figsize=(10, 2.4 * len(labels)), squeeze=False,
+    fig, axes = pyplot().subplots(len(labels), 1, figsize=(10, 2.4 * len(labels)), squeeze=False,
                              sharex=True)
     for i, name in enumerate(labels):
         ax = axes[i, 0]
@@ -220,7 +218,7 @@ def plot_observer(results: Mapping[str, SimulationResult], key: str, axis: int, 
 
     usable = {k: r for k, r in results.items() if key in r.signals}
     styles = _styles(usable)
-    fig, ax = plt.subplots(1, 1, figsize=(10, 3.6))
+    fig, ax = pyplot().subplots(1, 1, figsize=(10, 3.6))
     if results:
         longest = max(results.values(), key=lambda r: r.t.size)
         ax.plot(longest.t, disturbance_acceleration(longest, axis), "k--", lw=1.0,
@@ -238,7 +236,7 @@ def plot_surface(x: np.ndarray, y: np.ndarray, z: np.ndarray, path: Path, *, tit
                  xlabel: str, ylabel: str, zlabel: str) -> Path:
     """A surface ``z[i, j] = f(x[j], y[i])`` over a grid, as the fuzzy surface of Fig. 4.11,
     with its contour map beside it."""
-    fig = plt.figure(figsize=(12, 4.8))
+    fig = pyplot().figure(figsize=(12, 4.8))
     grid_x, grid_y = np.meshgrid(x, y)
     ax3 = fig.add_subplot(1, 2, 1, projection="3d")
     ax3.plot_surface(grid_x, grid_y, z, cmap="viridis", linewidth=0, antialiased=True)
@@ -269,7 +267,7 @@ def plot_health_estimates(t: np.ndarray, truth: np.ndarray,
     """
     m = truth.shape[1]
     chosen = list(motors) if motors is not None else list(range(1, m + 1))
-    fig, axes = plt.subplots(len(chosen), 1, figsize=(10, 2.3 * len(chosen)), squeeze=False,
+    fig, axes = pyplot().subplots(len(chosen), 1, figsize=(10, 2.3 * len(chosen)), squeeze=False,
                              sharex=True)
     for ax, motor in zip(axes[:, 0], chosen, strict=True):
         ax.plot(t, truth[:, motor - 1], "k--", lw=1.2, label="true")
@@ -302,7 +300,7 @@ def plot_virtual(results: Mapping[str, SimulationResult], path: Path, *, title: 
     """Demanded (dashed) against achieved (solid) virtual control, per axis. The axes span the
     runs that completed; a run that diverged beyond them is clipped and says so."""
     usable = {k: r for k, r in results.items() if "v_demand" in r.signals}
-    fig, axes = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
+    fig, axes = pyplot().subplots(4, 1, figsize=(10, 9), sharex=True)
     for i, axis_name in enumerate(VIRTUAL_AXES):
         ax = axes[i]
         lo, hi = _flyable_limits(usable, i) if usable else (-1.0, 1.0)
@@ -321,6 +319,8 @@ def plot_virtual(results: Mapping[str, SimulationResult], path: Path, *, title: 
     # One entry per design (its colour) and one per line style: with many designs, an entry
     # per line would not fit beside the axes.
     handles, labels = axes[0].get_legend_handles_labels()
+    from matplotlib.lines import Line2D
+
     styles = [Line2D([], [], color="k", ls="--", lw=0.8), Line2D([], [], color="k", lw=0.9)]
     if handles:  # beside the column, in the space the layout leaves it
         fig.legend([*styles, *handles], ["demanded", "achieved", *labels], fontsize=7,
@@ -331,7 +331,7 @@ def plot_virtual(results: Mapping[str, SimulationResult], path: Path, *, title: 
     return _save(fig, path)
 
 
-def _finish(fig: plt.Figure, column: Sequence[plt.Axes], path: Path, title: str) -> Path:
+def _finish(fig: Figure, column: Sequence[Axes], path: Path, title: str) -> Path:
     """Legend beside the top panel, time axis on the bottom one, title; save."""
     _legend(column[0])
     column[-1].set_xlabel("time (s)")
@@ -340,11 +340,11 @@ def _finish(fig: plt.Figure, column: Sequence[plt.Axes], path: Path, title: str)
     return _save(fig, path)
 
 
-def _save(fig: plt.Figure, path: Path) -> Path:
+def _save(fig: Figure, path: Path) -> Path:
     try:
         return save_figure(fig, path)
     finally:
-        plt.close(fig)
+        pyplot().close(fig)
 
 
 @dataclass(frozen=True)

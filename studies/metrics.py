@@ -11,7 +11,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
-from scipy import signal
 
 from estimation.metrics import ESTIMATION_METRICS, EstimationCriteria, estimation_metrics
 from simulation.results import SimulationResult
@@ -99,6 +98,9 @@ def high_frequency_chattering(result: SimulationResult, t0: float | None = None,
     u = result.command[mask]
     if len(u) < 64:
         return math.nan
+    # Imported here: the rest of the package needs no scipy.signal (about 0.5 s to import).
+    from scipy import signal
+
     dt = float(np.median(np.diff(result.t)))
     sos = signal.butter(4, cutoff, btype="highpass", fs=1.0 / dt, output="sos")
     pad = min(len(u) - 1, math.ceil(3.0 / (cutoff * dt)))

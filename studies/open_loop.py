@@ -12,10 +12,6 @@ from __future__ import annotations
 from collections.abc import Mapping
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 from tqdm import tqdm
 
@@ -27,7 +23,7 @@ from simulation.flight import SimulationConfig
 from simulation.results import SimulationResult
 
 from .execution import Executor
-from .output import save_figure, write_table
+from .output import pyplot, save_figure, write_table
 from .runner import fly
 from .study import Study
 
@@ -76,7 +72,7 @@ def run_open_loop_faults(study: Study, out_dir: Path, quick: bool = False, *,
     duration = 2.0 if quick else 5.0
     vehicles = (qball_x4(), coaxial_octorotor_vehicle())
     rows, written = [], []
-    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
+    fig, axes = pyplot().subplots(2, 1, sharex=True, figsize=(8, 6))
     cases = [(v, faulty) for v in vehicles for faulty in (False, True)]
     for vehicle, faulty in tqdm(cases, desc=study.name, unit="run"):
         label = "motor 1: 50 % loss" if faulty else "none"
@@ -95,7 +91,7 @@ def run_open_loop_faults(study: Study, out_dir: Path, quick: bool = False, *,
     axes[0].set_title("Open-loop hover trim, fault on motor 1 at 1 s (no compensation)")
     fig.tight_layout()
     written.append(save_figure(fig, out / "open_loop_faults.png"))
-    plt.close(fig)
+    pyplot().close(fig)
     written += write_table(rows, out, "metrics")
     return written
 

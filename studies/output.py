@@ -7,12 +7,14 @@ import io
 import os
 import tempfile
 from collections.abc import Mapping, Sequence
+from functools import cache
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 from codegen.files import atomic_write_text, publish
 
-__all__ = ["csv_text", "format_markdown_table", "save_figure", "write_table"]
+__all__ = ["csv_text", "format_markdown_table", "pyplot", "save_figure", "write_table"]
 
 
 def _cell(value: Any) -> str:
@@ -59,6 +61,22 @@ def write_table(rows: Sequence[Mapping[str, Any]], directory: Path, stem: str, *
                           + format_markdown_table(rows, units)
                           + (markdown_suffix + "\n" if markdown_suffix else "")),
     ]
+
+
+@cache
+def pyplot() -> ModuleType:
+    """``matplotlib.pyplot`` on the file-only Agg backend, imported at the first figure.
+
+    A process that draws nothing (the command line's listings and its errors, a campaign's
+    workers) then does not pay matplotlib's import, about 0.6 s, and importing
+    :mod:`studies` leaves the backend of a user's own session alone.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
 
 
 def save_figure(fig: Any, path: Path) -> Path:

@@ -132,17 +132,41 @@ def study_cases():
 STUDY_CASES = study_cases()
 
 
+def representative(cases: list) -> set[tuple[str, str]]:
+    """``(study, scenario)`` pairs of the quick suite's sweep: each study's first scenario and
+    the first of each kind that study flies otherwise (the thrust-margin circles fly with the
+    position loop, Chapter 5's "multiple" has two faults). The other scenarios differ in
+    plant, fault size or time only; they are swept in ``make test-full``."""
+    chosen: set[tuple[str, str]] = set()
+    seen: set[str] = set()
+    for name, scenario, _ in cases:
+        if name not in seen:
+            seen.add(name)
+            chosen.add((name, scenario.name))
+    circle = next(s.name for n, s, _ in cases
+                  if n == "ch3-thrust-margin" and s.name.startswith("circle"))
+    return chosen | {("ch3-thrust-margin", circle), ("ch5-active-ftc", "multiple")}
+
+
+QUICK_CASES = representative(STUDY_CASES)
+
+
 def test_every_study_has_scenarios_to_compare():
     names = {name for name, _, _ in STUDY_CASES}
     assert {"ch3-case1", "ch3-case2", "ch3-case3", "ch6-case1", "ch6-case2", "ch6-allocators",
             "ch3-case2-yaw-last", "ch3-thrust-margin"} <= names
+    # Every study with scenarios is in the quick suite's sweep.
+    assert {name for name, _ in QUICK_CASES} == names
 
 
-@pytest.mark.parametrize(("study", "scenario", "designs"), STUDY_CASES,
-                         ids=[f"{n}-{s.name}" for n, s, _ in STUDY_CASES])
+@pytest.mark.parametrize(("study", "scenario", "designs"), [
+    pytest.param(n, s, d, id=f"{n}-{s.name}",
+                 marks=() if (n, s.name) in QUICK_CASES else pytest.mark.slow)
+    for n, s, d in STUDY_CASES])
 def test_every_study_scenario_flies_the_same_fused(study, scenario, designs):
     # One design per scenario here, the first with a CasADi form, up to 1 s after the fault;
-    # every design at the quick length is the slow test below.
+    # every design at the quick length is the slow test below. The quick suite flies the
+    # representative scenarios (QUICK_CASES), make test-full all of them.
     design = next(d for d in (compiled_design(d) for d in designs) if d is not None)
     flight = short(scenario)
     stepwise = run_design(flight, design, engine="stepwise")
