@@ -541,6 +541,26 @@ def _plant(vehicle: Vehicle, trim: Trim, time_domain: TimeDomain,
     return np.asarray(a), np.asarray(b)
 
 
+def _plant_at(vehicle: Vehicle, trim: Trim, bandwidth: float, time_domain: TimeDomain,
+              dt: float, unit: tuple[np.ndarray, np.ndarray] | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_plant` of ``vehicle`` with motors of ``bandwidth`` rad/s.
+
+    In continuous time the lag rows ``u*' = omega (sat(u) - u*)`` (2-11) are ``omega`` times
+    those of a 1 rad/s lag and no other row depends on ``omega``, so ``unit``, the plant at
+    1 rad/s, scaled row-wise gives the same numbers as linearising the model again (its
+    entries are -1, 0 and the saturation's slope 1, so the products are exact): the searches
+    over the bandwidth need one linearisation, not one per trial. One RK4 step mixes
+    ``omega dt`` into every row, so the discrete plant is linearised at each bandwidth.
+    """
+    if time_domain != "continuous" or unit is None:
+        return _plant(_with_bandwidth(vehicle, bandwidth), trim, time_domain, dt)
+    a, b = unit[0].copy(), unit[1].copy()
+    a[12:] *= bandwidth
+    b[12:] *= bandwidth
+    return a, b
+
+
 def _chop(matrix: np.ndarray) -> np.ndarray:
     """Zero the entries below 1e-10 of the largest.
 
@@ -713,6 +733,8 @@ class _Analysis:
         self._rate_paths = _sat_paths(*rate)
         self._coordinates = _virtual_coordinates(vehicle, s0.size)
         self._cache: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._unit_plant = (_plant(_with_bandwidth(vehicle, 1.0), self.trim, time_domain, dt)
+                            if time_domain == "continuous" else None)
         n_cmd = self.law.command.shape[0]
         # The channels whose saturation reaches the motors (not Chapter 3's x and y).
         self.actuated = [i for i in range(len(spec.channels)) if
@@ -731,8 +753,8 @@ class _Analysis:
     def matrices(self, bandwidth: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(A, G, C)`` at ``bandwidth`` in virtual coordinates, round-off chopped."""
         if bandwidth not in self._cache:
-            a, b = _plant(_with_bandwidth(self.vehicle, bandwidth), self.trim,
-                          self.time_domain, self.dt)
+            a, b = _plant_at(self.vehicle, self.trim, bandwidth, self.time_domain, self.dt,
+                             self._unit_plant)
             a, g, c = self.interconnection.closed_loop(a, b)
             t, t_inv = self._coordinates
             self._cache[bandwidth] = (_chop(t @ a @ t_inv),

@@ -107,7 +107,8 @@ def _maps(spec: CampaignSpec, rows: Sequence[Mapping[str, str]], column: str,
     n = len(spec.designs)
     cols = min(n, 4)
     nrows = -(-n // cols)
-    fig, grid = pyplot().subplots(nrows, cols, figsize=(3.6 * cols, 3.2 * nrows), squeeze=False,
+    plt = pyplot()
+    fig, grid = plt.subplots(nrows, cols, figsize=(3.6 * cols, 3.2 * nrows), squeeze=False,
                              constrained_layout=True)
     vmax = 1.0 if column == "completed" else None
     values = {d: atlas_grid(spec, rows, d, column, axes) for d in spec.designs}
@@ -136,7 +137,8 @@ def _maps(spec: CampaignSpec, rows: Sequence[Mapping[str, str]], column: str,
 
 def _curves(spec: CampaignSpec, rows: Sequence[Mapping[str, str]], column: str,
             axes: Sequence[str], title: str, unit: str) -> Figure:
-    fig, ax = pyplot().subplots(figsize=(6.4, 4.0), constrained_layout=True)
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), constrained_layout=True)
     for design in spec.designs:
         data, labels = atlas_grid(spec, rows, design, column, axes)
         if axes:

@@ -317,7 +317,8 @@ def _markdown(rows: Sequence[Mapping[str, Any]], verdicts: Mapping[str, Verdict]
 def _plot_summary(table: MetricsTable, path: Path, weight: float) -> Path:
     """Post-fault pitch RMSE and chattering against the limit, per design and plant; a cross
     marks a lost run, a dot a completed one."""
-    fig, axes = pyplot().subplots(1, 2, figsize=(13, 4.8), sharex=True)
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.8), sharex=True)
     groups = [(f"case 2 {p}", {lim: CASE2_SCENARIOS[lim, p].name for lim in LIMITS})
               for p in PLANTS]
     groups.append((f"case 3 {CIRCLE_PLANT}",
@@ -373,7 +374,8 @@ class _PitchTrace:
 def _plot_pitch(traces: Mapping[str, Mapping[str, _PitchTrace]], plant: str,
                 path: Path) -> Path:
     """Pitch tracking error of case 2 on ``plant`` at every limit, one panel per design."""
-    fig, axes = pyplot().subplots(2, 1, figsize=(11, 6.5), sharex=True)
+    plt = pyplot()
+    fig, axes = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True)
     for ax, design in zip(axes, ("NSMC", "ASMC"), strict=True):
         for j, limit in enumerate(LIMITS):
             trace = traces[CASE2_SCENARIOS[limit, plant].name][design]

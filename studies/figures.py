@@ -102,7 +102,8 @@ def plot_tracking(results: Mapping[str, SimulationResult], channels: Sequence[st
                   *, title: str, fault_time: float | None = None) -> Path:
     """Reference and response (top) and tracking error (bottom) for each channel; a cross
     marks where a lost run ended."""
-    fig, axes = pyplot().subplots(2, len(channels), figsize=(4.5 * len(channels) + 3, 6),
+    plt = pyplot()
+    fig, axes = plt.subplots(2, len(channels), figsize=(4.5 * len(channels) + 3, 6),
                              squeeze=False, sharex=True)
     first = max(results.values(), key=lambda r: r.t.size)
     styles = _styles(results)
@@ -133,7 +134,8 @@ def plot_motor_commands(results: Mapping[str, SimulationResult], path: Path, *, 
                         fault_time: float | None = None) -> Path:
     """Commands of the given motors (1-based; all by default), one panel per design, with the
     command cap where it is below 1."""
-    fig, axes = pyplot().subplots(len(results), 1, figsize=(10, 2.6 * len(results)), squeeze=False,
+    plt = pyplot()
+    fig, axes = plt.subplots(len(results), 1, figsize=(10, 2.6 * len(results)), squeeze=False,
                              sharex=True)
     for ax, (label, result) in zip(axes[:, 0], results.items(), strict=True):
         chosen = motors if motors is not None else range(1, result.n_motors + 1)
@@ -169,7 +171,8 @@ def plot_sliding(results: Mapping[str, SimulationResult], labels: Sequence[str],
     usable = {k: r for k, r in results.items() if "sigma" in r.signals}
     styles = _styles(usable)
     n = len(labels)
-    fig, axes = pyplot().subplots(n, 1, figsize=(10, 2.4 * n), squeeze=False, sharex=True)
+    plt = pyplot()
+    fig, axes = plt.subplots(n, 1, figsize=(10, 2.4 * n), squeeze=False, sharex=True)
     for i, name in enumerate(labels):
         ax = axes[i, 0]
         for label, result in usable.items():
@@ -196,7 +199,8 @@ def plot_adaptive(results: Mapping[str, SimulationResult], key: str, labels: Seq
     common boundary layer) is drawn in every panel."""
     usable = {k: r for k, r in results.items() if key in r.signals}
     styles = _styles(usable)
-    fig, axes = pyplot().subplots(len(labels), 1, figsize=(10, 2.4 * len(labels)), squeeze=False,
+    plt = pyplot()
+    fig, axes = plt.subplots(len(labels), 1, figsize=(10, 2.4 * len(labels)), squeeze=False,
                              sharex=True)
     for i, name in enumerate(labels):
         ax = axes[i, 0]
@@ -218,7 +222,8 @@ def plot_observer(results: Mapping[str, SimulationResult], key: str, axis: int, 
 
     usable = {k: r for k, r in results.items() if key in r.signals}
     styles = _styles(usable)
-    fig, ax = pyplot().subplots(1, 1, figsize=(10, 3.6))
+    plt = pyplot()
+    fig, ax = plt.subplots(1, 1, figsize=(10, 3.6))
     if results:
         longest = max(results.values(), key=lambda r: r.t.size)
         ax.plot(longest.t, disturbance_acceleration(longest, axis), "k--", lw=1.0,
@@ -236,7 +241,8 @@ def plot_surface(x: np.ndarray, y: np.ndarray, z: np.ndarray, path: Path, *, tit
                  xlabel: str, ylabel: str, zlabel: str) -> Path:
     """A surface ``z[i, j] = f(x[j], y[i])`` over a grid, as the fuzzy surface of Fig. 4.11,
     with its contour map beside it."""
-    fig = pyplot().figure(figsize=(12, 4.8))
+    plt = pyplot()
+    fig = plt.figure(figsize=(12, 4.8))
     grid_x, grid_y = np.meshgrid(x, y)
     ax3 = fig.add_subplot(1, 2, 1, projection="3d")
     ax3.plot_surface(grid_x, grid_y, z, cmap="viridis", linewidth=0, antialiased=True)
@@ -267,7 +273,8 @@ def plot_health_estimates(t: np.ndarray, truth: np.ndarray,
     """
     m = truth.shape[1]
     chosen = list(motors) if motors is not None else list(range(1, m + 1))
-    fig, axes = pyplot().subplots(len(chosen), 1, figsize=(10, 2.3 * len(chosen)), squeeze=False,
+    plt = pyplot()
+    fig, axes = plt.subplots(len(chosen), 1, figsize=(10, 2.3 * len(chosen)), squeeze=False,
                              sharex=True)
     for ax, motor in zip(axes[:, 0], chosen, strict=True):
         ax.plot(t, truth[:, motor - 1], "k--", lw=1.2, label="true")
@@ -300,7 +307,8 @@ def plot_virtual(results: Mapping[str, SimulationResult], path: Path, *, title: 
     """Demanded (dashed) against achieved (solid) virtual control, per axis. The axes span the
     runs that completed; a run that diverged beyond them is clipped and says so."""
     usable = {k: r for k, r in results.items() if "v_demand" in r.signals}
-    fig, axes = pyplot().subplots(4, 1, figsize=(10, 9), sharex=True)
+    plt = pyplot()
+    fig, axes = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
     for i, axis_name in enumerate(VIRTUAL_AXES):
         ax = axes[i]
         lo, hi = _flyable_limits(usable, i) if usable else (-1.0, 1.0)

@@ -72,7 +72,8 @@ def run_open_loop_faults(study: Study, out_dir: Path, quick: bool = False, *,
     duration = 2.0 if quick else 5.0
     vehicles = (qball_x4(), coaxial_octorotor_vehicle())
     rows, written = [], []
-    fig, axes = pyplot().subplots(2, 1, sharex=True, figsize=(8, 6))
+    plt = pyplot()
+    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
     cases = [(v, faulty) for v in vehicles for faulty in (False, True)]
     for vehicle, faulty in tqdm(cases, desc=study.name, unit="run"):
         label = "motor 1: 50 % loss" if faulty else "none"

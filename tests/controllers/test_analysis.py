@@ -375,3 +375,19 @@ def test_bad_law_or_bandwidth_is_a_value_error(name, bandwidth, message):
 def test_a_bandwidth_outside_the_answered_range_is_refused_naming_the_range(bandwidth):
     with pytest.raises(ValueError, match=r"outside the 0\.001 to 1e\+06 rad/s the analysis"):
         boundary_layer_stability("asmca", None, bandwidth, time_domain="discrete")
+
+
+@pytest.mark.parametrize("vehicle", ["qball_x4", "octorotor"])
+def test_the_plant_scaled_from_a_1_rad_s_lag_is_the_plant_linearised_at_each_bandwidth(vehicle):
+    """The searches over the bandwidth scale the lag rows of one linearisation (2-11); the
+    numbers are those of linearising the model with motors of that bandwidth, bit for bit."""
+    from controllers.analysis import _plant, _plant_at, _with_bandwidth
+
+    plant = analysis_vehicle(vehicle)
+    trim = hover_trim(plant)
+    unit = _plant(_with_bandwidth(plant, 1.0), trim, "continuous", 1e-3)
+    rng = np.random.default_rng(7)
+    for bandwidth in (15.0, 100.0, *np.exp(rng.uniform(np.log(0.1), np.log(2000.0), 6))):
+        scaled = _plant_at(plant, trim, float(bandwidth), "continuous", 1e-3, unit)
+        fresh = _plant(_with_bandwidth(plant, float(bandwidth)), trim, "continuous", 1e-3)
+        assert all(np.array_equal(s, f) for s, f in zip(scaled, fresh, strict=True))

@@ -13,8 +13,6 @@ import math
 import casadi as ca
 import numpy as np
 import pytest
-import skfuzzy as fuzz
-from skfuzzy import control as ctrl
 
 from controllers.fuzzy_boundary_layer import RULES, FuzzyBoundaryLayer
 
@@ -29,6 +27,11 @@ OTHER = FuzzyBoundaryLayer(sigma_small=0.5, sigma_big=2.5, rate_small=0.1, rate_
 
 def skfuzzy_system(fz: FuzzyBoundaryLayer, sigma_top: float, rate_top: float):
     """The Table 4.2 system in scikit-fuzzy, on universes [0, top] sampled at 0.005."""
+    # Imported here: skfuzzy.control pulls in networkx (0.6 s), which every pytest-xdist
+    # worker would pay while collecting, whichever worker runs this file.
+    import skfuzzy as fuzz
+    from skfuzzy import control as ctrl
+
     x_sigma = np.round(np.arange(0.0, sigma_top + 1e-9, 0.005), 12)
     x_rate = np.round(np.arange(0.0, rate_top + 1e-9, 0.005), 12)
     x_out = fz.output_universe(0.05 if fz is not OTHER else 0.125)

@@ -5,6 +5,7 @@ what is missing, and stored runs never reused when they were flown otherwise."""
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -58,8 +59,8 @@ def test_a_study_on_two_dask_workers_writes_the_bytes_of_the_in_process_run(in_p
 def test_a_rerun_flies_only_the_runs_that_are_missing(in_process, tmp_path):
     folder, _ = in_process
     study = _study()
-    study.run(tmp_path, quick=True)
     out = tmp_path / "par"
+    shutil.copytree(folder, out)  # a finished run, as the in-process run left it
     kept = out / "one" / "ASMCA_wpi" / "timeseries.npz"
     lost = out / "two" / "ASMCA_sls"
     before = kept.stat().st_mtime_ns
