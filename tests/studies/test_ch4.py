@@ -127,12 +127,13 @@ def test_unknown_ch4_study_or_scenario_is_refused(capsys, tmp_path):
 # --------------------------------------------------------------------------------------------
 
 
-def _subset(name: str, scenarios: tuple[str, ...]) -> Study:
+def _subset(name: str, scenarios: tuple[str, ...], figures: bool = True) -> Study:
     """Study ``name`` on some of its scenarios, with the claims about them."""
     study = get_study(name)
     kept = tuple(s for s in study.scenarios if s.name in scenarios)
     claims = tuple(c for c in study.claims if c.names()[0] <= set(scenarios))
-    return replace(study, scenarios=kept, claims=claims)
+    return replace(study, scenarios=kept, claims=claims,
+                   figures=study.figures if figures else None)
 
 
 #: The fast subsets: the 100 rad/s plant (8 N) of the payload and Table 4.4 studies; the whole
@@ -143,13 +144,22 @@ SUBSETS = {"ch4-payload": ("lag100",), "ch4-table44": ("loe30-8N-lag100", "loe50
 
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
-    """``quick(name) -> (folder, written files)`` of a quick run of the subset (run once)."""
+    """``quick(name) -> (folder, written files)`` of a quick run of the subset (run once).
+
+    Drawing is most of a quick run's time and no row or claim depends on it, so a subset of
+    more than one scenario flies without figures, and the files written are those of its
+    first scenario flown again with them (the figures are drawn per scenario)."""
     out = tmp_path_factory.mktemp("ch4")
     done: dict[str, list] = {}
 
     def run(name: str):
         if name not in done:
-            done[name] = _subset(name, SUBSETS[name]).run(out, quick=True)
+            scenarios = SUBSETS[name]
+            if len(scenarios) == 1:
+                done[name] = _subset(name, scenarios).run(out, quick=True)
+            else:
+                _subset(name, scenarios, figures=False).run(out, quick=True)
+                done[name] = _subset(name, scenarios[:1]).run(out / "drawn", quick=True)
         return out / name, done[name]
 
     return run
