@@ -177,12 +177,35 @@ def main(argv: Sequence[str] | None = None) -> int:
     keep_freed_memory()
     try:
         return _dispatch(args)
+    except KeyboardInterrupt:
+        return _interrupted()
     except (CommandError, ValueError) as exc:
+        if _after_interrupt(exc):
+            return _interrupted()
         print(f"rotorftc: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("rotorftc: interrupted", file=sys.stderr)
-        return 128 + signal.SIGINT
+    except Exception as exc:
+        if _after_interrupt(exc):
+            return _interrupted()
+        raise
+
+
+def _interrupted() -> int:
+    print("rotorftc: interrupted", file=sys.stderr)
+    return 128 + signal.SIGINT
+
+
+def _after_interrupt(exc: BaseException) -> bool:
+    """Whether ``exc`` was raised while a Ctrl-C unwound the work (a clean-up that failed on
+    the way, e.g. a cluster's connections cut): the user's interrupt, not an error to report."""
+    seen: set[int] = set()
+    cause: BaseException | None = exc
+    while cause is not None and id(cause) not in seen:
+        if isinstance(cause, KeyboardInterrupt):
+            return True
+        seen.add(id(cause))
+        cause = cause.__cause__ or cause.__context__
+    return False
 
 
 def _parser() -> argparse.ArgumentParser:

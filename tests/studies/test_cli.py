@@ -67,9 +67,40 @@ def test_ctrl_c_prints_interrupted_and_exits_130_without_a_traceback(tmp_path):
     time.sleep(1.0)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130
+    assert proc.returncode == 130, err[-3000:]
     assert "rotorftc: interrupted" in err
     assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("error", [ValueError, RuntimeError])
+def test_an_error_raised_while_ctrl_c_unwinds_is_reported_as_the_interrupt(monkeypatch, capsys,
+                                                                          error):
+    """A clean-up that fails on the way out of a Ctrl-C (a cluster's connections cut, a file
+    half written) raises a new exception with the interrupt as its context: that is the
+    user's Ctrl-C, exit 130, not an error line (or a traceback) about the clean-up."""
+    import studies.cli
+
+    def interrupted(args):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise error("clean-up failed") from None
+
+    monkeypatch.setattr(studies.cli, "_dispatch", interrupted)
+    assert main(["study", "list"]) == 130
+    err = capsys.readouterr().err
+    assert err == "rotorftc: interrupted\n"
+
+    def failing(args):
+        raise error("a real failure")
+
+    monkeypatch.setattr(studies.cli, "_dispatch", failing)
+    if error is ValueError:
+        assert main(["study", "list"]) == 2
+        assert capsys.readouterr().err == "rotorftc: a real failure\n"
+    else:
+        with pytest.raises(RuntimeError, match="a real failure"):
+            main(["study", "list"])
 
 
 def test_result_files_honour_the_umask(tmp_path):
