@@ -2,6 +2,7 @@
 metrics identical to the run made before the studies became data (tests/data/baseline_*)."""
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -31,6 +32,23 @@ def quick_run(tmp_path_factory):
         if name not in written:
             written[name] = studies.run(name, out, quick=True)
         return out, written[name]
+
+    return run
+
+
+@pytest.fixture(scope="module")
+def claims_run(tmp_path_factory):
+    """``claims_run(name)``: the folder of a quick run of ``name`` without its figures (run
+    once), for the tests of its claims: drawing is most of a quick run's time and no claim
+    depends on it."""
+    out = tmp_path_factory.mktemp("claims")
+    done: set[str] = set()
+
+    def run(name: str) -> Path:
+        if name not in done:
+            replace(studies.get_study(name), figures=None).run(out, quick=True)
+            done.add(name)
+        return out
 
     return run
 
@@ -94,12 +112,12 @@ def test_ch3_case1_under_the_ratio_layer_the_designs_tie_and_asmc_is_lost_on_slo
     assert "boundary_layer=ratio" in text
 
 
-def test_ch3_case2_both_fly_and_asmc_tracks_far_better_but_its_commands_move_more(quick_run):
+def test_ch3_case2_both_fly_and_asmc_tracks_far_better_but_its_commands_move_more(claims_run):
     """With the Table 4.4 calibration (8 N per motor) hover survives the 50 % loss. Under the
     default ``clip`` reading both designs complete on both plants and ASMC tracks far better,
     but its commands carry more high-frequency content after the fault than NSMC's, so the
     claim ("lower pitch RMSE and less chattering") does not hold."""
-    out, _ = quick_run("ch3-case2")
+    out = claims_run("ch3-case2")
     claims = claims_of(out, "ch3-case2")
     for claim in claims.values():
         assert not claim["holds"]
@@ -113,11 +131,11 @@ def test_ch3_case2_both_fly_and_asmc_tracks_far_better_but_its_commands_move_mor
         assert asmc > nsmc
 
 
-def test_ch3_case3_with_8_n_motors_asmc_keeps_the_circle_on_both_plants(quick_run):
+def test_ch3_case3_with_8_n_motors_asmc_keeps_the_circle_on_both_plants(claims_run):
     """8 N per motor, the default ``clip`` reading: ASMC keeps the circle through the faults on
     100 rad/s and on Table 3.1's 15 rad/s motors (under ``ratio`` it is lost on 15 rad/s motors
     before the first fault: the readings study shows both)."""
-    out, _ = quick_run("ch3-case3")
+    out = claims_run("ch3-case3")
     claims = claims_of(out, "ch3-case3")
     for claim in claims.values():
         assert claim["holds"], claim["detail"]
