@@ -372,10 +372,26 @@ def assert_same_to_round_off(stepwise, fused, atol: float = 1e-8) -> None:
         np.testing.assert_array_equal(fused.signals[key], stepwise.signals[key], err_msg=key)
 
 
-def test_the_lag_aware_allocator_flies_fused_carrying_its_estimate_and_plan(case2):
-    vehicle, law, conditions = case2
+def faulted_at(case2, start: float) -> dict:
+    """``case2``'s conditions with its faults at ``start`` s instead of 14 s."""
+    vehicle, _, conditions = case2
+    scenario = CASE2[0]
+    early = replace(scenario, faults=tuple(f.replace("start=14", f"start={start:g}")
+                                           for f in scenario.faults), fault_time=start)
+    return {**conditions, "faults": early.fault_schedule(vehicle.n_motors)}
+
+
+#: Fault times of the lag-aware flights: 1 s in the quick suite (the same statuses, a tenth
+#: of the flight), the scenario's 14 s in make test-full.
+LAG_AWARE_FAULTS = [1.0, pytest.param(14.0, marks=pytest.mark.slow)]
+
+
+@pytest.mark.parametrize("start", LAG_AWARE_FAULTS)
+def test_the_lag_aware_allocator_flies_fused_carrying_its_estimate_and_plan(case2, start):
+    vehicle, law, _ = case2
+    conditions = faulted_at(case2, start)
     system = lag_aware_system(vehicle, law)
-    config = SimulationConfig(duration=15.0)
+    config = SimulationConfig(duration=start + 1.0)
     stepwise = simulate(vehicle, system, config, **conditions)
     after_stepwise = (system.allocator.lagged_estimate, system.allocator.prediction)
     fused = simulate(vehicle, system, config, engine="fused", **conditions)
@@ -398,13 +414,16 @@ def test_a_lag_aware_flight_does_not_depend_on_the_flight_before(case2):
         np.testing.assert_array_equal(again.state, first.state, err_msg=engine)
 
 
-def test_a_failed_lag_aware_plan_takes_the_python_fallback_as_stepwise(case2):
+@pytest.mark.parametrize("start", LAG_AWARE_FAULTS)
+def test_a_failed_lag_aware_plan_takes_the_python_fallback_as_stepwise(case2, start):
     # Two active-set iterations are too few for the stacked plan of the faulted vehicle: the
     # plan fails ("solver_failed"), the base class's fallback takes over, and the memory the
     # failed call left (plan forgotten) goes on.
-    vehicle, law, conditions = case2
+    vehicle, law, _ = case2
+    conditions = faulted_at(case2, start)
     system = lag_aware_system(vehicle, law, max_iter=2)
-    stepwise, fused = fly_both(vehicle, system, SimulationConfig(duration=14.5), **conditions)
+    stepwise, fused = fly_both(vehicle, system, SimulationConfig(duration=start + 0.5),
+                               **conditions)
     assert_same_to_round_off(stepwise, fused)
     failed = int((fused.signals["alloc_status"] == 3).sum())
     assert 0 < failed < fused.signals["alloc_status"].size
