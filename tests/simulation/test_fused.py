@@ -207,14 +207,30 @@ def asmca(vehicle, law, method, **problem_options):
                                                                               method=method))
 
 
+def faulted_at(case2, start: float) -> dict:
+    """``case2``'s conditions with its faults at ``start`` s instead of 14 s."""
+    vehicle, _, conditions = case2
+    scenario = CASE2[0]
+    early = replace(scenario, faults=tuple(f.replace("start=14", f"start={start:g}")
+                                           for f in scenario.faults), fault_time=start)
+    return {**conditions, "faults": early.fault_schedule(vehicle.n_motors)}
+
+
+#: Fault times of the case 2 flights below: 1 s in the quick suite (the same statuses and
+#: logs, a tenth of the flight), the scenario's 14 s in make test-full.
+FAULT_STARTS = [1.0, pytest.param(14.0, marks=pytest.mark.slow)]
+
+
+@pytest.mark.parametrize("start", FAULT_STARTS)
 @pytest.mark.parametrize("method", GENERATED)
-def test_ch6_case2_with_each_generated_allocator(case2, method):
-    vehicle, law, conditions = case2
+def test_ch6_case2_with_each_generated_allocator(case2, method, start):
+    vehicle, law, _ = case2
+    conditions = faulted_at(case2, start)
     stepwise, fused = fly_both(vehicle, asmca(vehicle, law, method),
-                               SimulationConfig(duration=15.0), **conditions)
+                               SimulationConfig(duration=start + 1.0), **conditions)
     diffs = assert_same_run(stepwise, fused)
     assert stepwise.metadata["completed"]
-    after = stepwise.t >= 14.0
+    after = stepwise.t >= start
     # The fault shows in the logs: motor 1 pinned, so never flagged as saturated after it.
     assert not stepwise.signals["alloc_saturated"][after, 0].any()
     assert diffs["state"] == 0.0 and diffs["command"] == 0.0
@@ -372,21 +388,7 @@ def assert_same_to_round_off(stepwise, fused, atol: float = 1e-8) -> None:
         np.testing.assert_array_equal(fused.signals[key], stepwise.signals[key], err_msg=key)
 
 
-def faulted_at(case2, start: float) -> dict:
-    """``case2``'s conditions with its faults at ``start`` s instead of 14 s."""
-    vehicle, _, conditions = case2
-    scenario = CASE2[0]
-    early = replace(scenario, faults=tuple(f.replace("start=14", f"start={start:g}")
-                                           for f in scenario.faults), fault_time=start)
-    return {**conditions, "faults": early.fault_schedule(vehicle.n_motors)}
-
-
-#: Fault times of the lag-aware flights: 1 s in the quick suite (the same statuses, a tenth
-#: of the flight), the scenario's 14 s in make test-full.
-LAG_AWARE_FAULTS = [1.0, pytest.param(14.0, marks=pytest.mark.slow)]
-
-
-@pytest.mark.parametrize("start", LAG_AWARE_FAULTS)
+@pytest.mark.parametrize("start", FAULT_STARTS)
 def test_the_lag_aware_allocator_flies_fused_carrying_its_estimate_and_plan(case2, start):
     vehicle, law, _ = case2
     conditions = faulted_at(case2, start)
@@ -414,7 +416,7 @@ def test_a_lag_aware_flight_does_not_depend_on_the_flight_before(case2):
         np.testing.assert_array_equal(again.state, first.state, err_msg=engine)
 
 
-@pytest.mark.parametrize("start", LAG_AWARE_FAULTS)
+@pytest.mark.parametrize("start", FAULT_STARTS)
 def test_a_failed_lag_aware_plan_takes_the_python_fallback_as_stepwise(case2, start):
     # Two active-set iterations are too few for the stacked plan of the faulted vehicle: the
     # plan fails ("solver_failed"), the base class's fallback takes over, and the memory the
