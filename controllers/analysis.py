@@ -549,7 +549,8 @@ def _plant_at(vehicle: Vehicle, trim: Trim, bandwidth: float, time_domain: TimeD
     In continuous time the lag rows ``u*' = omega (sat(u) - u*)`` (2-11) are ``omega`` times
     those of a 1 rad/s lag and no other row depends on ``omega``, so ``unit``, the plant at
     1 rad/s, scaled row-wise gives the same numbers as linearising the model again (its
-    entries are -1, 0 and the saturation's slope 1, so the products are exact): the searches
+    entries are -1, 0 and the saturation's slope, 1 or 0.5 on a bound, so the products are
+    exact): the searches
     over the bandwidth need one linearisation, not one per trial. One RK4 step mixes
     ``omega dt`` into every row, so the discrete plant is linearised at each bandwidth.
     """
@@ -735,6 +736,14 @@ class _Analysis:
         self._cache: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._unit_plant = (_plant(_with_bandwidth(vehicle, 1.0), self.trim, time_domain, dt)
                             if time_domain == "continuous" else None)
+        if self._unit_plant is not None:
+            # The scaling holds for the lag of (2-11) alone: should the model ever put the
+            # bandwidth elsewhere, every bandwidth is linearised afresh instead.
+            own = _plant(vehicle, self.trim, time_domain, dt)
+            scaled = _plant_at(vehicle, self.trim, vehicle.actuators.bandwidth, time_domain,
+                               dt, self._unit_plant)
+            if not all(np.array_equal(x, y) for x, y in zip(own, scaled, strict=True)):
+                self._unit_plant = None
         n_cmd = self.law.command.shape[0]
         # The channels whose saturation reaches the motors (not Chapter 3's x and y).
         self.actuated = [i for i in range(len(spec.channels)) if
@@ -889,7 +898,8 @@ def boundary_layer_stability(
     vehicle
         The plant the law is designed for and flies; None for the law's thesis plant (the
         Qball-X4 for Chapter 3, the coaxial octorotor for Chapter 6). Its own motor bandwidth
-        is not used: the plant is rebuilt for each bandwidth analysed.
+        is not used: the plant is taken at each bandwidth analysed (in continuous time its
+        lag rows scaled from one linearisation, in discrete time linearised again).
     bandwidth
         Motor bandwidth ``w`` of the first-order lag (2-11), (2-12), rad/s.
     time_domain

@@ -169,7 +169,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     Errors are one line on stderr (``rotorftc: ...``) with exit status 2, found before any
     long work starts; Ctrl-C prints ``rotorftc: interrupted`` and exits with 130, leaving the
-    previous complete results in place (every file is written atomically).
+    previous complete results in place (every file is written atomically), also when a
+    clean-up fails on the way out (the line then names that error).
     """
     args = _parser().parse_args(argv)
     from .execution import keep_freed_memory
@@ -181,30 +182,38 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _interrupted()
     except (CommandError, ValueError) as exc:
         if _after_interrupt(exc):
-            return _interrupted()
+            return _interrupted(exc)
         print(f"rotorftc: {exc}", file=sys.stderr)
         return 2
     except Exception as exc:
         if _after_interrupt(exc):
-            return _interrupted()
+            return _interrupted(exc)
         raise
 
 
-def _interrupted() -> int:
-    print("rotorftc: interrupted", file=sys.stderr)
+def _interrupted(during: BaseException | None = None) -> int:
+    """Report a Ctrl-C (and the clean-up error raised while it unwound, if any): exit 130."""
+    detail = "" if during is None else \
+        f" (while cleaning up: {type(during).__name__}: {during})"
+    print(f"rotorftc: interrupted{detail}", file=sys.stderr)
     return 128 + signal.SIGINT
 
 
 def _after_interrupt(exc: BaseException) -> bool:
     """Whether ``exc`` was raised while a Ctrl-C unwound the work (a clean-up that failed on
-    the way, e.g. a cluster's connections cut): the user's interrupt, not an error to report."""
+    the way, e.g. a cluster's connections cut): the user's interrupt, not an error to report.
+    Both links of the chain are followed (``raise ... from`` and the exception being
+    handled)."""
     seen: set[int] = set()
-    cause: BaseException | None = exc
-    while cause is not None and id(cause) not in seen:
+    stack: list[BaseException] = [exc]
+    while stack:
+        cause = stack.pop()
+        if id(cause) in seen:
+            continue
         if isinstance(cause, KeyboardInterrupt):
             return True
         seen.add(id(cause))
-        cause = cause.__cause__ or cause.__context__
+        stack.extend(c for c in (cause.__cause__, cause.__context__) if c is not None)
     return False
 
 

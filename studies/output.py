@@ -65,15 +65,20 @@ def write_table(rows: Sequence[Mapping[str, Any]], directory: Path, stem: str, *
 
 @cache
 def pyplot() -> ModuleType:
-    """``matplotlib.pyplot`` on the file-only Agg backend, imported at the first figure.
+    """``matplotlib.pyplot``, imported at the first figure: on the file-only Agg backend
+    unless the process imported pyplot itself.
 
     A process that draws nothing (the command line's listings and its errors, a campaign's
-    workers) then does not pay matplotlib's import, about 0.6 s, and importing
-    :mod:`studies` leaves the backend of a user's own session alone.
+    workers) then does not pay matplotlib's import, about 0.6 s, and a user's own session
+    (a notebook, an interactive backend) keeps its backend: the study's figures are saved and
+    closed at once on whichever backend it has.
     """
-    import matplotlib
+    import sys
 
-    matplotlib.use("Agg")
+    if "matplotlib.pyplot" not in sys.modules:
+        import matplotlib
+
+        matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     return plt

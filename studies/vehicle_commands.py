@@ -250,12 +250,11 @@ def report_text(report: dict[str, Any]) -> str:
 def draw_failures(report: dict[str, Any], path: Path) -> Path:
     """The failure table as a figure: motor i and j failed in cell (i, j), a single failure
     on the diagonal; green hover attainable, red not, a cross for a near-singular matrix."""
-    import matplotlib
+    from matplotlib.colors import ListedColormap
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .output import pyplot, save_figure
 
-    from .output import save_figure
+    plt = pyplot()
 
     m = report["motors"]
     grid = np.full((m, m), np.nan)
@@ -269,7 +268,7 @@ def draw_failures(report: dict[str, Any], path: Path) -> Path:
             grid[a, b] = 1.0 if case["hover"] else 0.0
             singular[a, b] = case["near_singular"]
     fig, ax = plt.subplots(figsize=(1.0 + 0.5 * m, 1.0 + 0.5 * m))
-    ax.imshow(grid, cmap=matplotlib.colors.ListedColormap(["#d62728", "#2ca02c"]), vmin=0,
+    ax.imshow(grid, cmap=ListedColormap(["#d62728", "#2ca02c"]), vmin=0,
               vmax=1)
     for a, b in zip(*np.nonzero(singular), strict=True):
         ax.text(b, a, "x", ha="center", va="center", color="k")

@@ -135,8 +135,9 @@ STUDY_CASES = study_cases()
 def representative(cases: list) -> set[tuple[str, str]]:
     """``(study, scenario)`` pairs of the quick suite's sweep: each study's first scenario and
     the first of each kind that study flies otherwise (the thrust-margin circles fly with the
-    position loop, Chapter 5's "multiple" has two faults). The other scenarios differ in
-    plant, fault size or time only; they are swept in ``make test-full``."""
+    position loop, Chapter 5's "multiple" has two faults, Chapter 6's "limits" caps the
+    commands at 0.55 with the fault known). The other scenarios differ in plant, fault size
+    or time only; they are swept in ``make test-full``."""
     chosen: set[tuple[str, str]] = set()
     seen: set[str] = set()
     for name, scenario, _ in cases:
@@ -145,7 +146,8 @@ def representative(cases: list) -> set[tuple[str, str]]:
             chosen.add((name, scenario.name))
     circle = next(s.name for n, s, _ in cases
                   if n == "ch3-thrust-margin" and s.name.startswith("circle"))
-    return chosen | {("ch3-thrust-margin", circle), ("ch5-active-ftc", "multiple")}
+    return chosen | {("ch3-thrust-margin", circle), ("ch5-active-ftc", "multiple"),
+                      ("ch6-case2", "limits")}
 
 
 QUICK_CASES = representative(STUDY_CASES)
@@ -155,8 +157,9 @@ def test_every_study_has_scenarios_to_compare():
     names = {name for name, _, _ in STUDY_CASES}
     assert {"ch3-case1", "ch3-case2", "ch3-case3", "ch6-case1", "ch6-case2", "ch6-allocators",
             "ch3-case2-yaw-last", "ch3-thrust-margin"} <= names
-    # Every study with scenarios is in the quick suite's sweep.
+    # Every study with scenarios is in the quick suite's sweep, and every case it names exists.
     assert {name for name, _ in QUICK_CASES} == names
+    assert QUICK_CASES <= {(name, scenario.name) for name, scenario, _ in STUDY_CASES}
 
 
 @pytest.mark.parametrize(("study", "scenario", "designs"), [

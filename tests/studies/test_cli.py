@@ -89,7 +89,7 @@ def test_an_error_raised_while_ctrl_c_unwinds_is_reported_as_the_interrupt(monke
     monkeypatch.setattr(studies.cli, "_dispatch", interrupted)
     assert main(["study", "list"]) == 130
     err = capsys.readouterr().err
-    assert err == "rotorftc: interrupted\n"
+    assert err == f"rotorftc: interrupted (while cleaning up: {error.__name__}: clean-up failed)\n"
 
     def failing(args):
         raise error("a real failure")
