@@ -22,6 +22,11 @@ from pathlib import Path
 
 import pytest
 
+# Figures are files here, whatever display the machine has: test modules that import pyplot
+# themselves (tests/studies/test_figures.py) would otherwise pick an interactive backend
+# before studies.output.pyplot could choose Agg.
+os.environ.setdefault("MPLBACKEND", "Agg")
+
 # pytest's importlib import mode (pyproject.toml) puts nothing on sys.path: this directory is
 # where the support modules are imported from (``doubles``, ``px4_reference``,
 # ``study_baseline``), and the project root keeps the packages themselves importable, so that
