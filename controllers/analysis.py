@@ -550,9 +550,9 @@ def _plant_at(vehicle: Vehicle, trim: Trim, bandwidth: float, time_domain: TimeD
     those of a 1 rad/s lag and no other row depends on ``omega``, so ``unit``, the plant at
     1 rad/s, scaled row-wise gives the same numbers as linearising the model again (its
     entries are -1, 0 and the saturation's slope, 1 or 0.5 on a bound, so the products are
-    exact): the searches
-    over the bandwidth need one linearisation, not one per trial. One RK4 step mixes
-    ``omega dt`` into every row, so the discrete plant is linearised at each bandwidth.
+    exact): the searches over the bandwidth need one linearisation, not one per trial. One
+    RK4 step mixes ``omega dt`` into every row, so the discrete plant is linearised at each
+    bandwidth.
     """
     if time_domain != "continuous" or unit is None:
         return _plant(_with_bandwidth(vehicle, bandwidth), trim, time_domain, dt)

@@ -180,15 +180,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _dispatch(args)
     except KeyboardInterrupt:
         return _interrupted()
-    except (CommandError, ValueError) as exc:
-        if _after_interrupt(exc):
-            return _interrupted(exc)
-        print(f"rotorftc: {exc}", file=sys.stderr)
-        return 2
     except Exception as exc:
         if _after_interrupt(exc):
             return _interrupted(exc)
-        raise
+        if not isinstance(exc, (CommandError, ValueError)):
+            raise
+        print(f"rotorftc: {exc}", file=sys.stderr)
+        return 2
 
 
 def _interrupted(during: BaseException | None = None) -> int:

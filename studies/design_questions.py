@@ -352,7 +352,7 @@ def _plot_summary(table: MetricsTable, path: Path, weight: float) -> Path:
     try:
         return save_figure(fig, path)
     finally:
-        pyplot().close(fig)
+        plt.close(fig)
 
 
 @dataclass(frozen=True)
@@ -393,7 +393,7 @@ def _plot_pitch(traces: Mapping[str, Mapping[str, _PitchTrace]], plant: str,
     try:
         return save_figure(fig, path)
     finally:
-        pyplot().close(fig)
+        plt.close(fig)
 
 
 def run_thrust_margin(study: Study, out_dir: Path, quick: bool = False, *,

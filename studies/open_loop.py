@@ -92,7 +92,7 @@ def run_open_loop_faults(study: Study, out_dir: Path, quick: bool = False, *,
     axes[0].set_title("Open-loop hover trim, fault on motor 1 at 1 s (no compensation)")
     fig.tight_layout()
     written.append(save_figure(fig, out / "open_loop_faults.png"))
-    pyplot().close(fig)
+    plt.close(fig)
     written += write_table(rows, out, "metrics")
     return written
 

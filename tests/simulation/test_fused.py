@@ -214,6 +214,8 @@ def faulted_at(case2, start: float) -> dict:
     """``case2``'s conditions with its faults at ``start`` s instead of 14 s."""
     vehicle, _, conditions = case2
     scenario = CASE2[0]
+    # Every fault is moved, or a flight would pass without the fault it is about.
+    assert scenario.faults and all(f.endswith(",start=14") for f in scenario.faults)
     early = replace(scenario, faults=tuple(f.replace("start=14", f"start={start:g}")
                                            for f in scenario.faults), fault_time=start)
     return {**conditions, "faults": early.fault_schedule(vehicle.n_motors)}
